@@ -1,0 +1,413 @@
+"""Text -> typed AST, with every text-level mistake turned into a located, hinted diagnostic.
+
+The stages: bytes are decoded (invalid UTF-8 is reported by byte offset), a BOM and CRLF are
+accepted, control and non-ASCII characters outside strings and comments are reported, nesting
+and size limits are checked, then the LALR parser (built once per process, strict mode) and
+:class:`~hitab_dsl.language.transformer.AstBuilder` run. A syntax error stops the parse of that
+file (LALR has no reliable recovery); semantic checks in :mod:`hitab_dsl.model` report all.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import threading
+import unicodedata
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from lark import Lark, Token, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+
+from hitab_dsl.diagnostics import Diagnostic, Related, Span
+from hitab_dsl.language import ast
+from hitab_dsl.language.transformer import RESERVED_WORDS, AstBuilder
+
+MAX_FILE_BYTES = 8 * 1024 * 1024
+"""Larger .hfa files are refused before parsing (E108)."""
+
+MAX_NESTING = 64
+"""Deepest allowed nesting of ``{}`` and ``()`` (E107): deep enough for any learned tree a
+demonstration produces, shallow enough that no later stage can hit Python's recursion limit."""
+
+_BLOCK_KEYWORDS = ("hfa", "controller", "layout", "from", "any", "if", "else", "provenance")
+
+# Letters that look like ASCII ones; the common cause of "the name is right but not found".
+_CONFUSABLES = {
+    "\u0430": "a", "\u0435": "e", "\u043e": "o", "\u0440": "p", "\u0441": "c", "\u0443": "y",
+    "\u0445": "x", "\u0410": "A", "\u0412": "B", "\u0415": "E", "\u041a": "K", "\u041c": "M",
+    "\u041d": "H", "\u041e": "O", "\u0420": "P", "\u0421": "C", "\u0422": "T", "\u0425": "X",
+    "\u03bf": "o", "\u039f": "O", "\u0391": "A", "\u0392": "B", "\u0395": "E", "\u0397": "H",
+    "\u0399": "I", "\u039a": "K", "\u039c": "M", "\u039d": "N", "\u03a1": "P", "\u03a4": "T",
+    "\u03a7": "X", "\u0131": "i", "\u2010": "-", "\u2212": "-", "\u201c": '"', "\u201d": '"',
+    "\u00a0": " ",
+}
+
+
+def grammar_text() -> str:
+    """The grammar shipped in the wheel (``hitab_dsl/grammars``) or, in a checkout, ``grammars/``."""
+    shipped = resources.files("hitab_dsl").joinpath("grammars/hfa.lark")
+    if shipped.is_file():
+        return shipped.read_text(encoding="utf-8")
+    # A source checkout or editable install: the grammar lives at the top of the repository.
+    return (Path(__file__).resolve().parents[2] / "grammars" / "hfa.lark").read_text("utf-8")
+
+
+@functools.lru_cache(maxsize=1)
+def build_parser() -> Lark:
+    """The one LALR parser of the process. Strict mode makes any grammar conflict an error."""
+    return Lark(
+        grammar_text(),
+        parser="lalr",
+        lexer="contextual",
+        strict=True,
+        propagate_positions=True,
+        maybe_placeholders=True,
+        lexer_callbacks={"LINE_COMMENT": _keep_comment, "BLOCK_COMMENT": _keep_comment},
+    )
+
+
+_comment_sink = threading.local()
+_parse_lock = threading.Lock()
+
+
+def _keep_comment(token: Token) -> Token:
+    sink = getattr(_comment_sink, "items", None)
+    if sink is not None:
+        sink.append(ast.Comment(str(token), Span(token.line, token.column, token.end_line,
+                                                 token.end_column)))
+    return token
+
+
+@dataclass(frozen=True)
+class ParseResult:
+    path: str
+    text: str  # decoded and normalized; what spans point into
+    ast: ast.FileAst | None
+    diagnostics: tuple[Diagnostic, ...]
+
+    @property
+    def ok(self) -> bool:
+        return self.ast is not None and not any(d.is_error for d in self.diagnostics)
+
+
+def parse_file(path: str | Path) -> ParseResult:
+    p = Path(path)
+    display = str(path)
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            return _failed(display, "", _diag(
+                "E108", f"file is {size} bytes; .hfa files may be at most {MAX_FILE_BYTES} bytes",
+                display, Span(1, 1, 1, 1), "split the library into several files"))
+        data = p.read_bytes()
+    except IsADirectoryError:
+        return _failed(display, "", _diag("E401", "expected a .hfa file, found a directory",
+                                          display, hint="pass the directory as a library"))
+    except OSError as error:
+        return _failed(display, "", _diag(
+            "E401", f"cannot read file: {error.strerror or error}", display,
+            hint="check the path and its permissions"))
+    return parse_bytes(data, display)
+
+
+def parse_bytes(data: bytes, path: str = "<text>") -> ParseResult:
+    if len(data) > MAX_FILE_BYTES:
+        return _failed(path, "", _diag(
+            "E108", f"file is {len(data)} bytes; .hfa files may be at most {MAX_FILE_BYTES} bytes",
+            path, Span(1, 1, 1, 1), "split the library into several files"))
+    unsafe = _unsafe_format(data)
+    if unsafe:
+        return _failed(path, "", _diag("E402", f"unsafe format: {unsafe}; libraries are data only",
+                                       path, Span(1, 1, 1, 1),
+                                       "rewrite it as .hfa text; nothing in a library is ever "
+                                       "unpickled or executed"))
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        before = data[: error.start].decode("utf-8", errors="replace")
+        line = before.count("\n") + 1
+        column = len(before) - (before.rfind("\n") + 1) + 1
+        return _failed(path, "", _diag(
+            "E101", f"invalid UTF-8 at byte offset {error.start} (byte 0x{data[error.start]:02x})",
+            path, Span(line, column, line, column + 1), "save the file as UTF-8"))
+    return parse_text(text, path)
+
+
+def parse_text(text: str, path: str = "<text>") -> ParseResult:
+    text = _normalize(text)
+    problem = _scan_characters(text, path) or _scan_nesting(text, path)
+    if problem:
+        return _failed(path, text, problem)
+    if not text.strip() or not _has_code(text):
+        return _failed(path, text, _diag("E109", "file is empty: nothing to compile", path,
+                                         Span(1, 1, 1, 1),
+                                         "declare a behavior, feature, hfa, controller or layout"))
+    parser = build_parser()
+    with _parse_lock:
+        _comment_sink.items = []
+        try:
+            tree = parser.parse(text)
+        except UnexpectedInput as error:
+            return _failed(path, text, _syntax_diagnostic(error, text, path))
+        finally:
+            comments = tuple(_comment_sink.items)
+            _comment_sink.items = None
+    builder = AstBuilder()
+    file_ast = builder.transform(tree)
+    file_ast = ast.FileAst(file_ast.items, comments)
+    diagnostics = tuple(_diag(code, message, path, span, hint)
+                        for code, message, span, hint in builder.problems)
+    return ParseResult(path, text, file_ast, diagnostics)
+
+
+# ---- before parsing --------------------------------------------------------------------------
+
+
+def _normalize(text: str) -> str:
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+_STRING_OR_COMMENT = re.compile(r'"([^"\\\n]|\\.)*"|//[^\n]*|/\*(.|\n)*?\*/')
+_SUSPECT = re.compile(r"[^\x20-\x7e\t\n]")
+
+
+def _scan_characters(text: str, path: str) -> Diagnostic | None:
+    """Control characters anywhere; non-ASCII outside strings and comments."""
+    for match in _SUSPECT.finditer(text):
+        ch = match.group()
+        code = ord(ch)
+        if code < 0x20 or code == 0x7F or 0x80 <= code < 0xA0:
+            span = _span_at(text, match.start())
+            label = "NUL byte" if code == 0 else f"control character U+{code:04X}"
+            return _diag("E102", f"{label} in source", path, span,
+                         "remove it; only tabs and newlines are allowed as control characters")
+    # Non-ASCII is fine inside strings and comments: blank those out, then look again.
+    blanked = _STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text)
+    match = _SUSPECT.search(blanked)
+    if match is None:
+        return None
+    ch = match.group()
+    span = _span_at(text, match.start())
+    name = unicodedata.name(ch, "unnamed character")
+    looks = _CONFUSABLES.get(ch)
+    if looks is not None:
+        return _diag("E103", f"character U+{ord(ch):04X} {name} looks like `{looks}` but is not ASCII",
+                     path, span, f"retype it as `{looks}`; names are ASCII letters, digits and _")
+    return _diag("E103", f"non-ASCII character U+{ord(ch):04X} {name} outside a string or comment",
+                 path, span, "names are ASCII letters, digits and _; put other text in comments")
+
+
+def _scan_nesting(text: str, path: str) -> Diagnostic | None:
+    blanked = _STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text)
+    depth = 0
+    for match in re.finditer(r"[{}()]", blanked):
+        depth += 1 if match.group() in "{(" else -1
+        if depth > MAX_NESTING:
+            return _diag("E107", f"nesting deeper than {MAX_NESTING} levels of braces and "
+                         "parentheses", path, _span_at(text, match.start()),
+                         "flatten the condition or tree; the limit is documented in "
+                         "docs/language.md")
+    return None
+
+
+def _has_code(text: str) -> bool:
+    return bool(_STRING_OR_COMMENT.sub("", text).strip()) or '"' in text
+
+
+# ---- syntax errors ---------------------------------------------------------------------------
+
+
+def _syntax_diagnostic(error: UnexpectedInput, text: str, path: str) -> Diagnostic:
+    line, column = error.line, error.column
+    if line is None or line < 0:  # end of input
+        line, column = _end_position(text)
+    span = Span(line, column, line, column + 1)
+    if isinstance(error, UnexpectedCharacters):
+        return _unexpected_character(error, text, path, span)
+    token = getattr(error, "token", None)
+    expected = sorted(_literal_names(getattr(error, "expected", set()) or set()))
+    if isinstance(error, UnexpectedEOF) or (token is not None and token.type == "$END"):
+        opened = _open_blocks(text, len(text))
+        if opened:
+            keyword, name, open_line = opened[-1]
+            what = f"{keyword} `{name}`" if name else f"`{keyword}` block"
+            return _diag("E104", f"file ended inside {what} opened at line {open_line}", path,
+                         span, "add the missing `}`" + _expected_hint(expected))
+        return _diag("E104", "file ended unexpectedly", path, span,
+                     _expected_hint(expected, first=True) or None)
+    assert isinstance(error, UnexpectedToken)
+    found = str(token)
+    span = Span(token.line, token.column, token.end_line or token.line,
+                token.end_column or token.column + 1)
+    if token.type == "NAME" and found in RESERVED_WORDS:
+        pass
+    elif token.type == "SIGNED_NUMBER" and re.match(r"[0-9]+[A-Za-z_]", text[_offset(text, span):]):
+        return _diag("E106", "names cannot start with a digit", path, span,
+                     "start the name with a letter or _")
+    # A keyword where an identifier belongs: misspelled keywords and reserved words as names.
+    keywords = {e for e in expected if e.strip("'").isalpha()}
+    hint = None
+    if token.type == "NAME":
+        from hitab_dsl.diagnostics import did_you_mean
+        hint = did_you_mean(found, [k.strip("'") for k in keywords])
+        if hint:
+            return _diag("E111", f"unknown keyword `{found}`", path, span, hint)
+    if token.type != "NAME" and found in RESERVED_WORDS and "NAME" in (error.expected or set()):
+        return _diag("E105", f"`{found}` is a reserved word and cannot be used as a name", path,
+                     span, "choose another name")
+    message = f"unexpected {_describe(token)}"
+    if expected:
+        message += "; expected " + _join_expected(expected)
+    related: list[Related] = []
+    opened = _open_blocks(text, _offset(text, span))
+    if opened and "'}'" in expected and token.type in _BLOCK_START_TOKENS:
+        keyword, name, open_line = opened[-1]
+        what = f"{keyword} `{name}`" if name else f"`{keyword}` block"
+        hint = f"you probably made a nesting mistake: {what} opened at line {open_line} is not closed"
+        related.append(Related(path, Span(open_line, 1, open_line, 1), f"{what} opened here"))
+    return _diag("E100", message, path, span, hint, related)
+
+
+_BLOCK_START_TOKENS = {"HFA", "CONTROLLER", "LAYOUT", "BEHAVIOR", "FEATURE", "TARGET", "IMPORT",
+                       "WORLD", "AGENT", "FLAG"}
+
+
+def _unexpected_character(error: UnexpectedCharacters, text: str, path: str,
+                          span: Span) -> Diagnostic:
+    offset = error.pos_in_stream
+    ch = text[offset] if offset < len(text) else ""
+    rest = text[offset:]
+    if ch == '"':
+        return _diag("E112", "unterminated string", path, span,
+                     "close the string with `\"` on the same line")
+    if rest.startswith("/*"):
+        return _diag("E113", "unterminated comment", path, span, "close the comment with `*/`")
+    if re.match(r"[0-9]+[A-Za-z_]", rest):
+        return _diag("E106", "names cannot start with a digit", path, span,
+                     "start the name with a letter or _")
+    word = re.match(r"[A-Za-z0-9_]*", text[max(0, offset - 40): offset][::-1])
+    if ch in "-.$@!?'`" and word and word.group():
+        return _diag("E106", f"`{ch}` cannot appear in a name", path, span,
+                     "names are letters, digits and _ (write `closest_attached` or "
+                     "`ClosestAttached`)")
+    if rest[:3].lower() in ("nan", "inf"):
+        return _diag("E110", "`nan` and `inf` are not numbers in .hfa files", path, span,
+                     "write a finite number")
+    expected = sorted(_literal_names(error.allowed or set()))
+    message = f"unexpected character `{ch}`"
+    if expected:
+        message += "; expected " + _join_expected(expected)
+    return _diag("E100", message, path, span)
+
+
+def _describe(token: Token) -> str:
+    if token.type == "NAME":
+        return f"name `{token}`"
+    if token.type in ("SIGNED_NUMBER", "INT"):
+        return f"number `{token}`"
+    if token.type == "STRING":
+        return f"string {token}"
+    return f"`{token}`"
+
+
+@functools.lru_cache(maxsize=None)
+def _terminal_literals() -> dict[str, str]:
+    out = {}
+    for terminal in build_parser().terminals:
+        pattern = terminal.pattern
+        if pattern.type == "str":
+            out[terminal.name] = f"'{pattern.value}'"
+    out.update({"NAME": "a name", "SIGNED_NUMBER": "a number", "INT": "a whole number",
+                "STRING": "a string", "COMPARE": "a comparison (<, <=, ==, !=, >=, >)",
+                "COUNT_KIND": "'agents' or 'controllers'", "$END": "end of file"})
+    return out
+
+
+def _literal_names(names: set[str]) -> set[str]:
+    table = _terminal_literals()
+    return {table.get(n, n) for n in names}
+
+
+def _join_expected(expected: list[str]) -> str:
+    if len(expected) > 8:
+        expected = expected[:8] + ["..."]
+    if len(expected) == 1:
+        return expected[0]
+    return "one of " + ", ".join(expected)
+
+
+def _expected_hint(expected: list[str], first: bool = False) -> str:
+    if not expected:
+        return ""
+    text = "expected " + _join_expected(expected)
+    return text if first else f" ({text})"
+
+
+def _open_blocks(text: str, upto: int) -> list[tuple[str, str, int]]:
+    """Blocks still open at ``upto``: (keyword, name, line), outermost first."""
+    blanked = _STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text[:upto])
+    stack: list[tuple[str, str, int]] = []
+    words = re.compile(r"[A-Za-z_][A-Za-z0-9_]*|[{}]")
+    recent: list[str] = []
+    for match in words.finditer(blanked):
+        token = match.group()
+        if token == "{":
+            keyword, name = "block", ""
+            for i in range(len(recent) - 1, max(-1, len(recent) - 12), -1):
+                if recent[i] in _BLOCK_KEYWORDS:
+                    keyword = recent[i]
+                    if keyword in ("hfa", "controller", "layout", "from") and i + 1 < len(recent):
+                        name = recent[i + 1]
+                    break
+            stack.append((keyword, name, blanked.count("\n", 0, match.start()) + 1))
+            recent = []
+        elif token == "}":
+            if stack:
+                stack.pop()
+            recent = []
+        else:
+            recent.append(token)
+    return stack
+
+
+# ---- helpers ---------------------------------------------------------------------------------
+
+
+def _unsafe_format(data: bytes) -> str | None:
+    if data[:1] == b"\x80" and len(data) > 1 and data[1] <= 5:
+        return "this is a Python pickle"
+    if data[:4] == b"PK\x03\x04":
+        return "this is a zip archive (joblib/skops files are zip or pickle)"
+    if b"\x00" in data[:64] and b"NUMPY" in data[:16]:
+        return "this is a NumPy binary file"
+    return None
+
+
+def _diag(code: str, message: str, path: str, span: Span = ast.NOWHERE, hint: str | None = None,
+          related: list[Related] | tuple[Related, ...] = ()) -> Diagnostic:
+    return Diagnostic(code, message, path, span, hint, tuple(related))
+
+
+def _failed(path: str, text: str, diagnostic: Diagnostic) -> ParseResult:
+    return ParseResult(path, text, None, (diagnostic,))
+
+
+def _span_at(text: str, offset: int) -> Span:
+    line = text.count("\n", 0, offset) + 1
+    column = offset - (text.rfind("\n", 0, offset) + 1) + 1
+    return Span(line, column, line, column + 1)
+
+
+def _offset(text: str, span: Span) -> int:
+    lines = text.split("\n")
+    return sum(len(x) + 1 for x in lines[: span.line - 1]) + span.column - 1
+
+
+def _end_position(text: str) -> tuple[int, int]:
+    lines = text.split("\n")
+    if len(lines) > 1 and lines[-1] == "":
+        return len(lines) - 1, len(lines[-2]) + 1
+    return len(lines), len(lines[-1]) + 1
