@@ -188,6 +188,14 @@ FeatureSource = Union[FlagSource, AggregateSource]
 
 
 @dataclass(frozen=True)
+class FormatDecl:
+    """``format N;``: the version of the .hfa format a file is written in."""
+
+    version: int
+    span: Span = _span()
+
+
+@dataclass(frozen=True)
 class Import:
     path: str
     path_span: Span = _span()
@@ -413,7 +421,7 @@ class LayoutDecl:
 
 
 Item = Union[
-    Import, WorldDecl, AgentDecl, FlagDecl, TargetDecl, BehaviorDecl, FeatureDecl, HfaDecl,
+    FormatDecl, Import, WorldDecl, AgentDecl, FlagDecl, TargetDecl, BehaviorDecl, FeatureDecl, HfaDecl,
     ControllerDecl, LayoutDecl,
 ]
 

@@ -19,7 +19,7 @@ from hitab_dsl.language import ast
 
 # Words of the language; lark may still hand one over as a NAME, so they are checked here.
 RESERVED_WORDS = frozenset(
-    """import world agent flag target behavior once raises feature boolean categorical
+    """format import world agent flag target behavior once raises feature boolean categorical
     continuous angle within int float bool hfa features start state direct any from learned
     provenance if else samples not and or in raised true false controller over layout roots
     agents controllers level runs""".split()
@@ -69,6 +69,9 @@ class AstBuilder(Transformer_NonRecursive):
 
     def start(self, meta: Meta, children: list[Any]) -> ast.FileAst:
         return ast.FileAst(tuple(children))
+
+    def format_decl(self, meta: Meta, children: list[Any]) -> ast.FormatDecl:
+        return ast.FormatDecl(int(children[0]), span_of(meta))
 
     def import_decl(self, meta: Meta, children: list[Any]) -> ast.Import:
         (token,) = children

@@ -1,0 +1,31 @@
+"""The resolved semantic model: load a library, get its definitions and every diagnostic."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hitab_dsl.model.loader import discover, load_files
+from hitab_dsl.model.model import Library
+from hitab_dsl.model.resolve import resolve
+
+
+def load_library(path: str | Path) -> Library:
+    """Load one library: a directory of .hfa files, or a single file with what it imports.
+
+    Never raises for a mistake in the library: look at ``library.diagnostics`` (or ``.ok``).
+    A directory that holds no .hfa file of its own but several library folders is refused:
+    use :func:`load_libraries` for it.
+    """
+    groups = discover([path])
+    if len(groups) != 1:
+        raise ValueError(f"{path} holds {len(groups)} libraries; use load_libraries()")
+    root, starts = groups[0]
+    return resolve(load_files(root, starts))
+
+
+def load_libraries(paths: list[str | Path]) -> list[Library]:
+    """Every library among ``paths`` (see :func:`hitab_dsl.model.loader.discover`)."""
+    return [resolve(load_files(root, starts)) for root, starts in discover(list(paths))]
+
+
+__all__ = ["Library", "load_library", "load_libraries"]

@@ -1,0 +1,5 @@
+"""placeholder"""
+import click
+@click.command()
+def fmt() -> int:
+    return 0

@@ -1,0 +1,5 @@
+"""placeholder"""
+import click
+@click.command()
+def render() -> int:
+    return 0

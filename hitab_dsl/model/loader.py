@@ -1,0 +1,119 @@
+"""Finding, reading and importing the files of a library.
+
+A library is a directory of ``.hfa`` files. ``discover`` turns the paths a user gives into
+libraries: a file is a library of itself plus what it imports; a directory holding ``.hfa``
+files is one library; a directory holding none stands for every directory below it that does.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hitab_dsl.diagnostics import Diagnostic, Span
+from hitab_dsl.language import ast
+from hitab_dsl.language.parser import ParseResult, parse_file
+
+SUPPORTED_FORMAT = 1
+"""The newest ``format N;`` this version of hitab_dsl reads."""
+
+
+@dataclass
+class LoadedFiles:
+    root: Path | None
+    parsed: dict[str, ParseResult] = field(default_factory=dict)  # display path -> result
+    imports: dict[str, list[str]] = field(default_factory=dict)  # display path -> imported paths
+    diagnostics: list[Diagnostic] = field(default_factory=list)
+
+    def visible_from(self, path: str) -> list[str]:
+        """The file itself and everything it imports, directly or not, in a stable order."""
+        seen: dict[str, None] = {path: None}
+        queue = [path]
+        while queue:
+            current = queue.pop(0)
+            for imported in self.imports.get(current, []):
+                if imported not in seen:
+                    seen[imported] = None
+                    queue.append(imported)
+        return list(seen)
+
+
+def display_path(path: Path) -> str:
+    """Paths in diagnostics: relative to the working directory when below it."""
+    resolved = path.resolve()
+    try:
+        return os.path.relpath(resolved, Path.cwd()) if resolved.is_relative_to(Path.cwd()) \
+            else str(resolved)
+    except ValueError:
+        return str(resolved)
+
+
+def discover(paths: list[str | Path]) -> list[tuple[Path | None, list[Path]]]:
+    """Group the given paths into libraries: (library directory or None, its starting files)."""
+    groups: list[tuple[Path | None, list[Path]]] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            dirs = sorted({p.parent for p in path.rglob("*.hfa")}) if not any(path.glob("*.hfa")) \
+                else [path]
+            for directory in dirs:
+                groups.append((directory, sorted(directory.glob("*.hfa"))))
+            if not dirs:
+                groups.append((path, []))
+        else:
+            groups.append((None, [path]))
+    return groups
+
+
+def load_files(root: Path | None, starts: list[Path]) -> LoadedFiles:
+    loaded = LoadedFiles(root)
+    if root is not None and not starts:
+        loaded.diagnostics.append(Diagnostic(
+            "E408", "no .hfa files in this directory", display_path(root),
+            hint="a library is a directory of .hfa files"))
+        return loaded
+    queue = list(starts)
+    while queue:
+        path = queue.pop(0)
+        shown = display_path(path)
+        if shown in loaded.parsed:
+            continue
+        result = parse_file(path)
+        loaded.parsed[shown] = result
+        loaded.diagnostics.extend(result.diagnostics)
+        loaded.imports[shown] = []
+        if result.ast is None:
+            continue
+        _check_format(result.ast, shown, loaded.diagnostics)
+        for item in result.ast.items:
+            if not isinstance(item, ast.Import):
+                continue
+            target = (path.parent / item.path)
+            if not target.is_file():
+                near = sorted(p.name for p in path.parent.glob("*.hfa"))
+                hint = "imports are paths relative to the importing file"
+                if near:
+                    hint += "; files here: " + ", ".join(near)
+                loaded.diagnostics.append(Diagnostic(
+                    "E403", f"imported file `{item.path}` not found", shown, item.path_span, hint))
+                continue
+            loaded.imports[shown].append(display_path(target))
+            queue.append(target)
+    return loaded
+
+
+def _check_format(file_ast: ast.FileAst, path: str, out: list[Diagnostic]) -> None:
+    for item in file_ast.items:
+        if isinstance(item, ast.FormatDecl) and item.version > SUPPORTED_FORMAT:
+            out.append(Diagnostic(
+                "E405", f"file is written in .hfa format {item.version}; this hitab_dsl reads "
+                f"format {SUPPORTED_FORMAT}", path, item.span,
+                "upgrade hitab_dsl to read it"))
+        elif isinstance(item, ast.FormatDecl) and item.version < 1:
+            out.append(Diagnostic("E405", f"unknown .hfa format {item.version}", path, item.span,
+                                  f"write `format {SUPPORTED_FORMAT};`"))
+
+
+def span_or_file(span: Span) -> Span:
+    return span
