@@ -10,6 +10,7 @@ from typing import Iterable, Mapping
 import click
 
 from hitab_dsl.diagnostics import Diagnostic, format_text
+from hitab_dsl.model.model import Library
 
 
 def print_diagnostics(diagnostics: Iterable[Diagnostic], texts: Mapping[str, str]) -> None:
@@ -37,3 +38,17 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         except OSError:
             pass
         raise
+
+
+def load_one_library(path: str) -> "Library | None":
+    """The library at ``path``, or None (with a message) if it holds several."""
+    from hitab_dsl.model import load_libraries
+
+    libraries = load_libraries([path])
+    if len(libraries) != 1:
+        folders = sorted({Path(next(iter(lib.files))).parent.as_posix() for lib in libraries
+                          if lib.files})
+        click.echo(f"error: {path} holds {len(libraries)} libraries ({', '.join(folders)}); "
+                   "name one of them", err=True)
+        return None
+    return libraries[0]

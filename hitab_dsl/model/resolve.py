@@ -32,6 +32,9 @@ KNOWN_PROVENANCE = {"traces": "string", "examples": "int", "random_state": "int"
                     "library_hash": "string", "states": "int", "features": "string",
                     "classes": "string", "corrections": "int", "trained_by": "string"}
 
+_NON_FINITE = frozenset({"nan", "inf", "infinity"})
+"""Names written where a number belongs: reported as E110, like ``1e999``."""
+
 _NAMESPACE_LABEL = {"flag": "flag", "target": "target", "feature": "feature",
                     "behavior": "behavior or HFA", "kind": "agent kind or controller",
                     "layout": "layout", "state": "state"}
@@ -334,8 +337,7 @@ class _Resolver:
 
     def _kind_features(self, kind: str, scope: _Scope) -> dict[str, m.FeatureDef] | None:
         if kind in self.library.agents:
-            return {n: f for n, f in self.library.features.items()
-                    if f.path in scope.visible or True}
+            return {n: f for n, f in self.library.features.items() if f.path in scope.visible}
         if kind in self.library.controllers:
             return self.library.controllers[kind].features
         return None
@@ -414,9 +416,10 @@ class _Resolver:
                             hint=did_you_mean(call.name.text, features)
                             or "a controller aggregates features of its subordinate kind")
             return None
-        # Subordinate features are bound to top-level targets (the subordinates' own world).
-        sub_scope = _Scope(scope.path, scope.visible, None, None)
-        self._bind(feature.params, call, sub_scope, f"feature `{feature.name}`")
+        # Subordinate features are bound to world targets or to this controller's targets
+        # (a derived target is evaluated for each subordinate).
+        self._bind(feature.params, call, _Scope(scope.path, scope.visible, scope.controller),
+                   f"feature `{feature.name}`")
         return feature
 
     def _derived_target(self, decl: ast.TargetDecl, target: m.TargetDef, scope: _Scope) -> None:
@@ -709,7 +712,8 @@ class _Resolver:
                     params = self.library.hfas[entry.name].params
                     label = f"hfa `{entry.name}`"
                 state.behavior = entry.name
-        state.arguments = self._bind(params, call, scope, label)
+        if state.behavior_kind != "basic" or state.behavior in self.library.behaviors:
+            state.arguments = self._bind(params, call, scope, label)
         for flag in decl.raises:
             name = self._flag(flag, scope)
             if name and name not in raises:
@@ -819,6 +823,10 @@ class _Resolver:
                                     hint="bind it to a value of the right type")
                     return None
                 return m.Bound("param", name, value.span)
+            if param.kind in ("int", "float") and name.lower() in _NON_FINITE:
+                self.sink.error("E110", f"`{name}` is not a number in .hfa files", scope.path,
+                                value.span, hint="write a finite number")
+                return None
             if param.kind != "target":
                 self.sink.error("E208", f"{where} is {param.kind}; `{name}` is not a "
                                 f"{param.kind} parameter of the enclosing HFA", scope.path,
@@ -885,8 +893,9 @@ class _Resolver:
         for candidate in candidates:
             if flag in self._flags_of(candidate):
                 return
-        whom = f"state `{state}`" if state else "no state of this HFA"
-        self.sink.warning("W223", f"{whom} can never raise `{flag}`, so `raised({flag})` is "
+        whom = f"state `{state}` can never raise" if state else \
+            f"no state of hfa `{hfa.name}` can raise"
+        self.sink.warning("W223", f"{whom} `{flag}`, so `raised({flag})` is "
                           "never true here", scope.path, node.span,
                           hint="check which behavior raises the flag")
 
@@ -962,11 +971,12 @@ class _Resolver:
                                 "true/false", path, node.span,
                                 hint=f"write `{label}` or `not {label}`")
         else:
-            if not isinstance(value, ast.NumberValue):
+            if isinstance(value, ast.NameValue) and value.name.text.lower() in _NON_FINITE:
+                self.sink.error("E110", f"`{value.name.text}` is not a number in .hfa files",
+                                path, value.span, hint="write a finite number")
+            elif not isinstance(value, ast.NumberValue):
                 self.sink.error("E214", f"{kind} `{label}` is compared with a non-number", path,
                                 value.span, hint="compare it with a number")
-            elif value.text.lower() in ("nan", "inf"):
-                pass
 
     def _check_category(self, value: ast.Name, values: tuple[str, ...], label: str,
                         path: str) -> None:

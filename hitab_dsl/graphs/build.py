@@ -1,0 +1,142 @@
+"""The resolved model as plain networkx graphs with documented attributes.
+
+``hfa_graph(library, name)`` -> ``nx.MultiDiGraph``, one node per state:
+
+=============  =====================================================================
+node attribute meaning
+=============  =====================================================================
+behavior       qualified name of the basic behavior or HFA the state runs
+kind           ``"basic"``, ``"hfa"`` or ``"direct"`` (a controller directing subordinates)
+arguments      dict parameter -> bound text (``"Deposit"``, ``"X"``, ``"0.5"``)
+binding        ``"Goto(Deposit)"``: the behavior call as it reads
+start          True for the start state
+flags          tuple of flags raised on entry (non-empty = a flag state)
+once           True if the behavior runs exactly once
+line, column   where the state is declared
+=============  =====================================================================
+
+Edges ``(from, to, key)``; ``key`` is ``"any:N"``, ``"rule:N"``, ``"learned"`` or ``"return"``:
+
+=============  =====================================================================
+edge attribute meaning
+=============  =====================================================================
+kind           ``"any"`` (any-state rule), ``"rule"``, ``"learned"`` or ``"return"``
+               (a flag state going back to the start state)
+priority       the order in which hand-written rules are tried (any rules first)
+condition      the condition as .hfa text (rules), or a summary of the tree paths
+probability    for learned edges: the largest leaf probability of this target
+=============  =====================================================================
+
+Graph attributes: ``name``, ``qualified``, ``start``, ``columns`` (feature keys in order),
+``params`` and ``path``.
+
+``uses_graph(library)`` -> ``nx.DiGraph`` of HFAs and behaviors; an edge ``A -> B`` means a
+state of A runs B, with ``kind`` ``"runs"`` or ``"directs"`` and ``states`` (list of names).
+
+``layout_tree(library, name)`` -> ``nx.DiGraph``, a tree from each root to its agents; node
+ids are paths such as ``"L2:0"``, ``"L1:0.3"``, ``"L0:0.3.4"``; attributes ``level``, ``kind``,
+``runs``, ``index``.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+
+from hitab_dsl.language import ast
+from hitab_dsl.model import model as m
+from hitab_dsl.graphs.text import expr_text, tree_summary
+
+
+def hfa_graph(library: m.Library, name: str) -> nx.MultiDiGraph:
+    hfa = library.hfa(name)
+    graph = nx.MultiDiGraph(name=hfa.name, qualified=hfa.qualified, start=hfa.start,
+                            columns=[c.key for c in hfa.columns],
+                            params=[p.signature() for p in hfa.params], path=hfa.path)
+    for state in hfa.states.values():
+        graph.add_node(state.name, behavior=state.behavior, kind=state.behavior_kind,
+                       arguments={k: b.text() for k, b in state.arguments.items()},
+                       binding=m.call_text(state.behavior.split(".")[-1], state.arguments),
+                       start=state.name == hfa.start, flags=state.raises, once=state.once,
+                       line=state.span.line, column=state.span.column)
+    priority = 0
+    for source in hfa.states:
+        priority = 0
+        for index, rule in enumerate(hfa.any_rules):
+            if rule.target in hfa.states and rule.target != source:
+                graph.add_edge(source, rule.target, key=f"any:{index}", kind="any",
+                               priority=index, condition=expr_text(rule.condition))
+        priority = len(hfa.any_rules)
+        for index, rule in enumerate(hfa.rules.get(source, [])):
+            if rule.target in hfa.states:
+                graph.add_edge(source, rule.target, key=f"rule:{index}", kind="rule",
+                               priority=priority + index, condition=expr_text(rule.condition))
+        tree = hfa.learned.get(source)
+        if tree is not None:
+            for target, (condition, probability) in tree_summary(tree.root).items():
+                if target in hfa.states:
+                    graph.add_edge(source, target, key="learned", kind="learned",
+                                   priority=priority, condition=condition,
+                                   probability=probability)
+        state = hfa.states[source]
+        if state.is_flag_state and hfa.start is not None:
+            graph.add_edge(source, hfa.start, key="return", kind="return", priority=-1,
+                           condition="raise " + ", ".join(state.raises))
+    return graph
+
+
+def uses_graph(library: m.Library) -> nx.DiGraph:
+    graph = nx.DiGraph()
+    every = library.all_hfas()
+    for behavior in library.behaviors.values():
+        graph.add_node(behavior.name, type="behavior", scope=None)
+    for hfa in every.values():
+        graph.add_node(hfa.qualified, type="hfa", scope=hfa.scope)
+    for hfa in every.values():
+        for state in hfa.states.values():
+            if not state.behavior or state.behavior not in graph:
+                continue
+            kind = "directs" if state.behavior_kind == "direct" else "runs"
+            if graph.has_edge(hfa.qualified, state.behavior):
+                graph.edges[hfa.qualified, state.behavior]["states"].append(state.name)
+            else:
+                graph.add_edge(hfa.qualified, state.behavior, kind=kind, states=[state.name])
+    return graph
+
+
+def layout_tree(library: m.Library, name: str) -> nx.DiGraph:
+    if name not in library.layouts:
+        from hitab_dsl.diagnostics import did_you_mean
+        hint = did_you_mean(name, library.layouts)
+        raise KeyError(f"no layout `{name}`" + (f"; {hint}" if hint else ""))
+    layout = library.layouts[name]
+    graph = nx.DiGraph(name=layout.name, roots=layout.roots, agents=layout.agents,
+                       controllers=layout.controllers)
+    frontier: list[str] = []
+    for level in layout.levels:
+        if not frontier:
+            frontier = [f"L{level.level}:{i}" for i in range(layout.roots)]
+            for index, node in enumerate(frontier):
+                graph.add_node(node, level=level.level, kind=level.kind, runs=level.runs,
+                               index=index)
+            parent_level = level
+            continue
+        children: list[str] = []
+        for parent in frontier:
+            for i in range(parent_level.group or 0):
+                suffix = parent.split(":", 1)[1]
+                node = f"L{level.level}:{suffix}.{i}"
+                graph.add_node(node, level=level.level, kind=level.kind, runs=level.runs,
+                               index=i)
+                graph.add_edge(parent, node)
+                children.append(node)
+        frontier = children
+        parent_level = level
+    return graph
+
+
+def flatten_check(graph: nx.DiGraph) -> bool:
+    """True when a layout graph is a forest (every node has at most one superior)."""
+    return nx.is_forest(graph.to_undirected()) and all(d <= 1 for _, d in graph.in_degree())
+
+
+__all__ = ["hfa_graph", "uses_graph", "layout_tree", "flatten_check", "ast"]
