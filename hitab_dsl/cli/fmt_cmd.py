@@ -1,5 +1,51 @@
-"""placeholder"""
+"""`hitab fmt [--check] PATH...`: rewrite .hfa files in the canonical style."""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+
 import click
+
+from hitab_dsl.cli.common import atomic_write, print_diagnostics
+from hitab_dsl.language.fmt import format_ast
+from hitab_dsl.language.parser import parse_file
+from hitab_dsl.model.loader import display_path
+
+
 @click.command()
-def fmt() -> int:
-    return 0
+@click.argument("paths", nargs=-1, required=True, type=click.Path(exists=True))
+@click.option("--check", is_flag=True, help="Change nothing; exit 1 if a file would change.")
+@click.option("--diff", "show_diff", is_flag=True, help="Print what would change as a diff.")
+def fmt(paths: tuple[str, ...], check: bool, show_diff: bool) -> int:
+    """Format .hfa files (directories: every .hfa file below them). Comments are kept."""
+    files: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        files.extend(sorted(path.rglob("*.hfa")) if path.is_dir() else [path])
+    changed = failed = 0
+    for path in files:
+        shown = display_path(path)
+        result = parse_file(path)
+        if not result.ok or result.ast is None:
+            print_diagnostics(result.diagnostics, {shown: result.text, str(path): result.text})
+            failed += 1
+            continue
+        formatted = format_ast(result.ast)
+        original = path.read_bytes().decode("utf-8")
+        if formatted == original:
+            continue
+        changed += 1
+        if show_diff:
+            click.echo("".join(difflib.unified_diff(
+                original.splitlines(keepends=True), formatted.splitlines(keepends=True),
+                f"{shown} (original)", f"{shown} (formatted)")), nl=False)
+        if check:
+            click.echo(f"would reformat {shown}", err=True)
+        else:
+            atomic_write(path, formatted)
+            click.echo(f"reformatted {shown}", err=True)
+    verb = "would be reformatted" if check else "reformatted"
+    click.echo(f"{len(files)} file{'s' if len(files) != 1 else ''} checked, {changed} {verb}"
+               + (f", {failed} with errors (left untouched)" if failed else ""), err=True)
+    return 1 if failed or (check and changed) else 0

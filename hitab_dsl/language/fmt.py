@@ -10,14 +10,17 @@ precedes in the source:
 
 - on the line of an item, a block's opening line or its closing brace, when it starts on that
   item's last line (or inside the item) and before whatever comes next (``  // ...`` at the end
-  of the line);
+  of the line); a ``//`` comment or one spanning lines ends that line, and the comments after
+  it go on;
 - otherwise on its own lines before the next item at any depth (top-level declaration, HFA
   item, rule, provenance entry, tree node, controller or layout item);
 - otherwise, when nothing follows in its block, before that block's closing brace.
 
 Source spans do not record where ``provenance {`` and ``} else {`` are, so comments around them
-go to the next item (the first entry, the tree, the else branch). Because comments only ever move
-forward to the next place that can hold them, their order is kept, and formatting is idempotent.
+go to the next item (the first entry, the tree, the else branch). Nodes built by a program (no
+span, e.g. a learned block written by training) take no comments; those of the text they
+replace go to the next item. Because comments only ever move forward to the next place that can
+hold them, their order is kept, and formatting is idempotent.
 
 Contracts (checked by ``tests/test_fmt.py``): ``format_text(format_text(x)) == format_text(x)``;
 ``parse(format_text(x)).ast == parse(x).ast``; the comments of the output are those of the input,
@@ -30,14 +33,14 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Sequence, Union
 
-from hitab_dsl.diagnostics import HitabError, Span
+from hitab_dsl.diagnostics import NOWHERE, HitabError, Span
 from hitab_dsl.language import ast
 from hitab_dsl.language.parser import parse_text
 
 INDENT = "    "
 """One level of indentation in canonical text."""
 
-__all__ = ["INDENT", "format_ast", "format_text"]
+__all__ = ["INDENT", "call_text", "expr_text", "format_ast", "format_text"]
 
 
 def format_text(text: str, path: str = "<text>") -> str:
@@ -56,7 +59,10 @@ def format_ast(file_ast: ast.FileAst) -> str:
     """The canonical text of ``file_ast``, with its comments, ending in one newline."""
     printer = _Printer(file_ast.comments)
     printer.section([_item(item) for item in file_ast.items], 0, None, spaced=True)
-    printer.own_lines(printer.take(lambda c: True), 0)
+    rest = printer.take(lambda c: True)
+    if rest and printer.lines:
+        printer.lines.append("")
+    printer.own_lines(rest, 0)
     if not printer.lines:
         return ""
     return "\n".join(printer.lines) + "\n"
@@ -70,10 +76,14 @@ def format_ast(file_ast: ast.FileAst) -> str:
 
 @dataclass
 class _Line:
-    """An item printed on one line: a declaration, state, rule, entry or leaf."""
+    """An item printed on one line: a declaration, state, rule, entry or leaf.
+
+    ``span`` is None for text with no place in the source (an AST built by a program, such
+    as a learned block written by training); comments then go to the items around it.
+    """
 
     text: str
-    span: Span
+    span: Span | None
     kind: str
 
 
@@ -81,8 +91,8 @@ class _Line:
 class _Block:
     """``header {`` sections separated by ``separators`` ``}``.
 
-    A block without a span (``provenance``) has no comment places of its own; its comments go
-    to its entries or to what follows it.
+    A block without a span (``provenance``, or built by a program) has no comment places of
+    its own; its comments go to its children or to what follows it.
     """
 
     header: str
@@ -112,12 +122,9 @@ def _end(span: Span) -> _Position:
 def _node_start(node: _Node) -> _Position | None:
     if node.span is not None:
         return _start(node.span)
-    for section in node.sections:  # type: ignore[union-attr]
-        for child in section:
-            found = _node_start(child)
-            if found is not None:
-                return found
-    return None
+    if isinstance(node, _Line):
+        return None
+    return _first_start([child for section in node.sections for child in section], None)
 
 
 def _first_start(nodes: Sequence[_Node], default: _Position | None) -> _Position | None:
@@ -147,13 +154,17 @@ class _Printer:
 
     def take(self, wanted: Callable[[ast.Comment], bool],
              same_line: bool = False) -> list[ast.Comment]:
-        """Comments from the front of the queue while ``wanted``; on one line, stop after a
-        ``//`` comment, since nothing can follow it on that line."""
+        """Comments from the front of the queue while ``wanted``.
+
+        For the end of a line (``same_line``), stop after a ``//`` comment, which nothing can
+        follow, or a comment spanning lines, after which the text is no longer on the item's
+        line; the rest goes to the next place, on lines of its own.
+        """
         taken: list[ast.Comment] = []
         while self.queue and wanted(self.queue[0]):
             comment = self.queue.popleft()
             taken.append(comment)
-            if same_line and comment.text.startswith("//"):
+            if same_line and (comment.text.startswith("//") or "\n" in comment.text):
                 break
         return taken
 
@@ -187,39 +198,36 @@ class _Printer:
             self.node(node, depth, _first_start(nodes[index + 1:], limit))
 
     def node(self, node: _Node, depth: int, limit: _Position | None) -> None:
+        """Print ``node`` with the comments that belong before, inside and after it."""
         indent = INDENT * depth
+        span = node.span
+        if span is not None:
+            before = self.take_before(_start(span))
+            self.own_lines(before, depth)
+            # A blank line between a comment block and the item stays: it says the comment is
+            # about the section, not about the item.
+            if before and before[-1].span.end_line < span.line - 1:
+                self.lines.append("")
         if isinstance(node, _Line):
-            self.own_lines(self.take_before(_start(node.span)), depth)
-            trailing = self.take_on_line(node.span.end_line, limit)
+            trailing = self.take_on_line(span.end_line, limit) if span is not None else []
             self.lines.append(self.with_trailing(indent + node.text, trailing))
             return
-        span = node.span
-        if span is None:  # a block without comment places: only its children have them
-            self.lines.append(indent + node.header + " {")
-            for i, section in enumerate(node.sections):
-                self.section(section, depth + 1, limit, node.spaced)
-                if i < len(node.separators):
-                    self.lines.append(indent + node.separators[i])
-            self.lines.append(indent + "}")
-            if node.empty:
-                self.lines[-2:] = [indent + node.header + " { }"]
-            return
-        self.own_lines(self.take_before(_start(span)), depth)
-        first = _first_start([n for section in node.sections for n in section], _end(span))
-        opening = self.take_on_line(span.line, first)
+        # Without a span, a block has no comment places of its own: what follows it bounds them.
+        end = _end(span) if span is not None else limit
+        children = [child for section in node.sections for child in section]
+        opening = (self.take_on_line(span.line, _first_start(children, end))
+                   if span is not None else [])
         opening_line = len(self.lines)
         self.lines.append(self.with_trailing(indent + node.header + " {", opening))
         for i, section in enumerate(node.sections):
-            last = i == len(node.sections) - 1
-            later = [n for s in node.sections[i + 1:] for n in s]
-            section_limit = _first_start(later, _end(span))
-            self.section(section, depth + 1, section_limit, node.spaced)
-            if last:
-                self.own_lines(self.take_before(_end(span)), depth + 1)
-            else:
-                self.lines.append(indent + node.separators[i])
-        closing = self.take_on_line(span.end_line, limit)
-        if node.empty and len(self.lines) == opening_line + 1 and not opening:
+            if i:
+                self.lines.append(indent + node.separators[i - 1])
+            later = [child for rest in node.sections[i + 1:] for child in rest]
+            self.section(section, depth + 1, _first_start(later, end), node.spaced)
+        if span is not None:
+            self.own_lines(self.take_before(end), depth + 1)
+        closing = self.take_on_line(span.end_line, limit) if span is not None else []
+        if len(self.lines) == opening_line + 1 and not opening:  # nothing inside
             self.lines[opening_line] = self.with_trailing(indent + node.header + " { }", closing)
         else:
             self.lines.append(self.with_trailing(indent + "}", closing))
@@ -228,38 +236,45 @@ class _Printer:
 # ---- AST -> layout -------------------------------------------------------------------------
 
 
+def _place(span: Span) -> Span | None:
+    """A node's span, or None for a node made by a program rather than read from a file."""
+    return None if span == NOWHERE else span
+
+
 def _item(item: ast.Item | ast.HfaItem | ast.ControllerItem | ast.LayoutItem) -> _Node:
     kind = type(item).__name__
     if isinstance(item, ast.HfaDecl):
-        return _Block(f"hfa {item.name}{_params(item.params)}", item.span, kind,
+        return _Block(f"hfa {item.name}{_params(item.params)}", _place(item.span), kind,
                       [[_item(i) for i in item.items]], spaced=True)
     if isinstance(item, ast.ControllerDecl):
         over = " | ".join(str(n) for n in item.subordinates)
-        return _Block(f"controller {item.name} over {over}", item.span, kind,
+        return _Block(f"controller {item.name} over {over}", _place(item.span), kind,
                       [[_item(i) for i in item.items]], spaced=True)
     if isinstance(item, ast.LayoutDecl):
-        return _Block(f"layout {item.name}", item.span, kind, [[_item(i) for i in item.items]])
+        return _Block(f"layout {item.name}", _place(item.span), kind,
+                      [[_item(i) for i in item.items]])
     if isinstance(item, ast.AnyBlock):
-        return _Block("any", item.span, kind, [[_rule(r) for r in item.rules]])
+        return _Block("any", _place(item.span), kind, [[_rule(r) for r in item.rules]])
     if isinstance(item, ast.RulesBlock):
-        return _Block(f"from {item.state}", item.span, kind, [[_rule(r) for r in item.rules]])
+        return _Block(f"from {item.state}", _place(item.span), kind,
+                      [[_rule(r) for r in item.rules]])
     if isinstance(item, ast.LearnedBlock):
         provenance = _Block("provenance", None, "provenance",
-                            [[_Line(_entry(e), e.span, "entry") for e in item.provenance]])
-        return _Block(f"from {item.state} learned", item.span, kind,
+                            [[_Line(_entry(e), _place(e.span), "entry") for e in item.provenance]])
+        return _Block(f"from {item.state} learned", _place(item.span), kind,
                       [[provenance, _tree(item.tree)]])
-    return _Line(_declaration(item), item.span, kind)
+    return _Line(_declaration(item), _place(item.span), kind)
 
 
 def _rule(rule: ast.Rule) -> _Line:
-    return _Line(f"{_expr(rule.condition)} -> {rule.target};", rule.span, "rule")
+    return _Line(f"{expr_text(rule.condition)} -> {rule.target};", _place(rule.span), "rule")
 
 
 def _tree(node: ast.TreeNode) -> _Node:
     if isinstance(node, ast.Leaf):
-        return _Line(_leaf(node), node.span, "leaf")
-    header = f"if {_call(node.feature)} <= {node.threshold.text}"
-    return _Block(header, node.span, "split", [[_tree(node.left)], [_tree(node.right)]],
+        return _Line(_leaf(node), _place(node.span), "leaf")
+    header = f"if {call_text(node.feature)} <= {node.threshold.text}"
+    return _Block(header, _place(node.span), "split", [[_tree(node.left)], [_tree(node.right)]],
                   ["} else {"])
 
 
@@ -279,6 +294,8 @@ def _entry(entry: ast.ProvenanceEntry) -> str:
 
 def _declaration(item: object) -> str:
     """One-line items: top-level declarations, HFA items and layout items."""
+    if isinstance(item, ast.FormatDecl):
+        return f"format {item.version};"
     if isinstance(item, ast.Import):
         return f"import {_string(item.path)};"
     if isinstance(item, ast.WorldDecl):
@@ -290,7 +307,7 @@ def _declaration(item: object) -> str:
     if isinstance(item, ast.TargetDecl):
         derivation = ""
         if item.derivation is not None:
-            derivation = f" = {item.derivation.function}({_expr(item.derivation.argument)})"
+            derivation = f" = {item.derivation.function}({expr_text(item.derivation.argument)})"
         return f"target {item.name}{derivation};"
     if isinstance(item, ast.BehaviorDecl):
         once = " once" if item.once else ""
@@ -301,21 +318,21 @@ def _declaration(item: object) -> str:
         source = f" = {_source(item.source)}" if item.source is not None else ""
         return f"feature {item.name}{_params(item.params)}{ftype}{source};"
     if isinstance(item, ast.FeaturesDecl):
-        uses = ", ".join((f"{u.alias} = " if u.alias is not None else "") + _call(u.call)
+        uses = ", ".join((f"{u.alias} = " if u.alias is not None else "") + call_text(u.call)
                          for u in item.uses)
         return f"features {uses};"
     if isinstance(item, ast.StateDecl):
         start = "start " if item.start else ""
         direct = "direct " if item.binding.direct else ""
         raises = f" raises {_names(item.raises)}" if item.raises else ""
-        return f"{start}state {item.name}: {direct}{_call(item.binding.call)}{raises};"
+        return f"{start}state {item.name}: {direct}{call_text(item.binding.call)}{raises};"
     if isinstance(item, ast.RootsDecl):
         return f"roots {item.count};"
     if isinstance(item, ast.CountDecl):
         return f"{item.kind} {item.count};"
     if isinstance(item, ast.LevelDecl):
         group = f" over {item.group}" if item.group is not None else ""
-        return f"level {item.level}: {item.kind} runs {_call(item.runs)}{group};"
+        return f"level {item.level}: {item.kind} runs {call_text(item.runs)}{group};"
     raise TypeError(f"cannot format {type(item).__name__}")  # an AST/formatter mismatch
 
 
@@ -352,7 +369,7 @@ def _source(source: ast.FeatureSource) -> str:
     if isinstance(source, ast.FlagSource):
         return f"raised({source.flag})"
     window = f" within {source.window.text}" if source.window is not None else ""
-    return f"{source.function}({_expr(source.argument)}){window}"
+    return f"{source.function}({expr_text(source.argument)}){window}"
 
 
 def _value(value: ast.Value) -> str:
@@ -369,7 +386,8 @@ def _literal(literal: ast.Literal) -> str:
     return _value(literal)
 
 
-def _call(call: ast.Call) -> str:
+def call_text(call: ast.Call) -> str:
+    """``Name`` or ``Name(args)`` as canonical text (also used for diagram labels)."""
     if not call.has_parentheses and not call.arguments:
         return str(call.name)
     arguments = ", ".join((f"{a.keyword} = " if a.keyword is not None else "") + _value(a.value)
@@ -377,8 +395,8 @@ def _call(call: ast.Call) -> str:
     return f"{call.name}({arguments})"
 
 
-def _expr(expr: ast.Expr) -> str:
-    """An expression with the fewest parentheses that parse back to the same tree.
+def expr_text(expr: ast.Expr) -> str:
+    """A condition as canonical text, with the fewest parentheses that parse back to the same tree.
 
     ``not`` binds tighter than ``and``, which binds tighter than ``or``; a chain of one operator
     parses flat, so an operand of the same operator (written with parentheses) keeps them.
@@ -390,11 +408,11 @@ def _expr(expr: ast.Expr) -> str:
     if isinstance(expr, ast.Not):
         return "not " + _operand(expr.operand, (ast.Or, ast.And))
     if isinstance(expr, ast.FeatureTest):
-        return _call(expr.feature)
+        return call_text(expr.feature)
     if isinstance(expr, ast.Comparison):
-        return f"{_call(expr.feature)} {expr.operator} {_value(expr.value)}"
+        return f"{call_text(expr.feature)} {expr.operator} {_value(expr.value)}"
     if isinstance(expr, ast.Membership):
-        return f"{_call(expr.feature)} in {{{_names(expr.values)}}}"
+        return f"{call_text(expr.feature)} in {{{_names(expr.values)}}}"
     if isinstance(expr, ast.Raised):
         return f"raised({expr.flag})"
     if isinstance(expr, ast.Constant):
@@ -403,5 +421,5 @@ def _expr(expr: ast.Expr) -> str:
 
 
 def _operand(expr: ast.Expr, grouped: tuple[type, ...]) -> str:
-    text = _expr(expr)
+    text = expr_text(expr)
     return f"({text})" if isinstance(expr, grouped) else text

@@ -125,7 +125,8 @@ def parse_bytes(data: bytes, path: str = "<text>") -> ParseResult:
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
-        before = data[: error.start].decode("utf-8", errors="replace")
+        # Normalized like the text itself, so a BOM or CR line ends do not shift the position.
+        before = _normalize(data[: error.start].decode("utf-8", errors="replace"))
         line = before.count("\n") + 1
         column = len(before) - (before.rfind("\n") + 1) + 1
         return _failed(path, "", _diag(
@@ -202,12 +203,27 @@ def _scan_characters(text: str, path: str) -> Diagnostic | None:
 
 def _scan_nesting(text: str, path: str) -> Diagnostic | None:
     blanked = _STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text)
-    depth = 0
-    for match in re.finditer(r"[{}()]", blanked):
-        depth += 1 if match.group() in "{(" else -1
-        if depth > MAX_NESTING:
-            return _diag("E107", f"nesting deeper than {MAX_NESTING} levels of braces and "
-                         "parentheses", path, _span_at(text, match.start()),
+    # Each `not` nests the AST one level too (`not not not x`), without any bracket: a run of
+    # them counts toward the limit, and stays open inside the `(...)` that follows it.
+    frames: list[int] = []  # per open bracket: 1 + the `not`s written just before it
+    depth = run = 0
+    for match in re.finditer(r"[{}()]|[A-Za-z_][A-Za-z0-9_]*", blanked):
+        token = match.group()
+        if token in ("{", "("):
+            frames.append(run + 1)
+            depth += run + 1
+            run = 0
+        elif token in ("}", ")"):
+            depth -= frames.pop() if frames else 0
+            run = 0
+        elif token == "not":
+            run += 1
+        else:
+            run = 0
+        if depth + run > MAX_NESTING:
+            what = "braces and parentheses" if run == 0 else "braces, parentheses and `not`"
+            return _diag("E107", f"nesting deeper than {MAX_NESTING} levels of {what}", path,
+                         _span_at(text, match.start()),
                          "flatten the condition or tree; the limit is documented in "
                          "docs/language.md")
     return None
@@ -247,6 +263,10 @@ def _syntax_diagnostic(error: UnexpectedInput, text: str, path: str) -> Diagnost
     elif token.type == "SIGNED_NUMBER" and re.match(r"[0-9]+[A-Za-z_]", text[_offset(text, span):]):
         return _diag("E106", "names cannot start with a digit", path, span,
                      "start the name with a letter or _")
+    if (token.type == "NAME" and _NON_FINITE.fullmatch(found)
+            and "SIGNED_NUMBER" in (error.expected or set())):
+        return _diag("E110", f"`{found}` is not a number in .hfa files", path, span,
+                     "write a finite number")
     # A keyword where an identifier belongs: misspelled keywords and reserved words as names.
     keywords = {e for e in expected if e.strip("'").isalpha()}
     hint = None
@@ -271,6 +291,9 @@ def _syntax_diagnostic(error: UnexpectedInput, text: str, path: str) -> Diagnost
     return _diag("E100", message, path, span, hint, related)
 
 
+_NON_FINITE = re.compile(r"-?(nan|inf|infinity)\b", re.IGNORECASE)
+"""``nan``/``inf`` written where a number belongs (E110); they lex as names, or ``-`` + a name."""
+
 _BLOCK_START_TOKENS = {"HFA", "CONTROLLER", "LAYOUT", "BEHAVIOR", "FEATURE", "TARGET", "IMPORT",
                        "WORLD", "AGENT", "FLAG"}
 
@@ -293,7 +316,7 @@ def _unexpected_character(error: UnexpectedCharacters, text: str, path: str,
         return _diag("E106", f"`{ch}` cannot appear in a name", path, span,
                      "names are letters, digits and _ (write `closest_attached` or "
                      "`ClosestAttached`)")
-    if rest[:3].lower() in ("nan", "inf"):
+    if _NON_FINITE.match(rest):
         return _diag("E110", "`nan` and `inf` are not numbers in .hfa files", path, span,
                      "write a finite number")
     expected = sorted(_literal_names(error.allowed or set()))

@@ -229,7 +229,14 @@ class AstBuilder(Transformer_NonRecursive):
         return child
 
     def split(self, meta: Meta, children: list[Any]) -> ast.Split:
-        feature, threshold, left, right = children
+        feature, operator, threshold, left, right = children
+        if str(operator) != "<=":
+            # One comparison terminal serves rules and trees (a separate `<=` keyword would
+            # collide with it in LALR's merged states); trees only ever test `<=`.
+            self.problems.append((
+                "E114", f"a learned tree tests `feature <= threshold`, not `{operator}`",
+                span_of(operator), "write `if feature <= threshold { ... } else { ... }`",
+            ))
         return ast.Split(feature, threshold, left, right, span_of(meta))
 
     def leaf_node(self, meta: Meta, children: list[Any]) -> ast.Leaf:
