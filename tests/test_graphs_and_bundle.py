@@ -54,9 +54,21 @@ def test_uses_graph_is_acyclic_over_runs(library) -> None:
     assert nx.is_directed_acyclic_graph(runs)
     for hfa in library.all_hfas().values():
         for state in hfa.states.values():
-            assert graph.has_edge(hfa.qualified, state.behavior)
-            kind = graph.edges[hfa.qualified, state.behavior]["kind"]
-            assert kind == ("directs" if state.behavior_kind == "direct" else "runs")
+            used = list(state.directs.values()) if state.directs else [state.behavior]
+            for behavior in used:
+                assert graph.has_edge(hfa.qualified, behavior)
+                kind = graph.edges[hfa.qualified, behavior]["kind"]
+                assert kind == ("directs" if state.behavior_kind == "direct" else "runs")
+
+
+def test_direct_over_two_kinds_reaches_both() -> None:
+    forage = load_library(ROOT / "library" / "forage")
+    graph = uses_graph(forage)
+    assert graph.has_edge("ForageLN.ControlForage", "ForageL1.ControlForage")
+    assert graph.has_edge("ForageLN.ControlForage", "ForageLN.ControlForage")
+    state = forage.hfa("ForageLN.ControlForage").states[forage.hfa("ForageLN.ControlForage").start]
+    assert state.directs == {"ForageL1": "ForageL1.ControlForage",
+                             "ForageLN": "ForageLN.ControlForage"}
 
 
 def test_layout_trees_have_the_declared_sizes(library) -> None:
@@ -128,3 +140,24 @@ def test_compile_refuses_a_broken_library(tmp_path: Path) -> None:
     out.write_text("keep me")
     assert main(["compile", str(bad), "-o", str(out)]) == 1
     assert out.read_text() == "keep me"  # nothing saved is lost
+
+
+def test_tree_summary_merges_paths_and_says_always() -> None:
+    from hitab_dsl.graphs.text import tree_summary
+    from hitab_dsl.language import ast as hast
+    from hitab_dsl.language.parser import parse_text
+
+    source = """behavior F; behavior G; feature D: continuous; feature E: continuous;
+    hfa H { features D, E; start state A: F; state B: G;
+      from A learned { provenance { examples 3; }
+        if D <= 0.25 { if E <= 0.5 { -> A; } else { -> A; } }
+        else { if E <= 2 { -> {A: 0.5, B: 0.5}; } else { -> {B: 0.75, A: 0.25}; } } } }"""
+    hfa = parse_text(source).ast.items[-1]
+    block = next(i for i in hfa.items if isinstance(i, hast.LearnedBlock))
+    summary = tree_summary(block.tree)
+    assert summary["A"] == ("D <= 0.25 or (D > 0.25 and E <= 2)", 1.0)
+    assert summary["B"] == ("D > 0.25", 0.75)
+    single = parse_text("behavior F; hfa H { start state A: F; from A learned "
+                        "{ provenance { } -> A; } }").ast.items[-1]
+    leaf_block = next(i for i in single.items if isinstance(i, hast.LearnedBlock))
+    assert tree_summary(leaf_block.tree) == {"A": ("always", 1.0)}

@@ -115,6 +115,7 @@ def _hfa(hfa: m.HfaDef, rel: Any) -> dict[str, Any]:
         "start": hfa.start,
         "flags": list(hfa.flags),
         "states": {s.name: {"behavior": s.behavior, "kind": s.behavior_kind,
+                            "directs": dict(s.directs),
                             "arguments": _bound(s.arguments), "raises": list(s.raises),
                             "once": s.once, "start": s.name == hfa.start,
                             "source": _source(hfa.path, s.span, rel)}

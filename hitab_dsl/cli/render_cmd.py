@@ -1,5 +1,59 @@
-"""placeholder"""
+"""`hitab render FILE|LIBRARY [--hfa NAME | --layout NAME] [--expand] -o out.svg`: diagrams.
+
+Without ``--hfa`` or ``--layout`` the library's uses-graph is drawn. The suffix of ``-o`` picks the
+format (.svg, .png, .pdf or .dot). When the Graphviz ``dot`` program is missing the DOT text is
+written next to the requested file (``out.dot``) with an install hint; the exit code stays 0
+(the diagram is there, as DOT), and the message says so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
 import click
-@click.command()
-def render() -> int:
+
+from hitab_dsl.cli.common import atomic_write, load_one_library, print_diagnostics
+from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, render_to
+
+
+@click.command("render")
+@click.argument("library", metavar="FILE|LIBRARY", type=click.Path(exists=True))
+@click.option("--hfa", "hfa_name", metavar="NAME",
+              help="Draw this HFA as a state machine (`Goto`, `ForageL1.ControlForage`).")
+@click.option("--layout", "layout_name", metavar="NAME", help="Draw this hierarchy layout.")
+@click.option("--expand", is_flag=True,
+              help="With --hfa: draw states that run other HFAs as nested clusters.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Where to write the diagram: " + ", ".join(FORMATS) + ".")
+def render(library: str, hfa_name: str | None, layout_name: str | None, expand: bool,
+           output: str) -> int:
+    """Draw an HFA, a hierarchy layout, or (with neither option) the library's uses-graph."""
+    if hfa_name is not None and layout_name is not None:
+        raise click.UsageError("give --hfa or --layout, not both")
+    if expand and hfa_name is None:
+        raise click.UsageError("--expand only applies with --hfa")
+    suffix = Path(output).suffix.lower()
+    if suffix not in FORMATS:
+        click.echo(f"error: cannot render to `{output}`: the output must end in "
+                   + ", ".join(FORMATS), err=True)
+        return 2
+    lib = load_one_library(library)
+    if lib is None:
+        return 2
+    print_diagnostics(lib.diagnostics, lib.files)
+    if not lib.ok:
+        click.echo(f"not rendered: {len(lib.errors)} error(s)", err=True)
+        return 1
+    try:
+        if hfa_name is not None:
+            dot = hfa_dot(lib, hfa_name, expand=expand)
+        elif layout_name is not None:
+            dot = layout_dot(lib, layout_name)
+        else:
+            dot = library_dot(lib)
+    except KeyError as error:
+        click.echo(f"error: {error.args[0] if error.args else error}", err=True)
+        return 2
+    rendered = render_to(dot, output, write=atomic_write)
+    click.echo(rendered.message, err=True)
     return 0

@@ -5,8 +5,10 @@
 =============  =====================================================================
 node attribute meaning
 =============  =====================================================================
-behavior       qualified name of the basic behavior or HFA the state runs
+behavior       qualified name of the basic behavior or HFA the state runs (for ``direct``
+               states the plain name the subordinates run)
 kind           ``"basic"``, ``"hfa"`` or ``"direct"`` (a controller directing subordinates)
+directs        for ``direct`` states: subordinate kind -> qualified behavior it runs
 arguments      dict parameter -> bound text (``"Deposit"``, ``"X"``, ``"0.5"``)
 binding        ``"Goto(Deposit)"``: the behavior call as it reads
 start          True for the start state
@@ -32,10 +34,12 @@ Graph attributes: ``name``, ``qualified``, ``start``, ``columns`` (feature keys 
 
 ``uses_graph(library)`` -> ``nx.DiGraph`` of HFAs and behaviors; an edge ``A -> B`` means a
 state of A runs B, with ``kind`` ``"runs"`` or ``"directs"`` and ``states`` (list of names).
+A ``direct`` state over several subordinate kinds has an edge to each kind's behavior.
 
 ``layout_tree(library, name)`` -> ``nx.DiGraph``, a tree from each root to its agents; node
 ids are paths such as ``"L2:0"``, ``"L1:0.3"``, ``"L0:0.3.4"``; attributes ``level``, ``kind``,
-``runs``, ``index``.
+``runs`` and ``index`` (the unit's position among its superior's subordinates, or among
+the roots).
 """
 
 from __future__ import annotations
@@ -56,13 +60,12 @@ def hfa_graph(library: m.Library, name: str) -> nx.MultiDiGraph:
         graph.add_node(state.name, behavior=state.behavior, kind=state.behavior_kind,
                        arguments={k: b.text() for k, b in state.arguments.items()},
                        binding=m.call_text(state.behavior.split(".")[-1], state.arguments),
+                       directs=dict(state.directs),
                        start=state.name == hfa.start, flags=state.raises, once=state.once,
                        line=state.span.line, column=state.span.column)
-    priority = 0
     for source in hfa.states:
-        priority = 0
         for index, rule in enumerate(hfa.any_rules):
-            if rule.target in hfa.states and rule.target != source:
+            if rule.target in hfa.states:
                 graph.add_edge(source, rule.target, key=f"any:{index}", kind="any",
                                priority=index, condition=expr_text(rule.condition))
         priority = len(hfa.any_rules)
@@ -93,13 +96,15 @@ def uses_graph(library: m.Library) -> nx.DiGraph:
         graph.add_node(hfa.qualified, type="hfa", scope=hfa.scope)
     for hfa in every.values():
         for state in hfa.states.values():
-            if not state.behavior or state.behavior not in graph:
-                continue
             kind = "directs" if state.behavior_kind == "direct" else "runs"
-            if graph.has_edge(hfa.qualified, state.behavior):
-                graph.edges[hfa.qualified, state.behavior]["states"].append(state.name)
-            else:
-                graph.add_edge(hfa.qualified, state.behavior, kind=kind, states=[state.name])
+            used = list(state.directs.values()) if kind == "directs" else [state.behavior]
+            for behavior in used:
+                if behavior not in graph:
+                    continue
+                if graph.has_edge(hfa.qualified, behavior):
+                    graph.edges[hfa.qualified, behavior]["states"].append(state.name)
+                else:
+                    graph.add_edge(hfa.qualified, behavior, kind=kind, states=[state.name])
     return graph
 
 
@@ -122,7 +127,7 @@ def layout_tree(library: m.Library, name: str) -> nx.DiGraph:
             continue
         children: list[str] = []
         for parent in frontier:
-            for i in range(parent_level.group or 0):
+            for i in range(parent_level.group or 1):  # no group size is E305; draw one
                 suffix = parent.split(":", 1)[1]
                 node = f"L{level.level}:{suffix}.{i}"
                 graph.add_node(node, level=level.level, kind=level.kind, runs=level.runs,

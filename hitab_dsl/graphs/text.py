@@ -19,43 +19,58 @@ def call_text(call: ast.Call) -> str:
 
 
 def tree_summary(root: ast.TreeNode) -> dict[str, tuple[str, float]]:
-    """For each next state a tree can choose: the paths that make it the most likely choice,
-    as ``lo < f <= hi and ...`` text, and its largest leaf probability."""
-    paths: dict[str, list[str]] = {}
-    best: dict[str, float] = {}
-    stack: list[tuple[ast.TreeNode, tuple[tuple[str, str, str], ...]]] = [(root, ())]
-    while stack:
-        node, tests = stack.pop()
-        if isinstance(node, ast.Split):
-            feature = call_text(node.feature)
-            stack.append((node.right, tests + ((feature, ">", node.threshold.text),)))
-            stack.append((node.left, tests + ((feature, "<=", node.threshold.text),)))
-            continue
-        top = max(p.probability.value for p in node.distribution)
-        for probability in node.distribution:
-            state = probability.state.text
-            p = probability.probability.value
-            best[state] = max(best.get(state, 0.0), p)
-            if p == top:
-                paths.setdefault(state, []).append(_path_text(tests))
+    """For each next state a tree can choose: the paths that make it the most likely choice
+    (ties included), as ``lo < f <= hi and ...`` text, and its largest leaf probability.
+
+    A state that is most likely on both sides of a split does not depend on that split, so
+    the test is dropped: a state chosen everywhere reads ``always``."""
+    paths, best = _most_likely(root)
     out: dict[str, tuple[str, float]] = {}
     for state in best:
-        texts = paths.get(state, [])
-        if not texts:
+        found = [_path_text(p) for p in paths.get(state, [])]
+        if not found:
             condition = "never the most likely"
-        elif "always" in texts:
+        elif found == ["always"]:
             condition = "always"
         else:
-            shown = texts[:MAX_PATHS]
+            shown = found[:MAX_PATHS]
             condition = " or ".join(f"({t})" if " and " in t and len(shown) > 1 else t
                                     for t in shown)
-            if len(texts) > MAX_PATHS:
-                condition += f" or ... ({len(texts) - MAX_PATHS} more)"
+            if len(found) > MAX_PATHS:
+                condition += f" or ... ({len(found) - MAX_PATHS} more)"
         out[state] = (condition, best[state])
     return out
 
 
-def _path_text(tests: tuple[tuple[str, str, str], ...]) -> str:
+_Test = tuple[str, str, str]
+
+
+def _most_likely(node: ast.TreeNode) -> tuple[dict[str, list[tuple[_Test, ...]]],
+                                              dict[str, float]]:
+    """(state -> paths on which it is most likely, state -> its largest probability).
+    Recursion depth is bounded by the nesting limit of the language (E107)."""
+    if not isinstance(node, ast.Split):
+        top = max(p.probability.value for p in node.distribution)
+        best = {p.state.text: p.probability.value for p in node.distribution}
+        return {s: [()] for s, p in best.items() if p == top}, best
+    feature = call_text(node.feature)
+    left, left_best = _most_likely(node.left)
+    right, right_best = _most_likely(node.right)
+    paths: dict[str, list[tuple[_Test, ...]]] = {}
+    for state in dict.fromkeys([*left, *right]):
+        on_left, on_right = left.get(state, []), right.get(state, [])
+        if on_left == [()] and on_right == [()]:
+            paths[state] = [()]
+            continue
+        paths[state] = ([((feature, "<=", node.threshold.text),) + p for p in on_left]
+                        + [((feature, ">", node.threshold.text),) + p for p in on_right])
+    best = dict(left_best)
+    for state, p in right_best.items():
+        best[state] = max(best.get(state, 0.0), p)
+    return paths, best
+
+
+def _path_text(tests: tuple[_Test, ...]) -> str:
     """Merge the tests on one feature into one interval: ``0.5 < f <= 2``."""
     if not tests:
         return "always"

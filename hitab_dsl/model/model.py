@@ -102,11 +102,13 @@ class Bound:
     span: Span = NOWHERE
 
     def text(self) -> str:
+        """The binding as written: a target's plain name (``ClosestAttachedAgent``, not
+        ``ForageL1.ClosestAttachedAgent``), a parameter name, or the literal."""
         if self.kind == "literal":
             if isinstance(self.value, bool):
                 return "true" if self.value else "false"
             return _num(float(self.value))
-        return str(self.value)
+        return str(self.value).split(".")[-1]
 
 
 @dataclass
@@ -132,9 +134,12 @@ class Column:
 @dataclass
 class StateDef:
     name: str
-    behavior: str  # qualified name of the basic behavior or HFA it runs
+    behavior: str  # qualified name of the basic behavior or HFA it runs; plain for "direct"
     behavior_kind: str  # "basic" | "hfa" (own or top-level) | "direct" (subordinates')
     arguments: dict[str, Bound] = field(default_factory=dict)
+    # For "direct": what each subordinate kind runs, by kind (``{"ForageL1":
+    # "ForageL1.ControlForage", "ForageLN": "ForageLN.ControlForage"}``).
+    directs: dict[str, str] = field(default_factory=dict)
     start: bool = False
     raises: tuple[str, ...] = ()  # flags raised on entry: from the behavior or the state
     once: bool = False

@@ -682,8 +682,8 @@ class _Resolver:
                 found = self._subordinate_behavior(call.name, scope)
                 if found is not None:
                     state.behavior_kind = "direct"
-                    state.behavior, params, once = found
-                    state.once = once
+                    state.behavior = call.name.text
+                    state.directs, params, state.once = found
         elif scope.controller is not None:
             own = scope.controller.hfas.get(call.name.text)
             if own is None:
@@ -722,10 +722,11 @@ class _Resolver:
         return state
 
     def _subordinate_behavior(self, name: ast.Name, scope: _Scope, report: bool = True
-                              ) -> tuple[str, list[m.ParamDef], bool] | None:
-        """A behavior every subordinate kind has: (its name, params, once)."""
+                              ) -> tuple[dict[str, str], list[m.ParamDef], bool] | None:
+        """A behavior every subordinate kind has: ({kind: qualified name}, params, once)."""
         assert scope.controller is not None
         found: tuple[str, list[m.ParamDef], bool] | None = None
+        directs: dict[str, str] = {}
         for kind in scope.controller.subordinates:
             options = self._kind_behaviors(kind, scope)
             hit = options.get(name.text)
@@ -745,7 +746,10 @@ class _Resolver:
                                     hint="give the behavior the same parameters in every kind")
                 return None
             found = found or hit
-        return found
+            directs[kind] = hit[0]
+        if found is None:
+            return None
+        return directs, found[1], found[2]
 
     def _kind_behaviors(self, kind: str, scope: _Scope) -> dict[str, tuple[str, list[m.ParamDef],
                                                                             bool]]:
@@ -909,11 +913,14 @@ class _Resolver:
         if state.behavior_kind == "hfa":
             hfa = every.get(state.behavior)
             return _hfa_flags(hfa, lib) if hfa else ()
-        # direct: whatever the subordinates' behavior can raise.
-        if state.behavior in every:
-            return _hfa_flags(every[state.behavior], lib)
-        behavior = lib.behaviors.get(state.behavior)
-        return behavior.raises if behavior else ()
+        # direct: whatever the subordinates' behavior can raise, in any of their kinds.
+        flags: dict[str, None] = {}
+        for qualified in state.directs.values():
+            if qualified in every:
+                flags.update(dict.fromkeys(_hfa_flags(every[qualified], lib)))
+            elif qualified in lib.behaviors:
+                flags.update(dict.fromkeys(lib.behaviors[qualified].raises))
+        return tuple(flags)
 
     def _column(self, call: ast.Call, hfa: m.HfaDef, scope: _Scope) -> m.Column | None:
         column = m.column_of(hfa, call)

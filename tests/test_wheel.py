@@ -1,0 +1,104 @@
+"""The wheel built from pyproject.toml works on its own, away from the source tree.
+
+Build it with `python -m build --wheel`, install it into a fresh venv outside the checkout, and
+run that venv's `hitab validate` on the repository's library from a folder outside the tree:
+the grammar and the bundle schema must come from the installed package, and `import hitab_dsl`
+must find the installed copy, not the source tree.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import venv
+import zipfile
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LIBRARY = REPO / "library"
+DATA_FILES = ("hitab_dsl/grammars/hfa.lark", "hitab_dsl/schemas/bundle.schema.json")
+
+
+def _clean_env() -> dict[str, str]:
+    """The environment minus anything that would make Python see this checkout or this venv."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "PYTHONSTARTUP")}
+    env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
+    env["PYTHONNOUSERSITE"] = "1"
+    return env
+
+
+def _run(args: list[str | Path], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(a) for a in args], cwd=cwd, env=_clean_env(), text=True,
+                          capture_output=True, timeout=timeout)
+
+
+def _check(result: subprocess.CompletedProcess[str], what: str) -> None:
+    assert result.returncode == 0, (f"{what} exited {result.returncode}\n--- stdout\n"
+                                    f"{result.stdout[-4000:]}\n--- stderr\n{result.stderr[-4000:]}")
+
+
+def _build_wheel(outdir: Path, cwd: Path) -> Path:
+    build = [sys.executable, "-m", "build", "--wheel", "--outdir", outdir, REPO]
+    result = _run(build, cwd)
+    if result.returncode != 0:
+        # No registry for the isolated build env: build with this venv's own hatchling.
+        has_hatchling = _run([sys.executable, "-c", "import hatchling"], cwd).returncode == 0
+        if not has_hatchling:
+            pytest.fail("the isolated wheel build failed and hatchling is not installed in this "
+                        "venv for a --no-isolation build (add hatchling to the test extra)\n"
+                        + result.stderr[-4000:])
+        result = _run(build[:3] + ["--no-isolation"] + build[3:], cwd)
+    _check(result, "python -m build --wheel")
+    wheels = sorted(outdir.glob("hitab_dsl-*.whl"))
+    assert len(wheels) == 1, f"expected one wheel in {outdir}, found {wheels}"
+    return wheels[0]
+
+
+@pytest.mark.slow
+def test_wheel_installs_and_validates_the_library_outside_the_tree(tmp_path: Path) -> None:
+    assert not tmp_path.resolve().is_relative_to(REPO), "the scratch folder must be outside"
+    wheel = _build_wheel(tmp_path / "dist", tmp_path)
+
+    with zipfile.ZipFile(wheel) as archive:
+        names = set(archive.namelist())
+    for data in DATA_FILES:
+        assert data in names, f"{data} is missing from {wheel.name}"
+    assert not any(n.startswith(("tests/", "library/", "grammars/")) for n in names), \
+        "the wheel ships only the package"
+
+    env_dir = tmp_path / "venv"
+    venv.EnvBuilder(with_pip=True, clear=True, symlinks=True).create(env_dir)
+    python = env_dir / "bin" / "python"
+    # Dependencies come from the registry as for any user; pip's cache keeps re-runs fast.
+    _check(_run([python, "-m", "pip", "install", "--quiet", wheel], tmp_path),
+           "pip install the wheel")
+
+    probe = (
+        "import json, sys, hitab_dsl\n"
+        "from importlib import resources\n"
+        "root = resources.files('hitab_dsl')\n"
+        "print(json.dumps({'file': hitab_dsl.__file__, 'sys_path': sys.path,\n"
+        "    'data': {n: root.joinpath(n).is_file() for n in sys.argv[1:]}}))\n"
+    )
+    relative = [d.split("/", 1)[1] for d in DATA_FILES]
+    result = _run([python, "-c", probe, *relative], tmp_path)
+    _check(result, "import hitab_dsl in the new venv")
+    seen = json.loads(result.stdout)
+    installed = Path(seen["file"]).resolve()
+    site_packages = sorted((env_dir / "lib").glob("python3*/site-packages"))
+    assert site_packages and installed.is_relative_to(site_packages[0].resolve()), \
+        f"hitab_dsl imported from {installed}, not from the new venv's site-packages"
+    assert not installed.is_relative_to(REPO), f"hitab_dsl imported from the source tree"
+    assert not any(p and Path(p).resolve().is_relative_to(REPO) for p in seen["sys_path"]), \
+        f"the source tree is on sys.path: {seen['sys_path']}"
+    for name, present in seen["data"].items():
+        assert present, f"hitab_dsl/{name} is not in the installed package"
+
+    hitab = env_dir / "bin" / "hitab"
+    result = _run([hitab, "validate", LIBRARY], tmp_path)
+    _check(result, f"hitab validate {LIBRARY} (installed wheel, cwd {tmp_path})")

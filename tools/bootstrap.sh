@@ -1,0 +1,220 @@
+#!/usr/bin/env bash
+# The project's one set-up script: everything a fresh Debian machine with Python 3.11 needs.
+#
+#   bash tools/bootstrap.sh demo        validate, compile and render every library under library/
+#   bash tools/bootstrap.sh test [ARGS] run the test suite (ARGS go to pytest unchanged)
+#   bash tools/bootstrap.sh setup       only the set-up steps below
+#
+# Set-up, each step skipped when already done, so a re-run is fast:
+#   1. Graphviz's `dot` (apt-get as root; otherwise a hint, and rendering falls back to DOT text)
+#   2. .venv made with Python 3.11+
+#   3. `pip install -e '.[test]'`, redone only when pyproject.toml changed since the last install
+#      (its sha256 is kept in .venv/.hitab-install-stamp)
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+VENV="$ROOT/.venv"
+STAMP="$VENV/.hitab-install-stamp"
+
+say() { printf '[bootstrap] %s\n' "$*" >&2; }
+die() { printf '[bootstrap] error: %s\n' "$*" >&2; exit 1; }
+
+usage() {
+    sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
+}
+
+is_root() { [ "$(id -u)" -eq 0 ]; }
+
+apt_updated=0
+apt_install() {
+    # apt_install PACKAGE...: quiet, non-interactive; `apt-get update` once per run.
+    if [ "$apt_updated" -eq 0 ]; then
+        say "apt-get update"
+        DEBIAN_FRONTEND=noninteractive apt-get update -qq >/dev/null
+        apt_updated=1
+    fi
+    say "apt-get install -y $*"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "$@" >/dev/null
+}
+
+ensure_dot() {
+    if command -v dot >/dev/null 2>&1; then
+        return
+    fi
+    if is_root && command -v apt-get >/dev/null 2>&1; then
+        apt_install graphviz
+        command -v dot >/dev/null 2>&1 || die "installed graphviz but \`dot\` is still not on PATH"
+    else
+        say "Graphviz \`dot\` not found; diagrams will be written as DOT text instead of SVG."
+        say "  to draw them: sudo apt-get install graphviz   (or your system's graphviz package)"
+    fi
+}
+
+# The interpreter for the venv: python3.11, else python3 if it is 3.11 or newer.
+find_python() {
+    local candidate
+    for candidate in python3.11 python3; do
+        if command -v "$candidate" >/dev/null 2>&1 &&
+            "$candidate" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else 1)' \
+                2>/dev/null; then
+            echo "$candidate"
+            return
+        fi
+    done
+    die "Python 3.11 or newer is needed (found: $(python3 -V 2>&1 || echo 'no python3'))"
+}
+
+ensure_venv() {
+    if [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import sys' 2>/dev/null; then
+        return
+    fi
+    local python
+    python="$(find_python)"
+    say "creating .venv with $("$python" -V 2>&1)"
+    if ! "$python" -m venv "$VENV" 2>/dev/null; then
+        # Debian's own Python ships venv/ensurepip in a separate package.
+        rm -rf "$VENV"
+        if is_root && command -v apt-get >/dev/null 2>&1; then
+            local minor
+            minor="$("$python" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')"
+            apt_install "python${minor}-venv" || apt_install python3-venv
+            "$python" -m venv "$VENV"
+        else
+            die "'$python -m venv' failed; install your system's python3-venv package"
+        fi
+    fi
+}
+
+pyproject_hash() {
+    "$VENV/bin/python" -c 'import hashlib, sys; print(hashlib.sha256(open(sys.argv[1], "rb").read()).hexdigest())' \
+        "$ROOT/pyproject.toml"
+}
+
+ensure_installed() {
+    local want have=""
+    want="$(pyproject_hash)"
+    [ -f "$STAMP" ] && have="$(cat "$STAMP")"
+    if [ "$want" = "$have" ] && [ -x "$VENV/bin/hitab" ]; then
+        return
+    fi
+    say "pip install -e '.[test]' (pyproject.toml changed since the last install)"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[test]"
+    printf '%s\n' "$want" >"$STAMP"
+}
+
+setup() {
+    ensure_dot
+    ensure_venv
+    ensure_installed
+}
+
+# ---- demo ---------------------------------------------------------------------------------
+
+bundle_keys() {
+    # bundle_keys BUNDLE SECTION: the names under "hfas" or "layouts", one a line, sorted.
+    "$VENV/bin/python" -c '
+import json, sys
+with open(sys.argv[1], encoding="utf-8") as handle:
+    names = json.load(handle).get(sys.argv[2]) or {}
+print("\n".join(sorted(names)))
+' "$1" "$2"
+}
+
+demo() {
+    local hitab="$VENV/bin/hitab" out="$ROOT/out"
+    [ -d library ] || die "no library/ folder in $ROOT"
+
+    say "hitab validate library/"
+    "$hitab" validate library/
+
+    # Library folders: every directory under library/ that holds .hfa files of its own.
+    local found
+    found="$(find library -name '*.hfa' -type f -printf '%h\n' | LC_ALL=C sort -u)"
+    [ -n "$found" ] || die "no .hfa files under library/"
+    local -a libs
+    mapfile -t libs <<<"$found"
+
+    mkdir -p "$out"
+    local -a summary=()
+    local dir lib bundle names name count
+    for dir in "${libs[@]}"; do
+        lib="${dir#library/}"
+        lib="${lib//\//_}"            # nested folders: library/a/b -> a_b
+        bundle="$out/$lib.bundle.json"
+        rm -rf "${out:?}/$lib"        # no stale diagrams of HFAs that are gone
+        mkdir -p "$out/$lib"
+
+        say "hitab compile $dir -o out/$lib.bundle.json"
+        "$hitab" compile "$dir" -o "$bundle"
+        [ -s "$bundle" ] || die "hitab compile exited 0 but wrote no bundle for $dir"
+
+        # File names with `-` cannot clash with HFA names (names are letters, digits and _).
+        say "hitab render $dir: uses-graph, HFAs, layouts -> out/$lib/"
+        render "$dir" "$out/$lib/uses-graph.svg"
+        count=1
+        names="$(bundle_keys "$bundle" hfas)"
+        while IFS= read -r name; do
+            [ -n "$name" ] || continue
+            render "$dir" "$out/$lib/$name.svg" --hfa "$name"
+            count=$((count + 1))
+        done <<<"$names"
+        names="$(bundle_keys "$bundle" layouts)"
+        while IFS= read -r name; do
+            [ -n "$name" ] || continue
+            render "$dir" "$out/$lib/layout-$name.svg" --layout "$name"
+            count=$((count + 1))
+        done <<<"$names"
+        summary+=("out/$lib.bundle.json, and $count diagram(s) in out/$lib/")
+    done
+
+    local svg dots
+    svg="$(find "$out" -name '*.svg' -type f | wc -l)"
+    dots="$(find "$out" -name '*.dot' -type f | wc -l)"
+    echo
+    echo "demo: ${#libs[@]} librar$([ "${#libs[@]}" -eq 1 ] && echo y || echo ies) validated; wrote"
+    local line
+    for line in "${summary[@]}"; do
+        echo "  $line"
+    done
+    echo "  ($svg .svg and $dots .dot file(s) in out/ in all)"
+}
+
+render() {
+    # render LIBRARY OUTPUT [OPTIONS...]: `hitab render`, then make sure it wrote something
+    # (an .svg, or DOT text when `dot` is missing).
+    local dir="$1" target="$2"
+    shift 2
+    rm -f "$target" "${target%.svg}.dot"
+    "$VENV/bin/hitab" render "$dir" "$@" -o "$target"
+    if [ ! -s "$target" ] && [ ! -s "${target%.svg}.dot" ]; then
+        die "hitab render $dir${*:+ $*} -o ${target#"$ROOT"/} exited 0 but wrote nothing"
+    fi
+}
+
+# ---- main ---------------------------------------------------------------------------------
+
+command="${1:-}"
+[ $# -gt 0 ] && shift
+case "$command" in
+    demo)
+        setup
+        demo
+        ;;
+    test)
+        setup
+        exec "$VENV/bin/python" -m pytest "$@"
+        ;;
+    setup)
+        setup
+        say "ready: $VENV"
+        ;;
+    -h | --help | help)
+        usage
+        ;;
+    *)
+        usage
+        exit 2
+        ;;
+esac
