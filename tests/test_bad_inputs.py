@@ -570,3 +570,15 @@ def test_all_semantic_problems_in_one_pass(tmp_path: Path) -> None:
     library = load(write(tmp_path, text, None))
     assert [(d.code, d.span.line) for d in library.diagnostics] == [
         ("E201", 2), ("E202", 4), ("E203", 6)]
+
+
+def test_pickle_file_in_a_library_folder_is_refused(tmp_path: Path) -> None:
+    """BAD-INPUTS 48: a .pkl/.joblib beside the .hfa files is an error, not silently skipped."""
+    import pickle as _pickle
+
+    (tmp_path / "a.hfa").write_text("behavior Forward;\n", encoding="utf-8")
+    (tmp_path / "model.joblib").write_bytes(_pickle.dumps([1, 2]))
+    library = load_library(tmp_path)
+    codes = [(d.code, Path(d.path).name) for d in library.errors]
+    assert codes == [("E402", "model.joblib")]
+    assert "data only" in library.errors[0].message

@@ -161,3 +161,13 @@ def test_tree_summary_merges_paths_and_says_always() -> None:
                         "{ provenance { } -> A; } }").ast.items[-1]
     leaf_block = next(i for i in single.items if isinstance(i, hast.LearnedBlock))
     assert tree_summary(leaf_block.tree) == {"A": ("always", 1.0)}
+
+
+def test_jupyter_shows_libraries_and_hfas_as_svg(library) -> None:
+    svg = library._repr_svg_()
+    assert svg is not None and "<svg" in svg
+    for name, hfa in library.all_hfas().items():
+        drawn = hfa._repr_svg_()
+        assert drawn is not None and "<svg" in drawn
+        for state in hfa.states:
+            assert state in drawn

@@ -21,7 +21,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / PACKAGE
 # Stage -> rank; a module may import only stages of a rank <= its own. Stages after `bundle`
 # are the ones DESIGN.md plans (learning -> runtime -> worlds -> experiments), placed now so
 # that adding their folders does not need this file; `api` is the package's own __init__,
-# which re-exports the public API and so sits above every stage but the leaves.
+# which re-exports the public API (viz's `show` included) and so sits above every stage but
+# the CLI.
 STAGES: dict[str, int] = {
     "diagnostics": 0,
     "atomic": 0,  # the shared atomic file writer: every stage that saves uses it
@@ -33,8 +34,8 @@ STAGES: dict[str, int] = {
     "runtime": 60,
     "worlds": 70,
     "experiments": 80,
-    "api": 85,
     "viz": 90,
+    "api": 95,
     "cli": 100,
 }
 LEAVES = {"viz", "cli"}
@@ -144,7 +145,8 @@ def violations(path: Path, source: str | None = None) -> list[str]:
             continue
         if other in LEAVES and other in LAZY_LEAF_IMPORTS.get(item.function or "", set()):
             continue  # e.g. Library._repr_svg_ drawing itself with viz, lazily
-        if other in LEAVES and not (own == "cli" and other == "viz"):
+        # The CLI draws with viz, and the package facade re-exports viz's `show`.
+        if other in LEAVES and not (own in ("cli", "api") and other == "viz"):
             out.append(f"{where}:{item.line}: {item.text}  ({own} may not import {other}: "
                        f"{other} is a leaf that nothing imports)")
         elif STAGES[other] > STAGES[own]:

@@ -73,6 +73,8 @@ def load_files(root: Path | None, starts: list[Path]) -> LoadedFiles:
             "E408", "no .hfa files in this directory", display_path(root),
             hint="a library is a directory of .hfa files"))
         return loaded
+    if root is not None:
+        _refuse_unsafe_files(root, loaded.diagnostics)
     queue = list(starts)
     while queue:
         path = queue.pop(0)
@@ -115,5 +117,15 @@ def _check_format(file_ast: ast.FileAst, path: str, out: list[Diagnostic]) -> No
                                   f"write `format {SUPPORTED_FORMAT};`"))
 
 
-def span_or_file(span: Span) -> Span:
-    return span
+UNSAFE_SUFFIXES = (".pkl", ".pickle", ".joblib", ".skops", ".dill", ".cloudpickle")
+
+
+def _refuse_unsafe_files(root: Path, out: list[Diagnostic]) -> None:
+    """Serialized Python objects in a library folder are refused, not silently skipped: a
+    library is data only, and loading one never unpickles anything."""
+    for path in sorted(root.iterdir()):
+        if path.is_file() and path.suffix.lower() in UNSAFE_SUFFIXES:
+            out.append(Diagnostic(
+                "E402", f"unsafe format: `{path.name}` holds serialized Python objects; "
+                "libraries are data only", display_path(path), Span(0, 0, 0, 0),
+                "remove it; trained HFAs are saved as .hfa text"))

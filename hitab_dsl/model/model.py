@@ -177,10 +177,19 @@ class HfaDef:
     learned: dict[str, LearnedTree] = field(default_factory=dict)
     path: str = ""
     span: Span = NOWHERE
+    # The library it belongs to, so a notebook can draw it; set when the library is resolved.
+    library: "Library | None" = field(default=None, repr=False, compare=False)
 
     @property
     def qualified(self) -> str:
         return f"{self.scope}.{self.name}" if self.scope else self.name
+
+    # Jupyter shows an HFA as its state-machine diagram.
+    def _repr_svg_(self) -> str | None:
+        if self.library is None:
+            return None
+        from hitab_dsl.viz.render import hfa_svg
+        return hfa_svg(self.library, self.qualified)
 
     @property
     def flags(self) -> tuple[str, ...]:

@@ -137,6 +137,8 @@ class _Resolver:
             self._check_hfa_structure(hfa)
         self._define_layouts()
         self._check_world()
+        for hfa in self.library.all_hfas().values():
+            hfa.library = self.library
         self.library.diagnostics = self.sink.sorted()
         return self.library
 
