@@ -45,6 +45,8 @@ TARGET_SECONDS = 2.0
 LEARNED_SHARE = 0.15
 """The share of HFAs with one state trained (a learned tree); the others are hand-written."""
 MIN_LINES = 20_000
+MARKER = "// Benchmark library"
+"""The first line of every generated file; --out never overwrites a folder without it."""
 INDENT = "    "
 
 # ---- the world -------------------------------------------------------------------------------
@@ -233,8 +235,8 @@ class LibraryWriter:
         self.out.files["world.hfa"] = self.world()
         per_file = -(-self.n_hfas // self.n_files)
         for index in range(self.n_files):
-            lines = [f"// Benchmark library, part {index + 1} of {self.n_files}: generated, "
-                     "do not edit.", "format 1;", 'import "world.hfa";']
+            lines = [f"{MARKER}, part {index + 1} of {self.n_files}: generated, do not edit.",
+                     "format 1;", 'import "world.hfa";']
             if index:
                 lines.append(f'import "hfas_{index - 1:02d}.hfa";')
             first = index * per_file
@@ -249,7 +251,7 @@ class LibraryWriter:
         return self.out
 
     def world(self) -> str:
-        lines = ["// The benchmark world: what the simulator provides.", "format 1;",
+        lines = [f"{MARKER}: the world, what the simulator provides.", "format 1;",
                  "world BenchWorld;", "", "agent Bot;", "agent Scout;", "",
                  "flag " + ", ".join(FLAGS) + ";", ""]
         lines += [f"target {t};" for t in TARGETS]
@@ -364,44 +366,34 @@ class LibraryWriter:
         rng = self.rng
         numeric = [c for c in columns if c.feature.kind != "categorical"]
         deep_path = [rng.random() < 0.5 for _ in range(depth)]
-        leaves: list[list[str]] = []
 
         def node(level: int, on_path: bool) -> list[str]:
             if level == depth or (not on_path and rng.random() < 0.6):
-                leaf = self._leaf(states)
-                leaves.append(leaf)
-                return leaf
+                # The leaf at the end of the deepest path always can go on to ``must``.
+                return [self._leaf(states, must if on_path else None)]
             column = rng.choice(numeric)
             f = column.feature
-            threshold = _f32(rng.uniform(f.low, f.high))
-            if f.kind == "boolean":
-                threshold = 0.5
+            threshold = 0.5 if f.kind == "boolean" else _f32(rng.uniform(f.low, f.high))
             go_left = deep_path[level]
             left = node(level + 1, on_path and go_left)
             right = node(level + 1, on_path and not go_left)
             return ([f"if {column.ref} <= {threshold!r} {{"] + [INDENT + x for x in left]
                     + ["} else {"] + [INDENT + x for x in right] + ["}"])
 
-        lines = node(0, True)
-        text = "\n".join(lines)
-        if f"-> {must} " not in text and f"{{{must}: " not in text and f" {must}: " not in text:
-            # Put the required successor into the first leaf.
-            for i, line in enumerate(lines):
-                if line.lstrip().startswith("->"):
-                    pad = line[: len(line) - len(line.lstrip())]
-                    lines[i] = f"{pad}-> {must} samples {rng.randint(1, 40)};"
-                    break
-        return [indent + x for x in lines]
+        return [indent + x for x in node(0, True)]
 
-    def _leaf(self, states: list[str]) -> list[str]:
+    def _leaf(self, states: list[str], must: str | None) -> str:
+        """A leaf: one next state, or a distribution over 2-4 (probabilities sum to 1)."""
         rng = self.rng
-        if rng.random() < 0.45 or len(states) < 2:
-            return [f"-> {rng.choice(states)} samples {rng.randint(1, 60)};"]
+        if rng.random() < 0.45:
+            return f"-> {must or rng.choice(states)} samples {rng.randint(1, 60)};"
         picked = rng.sample(states, rng.randint(2, min(4, len(states))))
+        if must is not None and must not in picked:
+            picked[0] = must
         counts = [rng.randint(1, 30) for _ in picked]
         total = sum(counts)
         parts = ", ".join(f"{s}: {c / total!r}" for s, c in zip(picked, counts))
-        return [f"-> {{{parts}}} samples {total};"]
+        return f"-> {{{parts}}} samples {total};"
 
     def provenance(self, name: str, state: str, depth: int, indent: str) -> list[str]:
         rng = self.rng
@@ -575,7 +567,7 @@ class LibraryWriter:
         rng = self.rng
         plain = [h for h in self.hfas if not h.params]
         with_target = [h for h in self.hfas if [p.kind for p in h.params] == ["target"]]
-        lines = ["// Controllers: statistics over subordinates, and what they direct.",
+        lines = [f"{MARKER}: controllers, statistics over subordinates and what they direct.",
                  "format 1;", f'import "{last_file}";']
         team_features = [
             "feature AnyCarrying = any(Carrying);",
@@ -677,11 +669,11 @@ class LibraryWriter:
         return "\n".join(lines) + "\n"
 
     def layouts(self) -> str:
-        lines = ["// Hierarchy layouts.", "format 1;", 'import "controllers.hfa";']
+        lines = [f"{MARKER}: hierarchy layouts.", "format 1;", 'import "controllers.hfa";']
         shapes = [("Flat", 25, [("Bot", self.agent_hfa, None)]),
                   ("Teams", 4, [("TeamA", "Gather", 5), ("Bot", self.agent_hfa, None)]),
                   ("Mixed", 2, [("TeamC", "Deliver", 10), ("Scout", self.agent_hfa, None)]),
-                  ("Exp3", 1, [("Boss", "Lead", 5), ("TeamA", "Gather", 25),
+                  ("ThreeLevels", 1, [("Boss", "Lead", 5), ("TeamA", "Gather", 25),
                                ("Bot", self.agent_hfa, None)])]
         for name, roots, levels in shapes:
             units, agents, controllers = roots, 0, 0
@@ -704,7 +696,11 @@ class LibraryWriter:
 def generate(out: Path, seed: int = 20261213, hfas: int = 1000, files: int = 10) -> Generated:
     generated = LibraryWriter(seed, hfas, files).write()
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob("*.hfa"):
+    for stale in sorted(out.glob("*.hfa")):
+        with stale.open(encoding="utf-8", errors="replace") as handle:
+            if not handle.readline().startswith(MARKER):
+                raise SystemExit(f"refusing to write into {out}: {stale.name} is not a "
+                                 "generated benchmark file")
         stale.unlink()
     for name, text in generated.files.items():
         (out / name).write_text(text, encoding="utf-8")
