@@ -12,12 +12,14 @@ import difflib
 import enum
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 
-@dataclass(frozen=True, order=True)
-class Span:
-    """A place in a source file: 1-based line and column of the first and last character."""
+class Span(NamedTuple):
+    """A place in a source file: 1-based line and column of the first and last character.
+
+    A named tuple rather than a dataclass: a parse makes one per node, and tuples of ints are
+    cheap to build and are not tracked by the garbage collector."""
 
     line: int
     column: int

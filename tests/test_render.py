@@ -423,9 +423,11 @@ def test_labels_escape_quotes_backslashes_and_html(embedded: m.Library) -> None:
 
 def test_long_conditions_wrap_at_connectives(embedded: m.Library) -> None:
     source = hfa_dot(embedded, "Goto").source
-    learned = [e for e in edges(source) if e.text.startswith("learned: (DirectionTo(X)")]
-    assert learned and "\n" in learned[0].label
-    for line in learned[0].label.split("\n")[1:]:
+    # Go wins on both sides of the `dist` split, so that test drops out of its summary.
+    assert "learned: DirectionTo(X) <= 0.25 (p≤1)" in [e.text for e in edges(source)]
+    long = [e for e in edges(source) if e.text.startswith("DirectionTo(X) > 0.3 or")]
+    assert long and "\n" in long[0].label
+    for line in long[0].label.split("\n")[1:]:
         assert line.startswith(("or ", "and ")), line
 
 

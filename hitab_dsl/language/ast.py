@@ -18,7 +18,7 @@ def _span() -> Span:
     return field(default=NOWHERE, compare=False, repr=False)  # type: ignore[return-value]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Name:
     """An identifier as written, with its place."""
 
@@ -32,14 +32,14 @@ class Name:
 # ---- values and calls ---------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class NumberValue:
     text: str  # as written, so formatting keeps it and overflow can point at it
     value: float
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class NameValue:
     name: Name
     span: Span = _span()
@@ -48,7 +48,7 @@ class NameValue:
 Value = Union[NumberValue, "Constant", NameValue]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Argument:
     """``value`` or ``name = value`` in a call."""
 
@@ -57,7 +57,7 @@ class Argument:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Call:
     """``Name`` or ``Name(arguments)``: a behavior, feature or HFA reference."""
 
@@ -70,7 +70,7 @@ class Call:
 # ---- expressions --------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeatureTest:
     """A boolean feature used as a condition: ``ICanSeeABox``."""
 
@@ -78,7 +78,7 @@ class FeatureTest:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Comparison:
     feature: Call
     operator: str
@@ -86,7 +86,7 @@ class Comparison:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Membership:
     """``Feature in {a, b}`` for categorical features."""
 
@@ -95,7 +95,7 @@ class Membership:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Raised:
     """``raised(flag)``: the current sub-behavior raised ``flag`` on the previous tick."""
 
@@ -103,25 +103,25 @@ class Raised:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Constant:
     value: bool
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Not:
     operand: "Expr"
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class And:
     operands: tuple["Expr", ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Or:
     operands: tuple["Expr", ...]
     span: Span = _span()
@@ -133,14 +133,14 @@ Expr = Union[FeatureTest, Comparison, Membership, Raised, Constant, Not, And, Or
 # ---- declarations -------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Range:
     low: NumberValue
     high: NumberValue
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ParamType:
     """``target``, ``int [lo, hi]``, ``float [lo, hi]`` or ``bool``."""
 
@@ -149,14 +149,14 @@ class ParamType:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Param:
     name: Name
     type: ParamType
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeatureType:
     """``boolean``, ``categorical {values}``, ``continuous [lo, hi]`` or ``angle``."""
 
@@ -166,7 +166,7 @@ class FeatureType:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FlagSource:
     """``= raised(flag)``: a feature that reads a flag of the current sub-behavior."""
 
@@ -174,7 +174,7 @@ class FlagSource:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AggregateSource:
     """``= any(expr) within N``: a controller feature computed over its subordinates."""
 
@@ -187,7 +187,7 @@ class AggregateSource:
 FeatureSource = Union[FlagSource, AggregateSource]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FormatDecl:
     """``format N;``: the version of the .hfa format a file is written in."""
 
@@ -195,32 +195,32 @@ class FormatDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Import:
     path: str
     path_span: Span = _span()
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class WorldDecl:
     name: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AgentDecl:
     name: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FlagDecl:
     names: tuple[Name, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Derivation:
     """``closest(cond)``, ``argmax(feature)`` ...: a controller target picked among subordinates."""
 
@@ -229,14 +229,14 @@ class Derivation:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TargetDecl:
     name: Name
     derivation: Derivation | None = None
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class BehaviorDecl:
     name: Name
     params: tuple[Param, ...] = ()
@@ -245,7 +245,7 @@ class BehaviorDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeatureDecl:
     name: Name
     params: tuple[Param, ...] = ()
@@ -254,7 +254,7 @@ class FeatureDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeatureUse:
     """One column of an HFA's feature vector: ``[alias =] Feature(args)``."""
 
@@ -263,13 +263,13 @@ class FeatureUse:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeaturesDecl:
     uses: tuple[FeatureUse, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Binding:
     """What a state runs: a behavior or HFA call; ``direct`` marks a subordinate behavior."""
 
@@ -278,7 +278,7 @@ class Binding:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class StateDecl:
     name: Name
     binding: Binding
@@ -287,27 +287,27 @@ class StateDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Rule:
     condition: Expr
     target: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class AnyBlock:
     rules: tuple[Rule, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RulesBlock:
     state: Name
     rules: tuple[Rule, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class StringLiteral:
     value: str
     span: Span = _span()
@@ -316,21 +316,21 @@ class StringLiteral:
 Literal = Union[StringLiteral, NumberValue, NameValue]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ProvenanceEntry:
     key: Name
     values: tuple[Literal, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Probability:
     state: Name
     probability: NumberValue
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Leaf:
     distribution: tuple[Probability, ...]
     single: bool = False  # written ``-> S`` rather than ``-> {S: 1}``
@@ -338,7 +338,7 @@ class Leaf:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Split:
     """``if feature <= threshold { left } else { right }`` (scikit-learn's convention)."""
 
@@ -352,7 +352,7 @@ class Split:
 TreeNode = Union[Split, Leaf]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LearnedBlock:
     state: Name
     provenance: tuple[ProvenanceEntry, ...]
@@ -363,7 +363,7 @@ class LearnedBlock:
 HfaItem = Union[FeaturesDecl, StateDecl, AnyBlock, RulesBlock, LearnedBlock]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class HfaDecl:
     name: Name
     params: tuple[Param, ...] = ()
@@ -374,7 +374,7 @@ class HfaDecl:
 ControllerItem = Union[FeatureDecl, TargetDecl, HfaDecl]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ControllerDecl:
     name: Name
     subordinates: tuple[Name, ...]
@@ -382,14 +382,14 @@ class ControllerDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class RootsDecl:
     count: int
     count_span: Span = _span()
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CountDecl:
     """``agents N;`` or ``controllers N;``: a total the layout must add up to."""
 
@@ -399,7 +399,7 @@ class CountDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LevelDecl:
     level: int
     kind: Name
@@ -413,7 +413,7 @@ class LevelDecl:
 LayoutItem = Union[RootsDecl, CountDecl, LevelDecl]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LayoutDecl:
     name: Name
     items: tuple[LayoutItem, ...] = ()
@@ -426,7 +426,7 @@ Item = Union[
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Comment:
     """A comment, kept so that ``hitab fmt`` can put it back."""
 
@@ -434,7 +434,7 @@ class Comment:
     span: Span
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FileAst:
     items: tuple[Item, ...]
     comments: tuple[Comment, ...] = field(default=(), compare=False)

@@ -10,6 +10,7 @@ file (LALR has no reliable recovery); semantic checks in :mod:`hitab_dsl.model` 
 from __future__ import annotations
 
 import functools
+import gc
 import re
 import threading
 import unicodedata
@@ -21,7 +22,7 @@ from lark import Lark, Token, UnexpectedCharacters, UnexpectedEOF, UnexpectedInp
 
 from hitab_dsl.diagnostics import Diagnostic, Related, Span
 from hitab_dsl.language import ast
-from hitab_dsl.language.transformer import RESERVED_WORDS, AstBuilder
+from hitab_dsl.language.transformer import RESERVED_WORDS, AstBuilder, callbacks
 
 MAX_FILE_BYTES = 8 * 1024 * 1024
 """Larger .hfa files are refused before parsing (E108)."""
@@ -55,14 +56,28 @@ def grammar_text() -> str:
 
 @functools.lru_cache(maxsize=1)
 def build_parser() -> Lark:
-    """The one LALR parser of the process. Strict mode makes any grammar conflict an error."""
+    """The one LALR parser of the process, for reporting (terminals, expected tokens). Strict
+    mode makes any grammar conflict an error."""
+    return _build(None)
+
+
+@functools.lru_cache(maxsize=1)
+def _building_parser() -> tuple[Lark, AstBuilder]:
+    """The parser that builds the AST while it parses (no parse tree; see transformer.py)."""
+    builder = AstBuilder()
+    return _build(builder), builder
+
+
+def _build(builder: AstBuilder | None) -> Lark:
     return Lark(
         grammar_text(),
         parser="lalr",
         lexer="contextual",
         strict=True,
-        propagate_positions=True,
-        maybe_placeholders=True,
+        propagate_positions=builder is None,
+        keep_all_tokens=builder is not None,
+        maybe_placeholders=builder is None,
+        transformer=callbacks(builder) if builder is not None else None,
         lexer_callbacks={"LINE_COMMENT": _keep_comment, "BLOCK_COMMENT": _keep_comment},
     )
 
@@ -144,21 +159,27 @@ def parse_text(text: str, path: str = "<text>") -> ParseResult:
         return _failed(path, text, _diag("E109", "file is empty: nothing to compile", path,
                                          Span(1, 1, 1, 1),
                                          "declare a behavior, feature, hfa, controller or layout"))
-    parser = build_parser()
+    parser, builder = _building_parser()
     with _parse_lock:
         _comment_sink.items = []
+        builder.problems = []
+        # The parse allocates one object per token and rule and frees none until the end, so
+        # the cyclic garbage collector would only rescan a growing heap: pause it meanwhile.
+        collecting = gc.isenabled()
+        gc.disable()
         try:
-            tree = parser.parse(text)
+            file_ast = parser.parse(text)
         except UnexpectedInput as error:
             return _failed(path, text, _syntax_diagnostic(error, text, path))
         finally:
+            if collecting:
+                gc.enable()
             comments = tuple(_comment_sink.items)
             _comment_sink.items = None
-    builder = AstBuilder()
-    file_ast = builder.transform(tree)
+        problems = list(builder.problems)
     file_ast = ast.FileAst(file_ast.items, comments)
     diagnostics = tuple(_diag(code, message, path, span, hint)
-                        for code, message, span, hint in builder.problems)
+                        for code, message, span, hint in problems)
     return ParseResult(path, text, file_ast, diagnostics)
 
 

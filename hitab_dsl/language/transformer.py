@@ -1,4 +1,10 @@
-"""Parse tree -> typed AST. One method per grammar rule; it builds and never validates.
+"""Grammar rules -> typed AST. One method per grammar rule; it builds and never validates.
+
+The methods run inside the LALR parser as it reduces each rule (lark's inline transformer), so
+no parse tree is built and nothing here recurses: the whole file is one pass. Lark gives inline
+callbacks no positions, so the parser keeps every token (``keep_all_tokens``) and
+:func:`callbacks` wraps each method: it computes the rule's span from its first and last token,
+drops the punctuation and keywords, and calls ``method(span, children)``.
 
 The only things noted here are lexical facts the tree no longer shows once built: numbers
 that overflow to infinity and reserved words used as names (lark's contextual lexer lets a
@@ -11,8 +17,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from lark import Token, Transformer_NonRecursive, v_args
-from lark.tree import Meta
+from types import SimpleNamespace
+from typing import Callable
+
+from lark import Token
 
 from hitab_dsl.diagnostics import Span
 from hitab_dsl.language import ast
@@ -26,12 +34,75 @@ RESERVED_WORDS = frozenset(
 )
 
 
-def span_of(meta: Meta | Token) -> Span:
+# Terminals that carry content; every other token is punctuation or a keyword.
+MEANINGFUL_TOKENS = frozenset(
+    {"NAME", "STRING", "SIGNED_NUMBER", "INT", "COMPARE", "START", "DIRECT", "COUNT_KIND"})
+
+Meta = Span  # what each builder method receives as the rule's place
+
+
+def span_of(meta: Span | Token) -> Span:
     if isinstance(meta, Token):
         return Span(meta.line or 0, meta.column or 0, meta.end_line or 0, meta.end_column or 0)
-    if getattr(meta, "empty", True):
+    return meta
+
+
+def _first(child: Any) -> tuple[int, int] | None:
+    if isinstance(child, Token):
+        return (child.line, child.column)
+    if isinstance(child, tuple):
+        for item in child:
+            found = _first(item)
+            if found:
+                return found
+        return None
+    span = getattr(child, "span", None)
+    if span is not None and span.line:
+        return (span.line, span.column)
+    return None
+
+
+def _last(child: Any) -> tuple[int, int] | None:
+    if isinstance(child, Token):
+        return (child.end_line, child.end_column)
+    if isinstance(child, tuple):
+        for item in reversed(child):
+            found = _last(item)
+            if found:
+                return found
+        return None
+    span = getattr(child, "span", None)
+    if span is not None and span.line:
+        return (span.end_line, span.end_column)
+    return None
+
+
+def _rule_span(children: list[Any]) -> Span:
+    start = end = None
+    for child in children:
+        start = _first(child)
+        if start:
+            break
+    for child in reversed(children):
+        end = _last(child)
+        if end:
+            break
+    if start is None or end is None:
         return ast.NOWHERE
-    return Span(meta.line, meta.column, meta.end_line, meta.end_column)
+    return Span(start[0], start[1], end[0], end[1])
+
+
+def callbacks(builder: "AstBuilder") -> SimpleNamespace:
+    """The inline-transformer object lark calls: one function per rule of the builder."""
+    def adapt(method: Callable[[Span, list[Any]], Any]) -> Callable[[list[Any]], Any]:
+        def callback(children: list[Any]) -> Any:
+            kept = [c for c in children
+                    if not isinstance(c, Token) or c.type in MEANINGFUL_TOKENS]
+            return method(_rule_span(children), kept)
+        return callback
+
+    names = [n for n in vars(AstBuilder) if not n.startswith("_") and n != "problems"]
+    return SimpleNamespace(**{n: adapt(getattr(builder, n)) for n in names})
 
 
 def _name(token: Token) -> ast.Name:
@@ -42,10 +113,8 @@ def _names(children: list[Any]) -> tuple[ast.Name, ...]:
     return tuple(_name(c) for c in children if isinstance(c, Token) and c.type == "NAME")
 
 
-@v_args(meta=True)
-class AstBuilder(Transformer_NonRecursive):
+class AstBuilder:
     def __init__(self) -> None:
-        super().__init__()
         self.problems: list[tuple[str, str, Span, str | None]] = []
 
     # ---- tokens that need a second look ---------------------------------------------------
@@ -61,9 +130,6 @@ class AstBuilder(Transformer_NonRecursive):
         for child in children:
             if isinstance(child, Token) and child.type == "NAME":
                 self._check_name(child)
-
-    def __default__(self, data: str, children: list[Any], meta: Meta) -> Any:
-        raise AssertionError(f"grammar rule {data!r} has no AST builder")  # a grammar/AST mismatch
 
     # ---- file ----------------------------------------------------------------------------
 
@@ -93,7 +159,7 @@ class AstBuilder(Transformer_NonRecursive):
 
     def target_decl(self, meta: Meta, children: list[Any]) -> ast.TargetDecl:
         self._collect_names(children[:1])
-        derivation = children[1] if len(children) > 1 else None
+        derivation = children[1] if len(children) > 1 else None  # optional parts are absent
         return ast.TargetDecl(_name(children[0]), derivation, span_of(meta))
 
     def derivation(self, meta: Meta, children: list[Any]) -> ast.Derivation:
@@ -124,8 +190,12 @@ class AstBuilder(Transformer_NonRecursive):
 
     def feature_decl(self, meta: Meta, children: list[Any]) -> ast.FeatureDecl:
         self._collect_names(children[:1])
-        name, params, ftype, source = children
-        return ast.FeatureDecl(_name(name), params or (), ftype, source, span_of(meta))
+        name, rest = children[0], children[1:]
+        params = next((c for c in rest if isinstance(c, tuple)), ())
+        ftype = next((c for c in rest if isinstance(c, ast.FeatureType)), None)
+        source = next((c for c in rest if isinstance(c, (ast.FlagSource, ast.AggregateSource))),
+                      None)
+        return ast.FeatureDecl(_name(name), params, ftype, source, span_of(meta))
 
     def boolean_type(self, meta: Meta, children: list[Any]) -> ast.FeatureType:
         return ast.FeatureType("boolean", span=span_of(meta))
@@ -135,7 +205,7 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.FeatureType("categorical", values=_names(children), span=span_of(meta))
 
     def continuous_type(self, meta: Meta, children: list[Any]) -> ast.FeatureType:
-        return ast.FeatureType("continuous", range=children[0], span=span_of(meta))
+        return ast.FeatureType("continuous", range=_optional(children, 0), span=span_of(meta))
 
     def angle_type(self, meta: Meta, children: list[Any]) -> ast.FeatureType:
         return ast.FeatureType("angle", span=span_of(meta))
@@ -144,7 +214,7 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.FlagSource(_name(children[0]), span_of(meta))
 
     def aggregate_source(self, meta: Meta, children: list[Any]) -> ast.AggregateSource:
-        function, argument, window = children
+        function, argument, window = children[0], children[1], _optional(children, 2)
         return ast.AggregateSource(_name(function), argument, window, span_of(meta))
 
     def window(self, meta: Meta, children: list[Any]) -> ast.NumberValue:
@@ -161,10 +231,10 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.ParamType("target", span=span_of(meta))
 
     def int_param(self, meta: Meta, children: list[Any]) -> ast.ParamType:
-        return ast.ParamType("int", children[0], span_of(meta))
+        return ast.ParamType("int", _optional(children, 0), span_of(meta))
 
     def float_param(self, meta: Meta, children: list[Any]) -> ast.ParamType:
-        return ast.ParamType("float", children[0], span_of(meta))
+        return ast.ParamType("float", _optional(children, 0), span_of(meta))
 
     def bool_param(self, meta: Meta, children: list[Any]) -> ast.ParamType:
         return ast.ParamType("bool", span=span_of(meta))
@@ -176,26 +246,30 @@ class AstBuilder(Transformer_NonRecursive):
 
     def hfa_decl(self, meta: Meta, children: list[Any]) -> ast.HfaDecl:
         self._collect_names(children[:1])
-        params = children[1] or ()
-        return ast.HfaDecl(_name(children[0]), params, tuple(children[2:]), span_of(meta))
+        has_params = len(children) > 1 and isinstance(children[1], tuple)
+        params = children[1] if has_params else ()
+        items = tuple(children[2:] if has_params else children[1:])
+        return ast.HfaDecl(_name(children[0]), params, items, span_of(meta))
 
     def features_decl(self, meta: Meta, children: list[Any]) -> ast.FeaturesDecl:
         return ast.FeaturesDecl(tuple(children), span_of(meta))
 
     def feature_use(self, meta: Meta, children: list[Any]) -> ast.FeatureUse:
-        alias, call = children
+        alias, call = (children[0], children[1]) if len(children) == 2 else (None, children[0])
         if alias is not None:
             self._check_name(alias)
         return ast.FeatureUse(call, _name(alias) if alias is not None else None, span_of(meta))
 
     def state_decl(self, meta: Meta, children: list[Any]) -> ast.StateDecl:
-        start, name, binding, raises = children
+        start = children[0] if isinstance(children[0], Token) and children[0].type == "START" \
+            else None
+        name, binding, *rest = children[1:] if start is not None else children
+        raises = rest[0] if rest else ()
         self._check_name(name)
         return ast.StateDecl(_name(name), binding, start is not None, raises or (), span_of(meta))
 
     def binding(self, meta: Meta, children: list[Any]) -> ast.Binding:
-        direct, call = children
-        return ast.Binding(call, direct is not None, span_of(meta))
+        return ast.Binding(children[-1], len(children) == 2, span_of(meta))
 
     def state_raises(self, meta: Meta, children: list[Any]) -> tuple[ast.Name, ...]:
         self._collect_names(children)
@@ -240,7 +314,7 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.Split(feature, threshold, left, right, span_of(meta))
 
     def leaf_node(self, meta: Meta, children: list[Any]) -> ast.Leaf:
-        leaf, samples = children
+        leaf, samples = children[0], _optional(children, 1)
         return ast.Leaf(leaf.distribution, leaf.single, samples, span_of(meta))
 
     def single_leaf(self, meta: Meta, children: list[Any]) -> ast.Leaf:
@@ -268,6 +342,10 @@ class AstBuilder(Transformer_NonRecursive):
     def not_(self, meta: Meta, children: list[Any]) -> ast.Not:
         return ast.Not(children[0], span_of(meta))
 
+    def atom(self, meta: Meta, children: list[Any]) -> ast.Expr:
+        """``( expr )``: with every token kept, lark no longer inlines the parenthesized form."""
+        return children[0]
+
     def feature_test(self, meta: Meta, children: list[Any]) -> ast.FeatureTest:
         return ast.FeatureTest(children[0], span_of(meta))
 
@@ -288,7 +366,7 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.Constant(False, span_of(meta))
 
     def call(self, meta: Meta, children: list[Any]) -> ast.Call:
-        name, arguments = children
+        name, arguments = children[0], _optional(children, 1)
         args = arguments if arguments is not None else ()
         return ast.Call(_name(name), args, arguments is not None, span_of(meta))
 
@@ -335,11 +413,16 @@ class AstBuilder(Transformer_NonRecursive):
         return ast.CountDecl(str(kind), int(count), span_of(count), span_of(meta))
 
     def level_decl(self, meta: Meta, children: list[Any]) -> ast.LevelDecl:
-        level, kind, runs, group = children
+        level, kind, runs, group = children[0], children[1], children[2], _optional(children, 3)
         return ast.LevelDecl(
             int(level), _name(kind), runs, int(group) if group is not None else None,
             span_of(level), span_of(group) if group is not None else ast.NOWHERE, span_of(meta),
         )
+
+
+def _optional(children: list[Any], index: int) -> Any:
+    """An optional part of a rule: absent parts leave no child (no placeholders)."""
+    return children[index] if index < len(children) else None
 
 
 def _value(child: Any) -> ast.Value:
