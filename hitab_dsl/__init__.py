@@ -20,9 +20,17 @@ from hitab_dsl.language.fmt import format_text
 from hitab_dsl.language.parser import parse_file, parse_text
 from hitab_dsl.model import load_libraries, load_library
 from hitab_dsl.model.model import Library
-from hitab_dsl.viz.render import show
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str) -> object:
+    # Drawing is a leaf: importing the package must not load Graphviz until a diagram is asked for.
+    if name == "show":
+        from hitab_dsl.viz.render import show
+
+        return show
+    raise AttributeError(f"module 'hitab_dsl' has no attribute {name!r}")
 
 __all__ = [
     "Diagnostic", "HitabError", "Library", "Severity", "bundle", "bundle_json", "format_text",
