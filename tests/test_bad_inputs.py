@@ -79,52 +79,7 @@ def show(diagnostics: list[Diagnostic]) -> str:
 
 # ---- samples that must stay clean ----------------------------------------------------------------
 
-CLEAN = """\
-world forage;
-flag finished;
-target NearestBox;
-target Deposit;
-behavior Forward;
-behavior Stop;
-behavior GrabBox once;
-behavior ReleaseBox once raises done, finished;
-feature DistanceTo(X: target): continuous [0, 300];
-feature DirectionTo(X: target): angle;
-feature Finished: boolean = raised(finished);
-feature Kind: categorical {red, green};
-agent Forager;
-hfa Goto(X: target) {
-  features dist = DistanceTo(X), DirectionTo(X);
-  start state Go: Forward;
-  state Arrived: Stop raises done;
-  from Go { dist < 1 -> Arrived; DirectionTo(X) > 0.5 -> Go; }
-}
-hfa Forage {
-  features DistanceTo(NearestBox), Kind;
-  start state Find: Goto(X = NearestBox);
-  state Grab: GrabBox;
-  state Back: ReleaseBox;
-  from Find { Kind == red and raised(done) -> Grab; }
-  from Grab learned {
-    provenance { examples 3; random_state 0; }
-    if DistanceTo(NearestBox) <= 0.5 { -> {Back: 0.5, Grab: 0.5} samples 4; } else { -> Back; }
-  }
-  from Back { raised(finished) -> Find; }
-}
-controller Boss over Forager {
-  feature AnyFinished = any(raised(finished));
-  feature MeanDist = mean(DistanceTo(Deposit)) within 100;
-  target Closest = closest(Finished);
-  hfa Lead {
-    features AnyFinished, MeanDist;
-    start state F: direct Forage;
-    state G: direct Goto(X = Closest);
-    from F { AnyFinished -> G; }
-    from G { MeanDist > 3 -> F; }
-  }
-}
-layout L { roots 2; agents 10; controllers 2; level 1: Boss runs Lead over 5; level 0: Forager runs Forage; }
-"""
+CLEAN = (Path(__file__).parent / "samples" / "clean.hfa").read_text(encoding="utf-8")
 
 H = "behavior F;\nfeature D: continuous;\nhfa H {\n  features D;\n  start state A: F;\n"
 """Lines 1-5 of many cases: an HFA `H` observing `D`, its start state `A` on line 5."""
