@@ -1,0 +1,326 @@
+"""The reference interpreter: HFAs run exactly as docs/semantics.md says, one agent at a time.
+
+Plain on purpose — it is the oracle the batched engine is checked against. Rule numbers in the
+comments (S1, S2, ...) are those of docs/semantics.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import numpy as np
+
+from hitab_dsl.language import ast
+from hitab_dsl.learning.trees import TreeArrays, from_ast
+from hitab_dsl.model import model as m
+from hitab_dsl.runtime.protocol import Arguments, World
+
+SAMPLE = "sample"
+ARGMAX = "argmax"
+
+
+class RuntimeFault(RuntimeError):
+    """The library cannot run as asked (e.g. a controller HFA on an agent); says where."""
+
+
+# ---- records ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LevelRecord:
+    """One level of an agent's automaton stack after a tick's decisions."""
+
+    hfa: str  # qualified name
+    state: str
+    features: tuple[float, ...]  # the HFA's columns as evaluated this tick (S2)
+    entered: bool  # the state was entered this tick (S4)
+
+
+@dataclass(frozen=True)
+class AgentRecord:
+    agent: int
+    levels: tuple[LevelRecord, ...]  # top first
+    behavior: str | None  # the basic behavior performed (None: a once behavior already done)
+    arguments: Arguments
+    flags: tuple[str, ...]  # flags raised anywhere in the stack this tick, sorted
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        """The stack from top to leaf, e.g. ``("Fetch", "Haul", "Ahead")``."""
+        return tuple(level.state for level in self.levels)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    tick: int
+    agents: tuple[AgentRecord, ...]
+
+
+# ---- compiled HFAs ----------------------------------------------------------------------------
+
+
+@dataclass
+class _Compiled:
+    hfa: m.HfaDef
+    trees: dict[str, TreeArrays]
+    order: list[str]  # state names in declaration order (tree value columns)
+
+
+class Program:
+    """A library prepared for running: learned trees flattened, lookups built once."""
+
+    def __init__(self, library: m.Library):
+        if not library.ok:
+            first = library.errors[0]
+            raise RuntimeFault(f"the library has errors; first: {first.location()}: "
+                               f"{first.message}")
+        self.library = library
+        self._compiled: dict[str, _Compiled] = {}
+        for name, hfa in library.all_hfas().items():
+            trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
+            self._compiled[name] = _Compiled(hfa, trees, list(hfa.states))
+
+    def compiled(self, name: str) -> _Compiled:
+        return self._compiled[self.library.hfa(name).qualified]
+
+
+# ---- instances --------------------------------------------------------------------------------
+
+
+@dataclass
+class _Instance:
+    """An HFA running on one agent: its state, bindings and running child (S3, S5)."""
+
+    code: _Compiled
+    bindings: dict[str, m.Bound]  # parameter -> bound value, resolved to targets/literals
+    state: str = ""
+    child: "_Instance | None" = None
+    child_flags: frozenset[str] = frozenset()  # raised by the current state's behavior last tick
+    pulsed: bool = False  # a once behavior of the current state has run (S7)
+    entered: bool = False
+    raised_now: frozenset[str] = frozenset()  # flags raised for the parent this tick (S6)
+
+
+@dataclass
+class Demonstration:
+    """What the demonstrator chose this tick, by agent: the next state of the top HFA."""
+
+    choices: Mapping[int, str] = field(default_factory=dict)
+
+
+class ReferenceInterpreter:
+    """Run one top-level HFA on every agent of a world.
+
+    ``seed`` feeds one numpy generator for the run (S9); ``leaves`` is ``"sample"`` (draw the
+    next state from a leaf's distribution) or ``"argmax"`` (take the most likely).
+    """
+
+    def __init__(self, library: m.Library | Program, top: str, world: World, *,
+                 arguments: Mapping[str, str | float | bool] | None = None,
+                 seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE):
+        self.program = library if isinstance(library, Program) else Program(library)
+        self.world = world
+        self.top = self.program.library.hfa(top)
+        if self.top.scope is not None:
+            raise RuntimeFault(f"`{self.top.qualified}` is a controller HFA; the reference "
+                               "interpreter runs agent HFAs")
+        if leaves not in (SAMPLE, ARGMAX):
+            raise ValueError(f"The 'leaves' parameter of ReferenceInterpreter must be "
+                             f"'sample' or 'argmax'. Got {leaves!r} instead.")
+        self.leaves = leaves
+        sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        self.seed_sequence = sequence
+        self.rng = np.random.default_rng(sequence)
+        bindings = self._top_bindings(arguments or {})
+        self.agents = [self._new_instance(self.top.qualified, bindings)
+                       for _ in range(world.agent_count)]
+        self.tick = 0
+
+    # ---- set-up ------------------------------------------------------------------------------
+
+    def _top_bindings(self, arguments: Mapping[str, str | float | bool]) -> dict[str, m.Bound]:
+        bound: dict[str, m.Bound] = {}
+        for param in self.top.params:
+            if param.name not in arguments:
+                raise RuntimeFault(f"`{self.top.qualified}` needs an argument for `{param.name}`")
+            value = arguments[param.name]
+            bound[param.name] = m.Bound("target" if param.kind == "target" else "literal", value)
+        return bound
+
+    def _new_instance(self, name: str, bindings: dict[str, m.Bound]) -> _Instance:
+        instance = _Instance(self.program.compiled(name), bindings)
+        self._enter(instance, instance.code.hfa.start or "")
+        return instance
+
+    def _resolve(self, arguments: dict[str, m.Bound], scope: dict[str, m.Bound]) -> dict[str, m.Bound]:
+        """Bindings to parameters of the enclosing HFA become what those are bound to (S8)."""
+        return {k: scope[b.value] if b.kind == "param" else b  # type: ignore[index]
+                for k, b in arguments.items()}
+
+    def _enter(self, instance: _Instance, state_name: str) -> None:
+        """S4: entering a state starts its sub-HFA afresh; flags of the old behavior are gone."""
+        instance.state = state_name
+        instance.child_flags = frozenset()
+        instance.pulsed = False
+        instance.entered = True
+        state = instance.code.hfa.states[state_name]
+        instance.child = None
+        if state.behavior_kind == "hfa":
+            bindings = self._resolve(state.arguments, instance.bindings)
+            instance.child = self._new_instance(state.behavior, bindings)
+
+    # ---- one tick ----------------------------------------------------------------------------
+
+    def step(self, demonstration: Demonstration | None = None) -> StepRecord:
+        """S1: every agent decides against the world as it is now; then the world acts."""
+        choices = demonstration.choices if demonstration else {}
+        commands: dict[tuple[str, Arguments], list[int]] = {}
+        records = []
+        for agent, root in enumerate(self.agents):
+            levels: list[LevelRecord] = []
+            flags: set[str] = set()
+            command = self._step_instance(agent, root, levels, flags, choices.get(agent))
+            if command is not None:
+                commands.setdefault(command, []).append(agent)
+            records.append(AgentRecord(agent, tuple(levels), command[0] if command else None,
+                                       command[1] if command else (), tuple(sorted(flags))))
+        for (behavior, arguments), agents in commands.items():
+            self.world.act(behavior, arguments, np.array(agents, dtype=np.int64))
+        self.world.advance()
+        record = StepRecord(self.tick, tuple(records))
+        self.tick += 1
+        return record
+
+    def run(self, ticks: int) -> list[StepRecord]:
+        return [self.step() for _ in range(ticks)]
+
+    def _step_instance(self, agent: int, instance: _Instance, levels: list[LevelRecord],
+                       flags: set[str], chosen: str | None) -> tuple[str, Arguments] | None:
+        """S2-S7 for one level, then the level below; returns the basic behavior to perform."""
+        code = instance.code
+        hfa = code.hfa
+        instance.entered = False
+        x = self._features(agent, instance)
+        if chosen is not None:
+            if chosen not in hfa.states:
+                raise RuntimeFault(f"the demonstrator chose `{chosen}`, not a state of "
+                                   f"`{hfa.qualified}`")
+            target = chosen
+        else:
+            target = self._decide(instance, x)
+        if target != instance.state:  # S4; a transition to the current state means stay (S5)
+            self._enter(instance, target)
+        state = hfa.states[instance.state]
+        levels.append(LevelRecord(hfa.qualified, instance.state, tuple(float(v) for v in x),
+                                  instance.entered))
+        command: tuple[str, Arguments] | None = None
+        if state.behavior_kind == "basic":
+            behavior = self.program.library.behaviors[state.behavior]
+            raised = frozenset(behavior.raises)
+            if not (state.once and instance.pulsed):  # S7
+                arguments = self._resolve(state.arguments, instance.bindings)
+                command = (state.behavior, tuple(arguments[p.name].value for p in behavior.params))
+            instance.pulsed = True
+        elif instance.child is not None:
+            command = self._step_instance(agent, instance.child, levels, flags, None)
+            raised = instance.child.raised_now
+        else:  # pragma: no cover - a direct state cannot reach an agent HFA (checked statically)
+            raise RuntimeFault(f"state `{state.name}` of `{hfa.qualified}` directs subordinates")
+        instance.child_flags = raised  # S6: read by raised() on the next tick
+        instance.raised_now = frozenset(state.raises)
+        if state.is_flag_state:  # S6: raise for the parent, return to the start state
+            flags.update(state.raises)
+            self._enter(instance, hfa.start or instance.state)
+            instance.entered = False
+        return command
+
+    def _features(self, agent: int, instance: _Instance) -> np.ndarray:
+        """S2: the HFA's columns, in order, with feature parameters bound through the stack."""
+        hfa = instance.code.hfa
+        values = np.zeros(len(hfa.columns))
+        library = self.program.library
+        for column in hfa.columns:
+            feature = library.features[column.feature]
+            if feature.source == "flag":
+                values[column.index] = 1.0 if feature.flag in instance.child_flags else 0.0
+                continue
+            arguments = self._resolve(column.arguments, instance.bindings)
+            args = tuple(arguments[p.name].value for p in feature.params)
+            result = self.world.feature(feature.name, args, np.array([agent], dtype=np.int64))
+            values[column.index] = float(result[0])
+        return values
+
+    def _decide(self, instance: _Instance, x: np.ndarray) -> str:
+        """S3: any-state rules, then the state's rules, then its learned tree; else stay."""
+        code = instance.code
+        hfa = code.hfa
+        for rule in hfa.any_rules:
+            if _holds(rule.condition, hfa, x, instance.child_flags):
+                return rule.target
+        for rule in hfa.rules.get(instance.state, []):
+            if _holds(rule.condition, hfa, x, instance.child_flags):
+                return rule.target
+        tree = code.trees.get(instance.state)
+        if tree is None:
+            return instance.state
+        distribution = tree.value[tree.leaf_of(x)]
+        if self.leaves == ARGMAX:  # S9: ties go to the first state in declaration order
+            return code.order[int(np.argmax(distribution))]
+        u = self.rng.random()  # S9: one draw per consulted tree, in agent order, top down
+        cumulative = np.cumsum(distribution)
+        index = int(np.searchsorted(cumulative, u, side="right"))
+        index = min(index, len(code.order) - 1)
+        while distribution[index] == 0.0 and index > 0:  # u fell past the last mass (rounding)
+            index -= 1
+        return code.order[index]
+
+    # ---- inspection --------------------------------------------------------------------------
+
+    def stack(self, agent: int) -> tuple[str, ...]:
+        out = []
+        instance: _Instance | None = self.agents[agent]
+        while instance is not None:
+            out.append(instance.state)
+            instance = instance.child
+        return tuple(out)
+
+
+# ---- conditions -------------------------------------------------------------------------------
+
+
+def _holds(expr: ast.Expr, hfa: m.HfaDef, x: np.ndarray, flags: frozenset[str]) -> bool:
+    if isinstance(expr, ast.Or):
+        return any(_holds(e, hfa, x, flags) for e in expr.operands)
+    if isinstance(expr, ast.And):
+        return all(_holds(e, hfa, x, flags) for e in expr.operands)
+    if isinstance(expr, ast.Not):
+        return not _holds(expr.operand, hfa, x, flags)
+    if isinstance(expr, ast.Constant):
+        return expr.value
+    if isinstance(expr, ast.Raised):
+        return expr.flag.text in flags
+    column = m.column_of(hfa, expr.feature)  # type: ignore[union-attr]
+    assert column is not None  # resolved and checked when the library loaded
+    value = x[column.index]
+    if isinstance(expr, ast.FeatureTest):
+        return value != 0.0
+    if isinstance(expr, ast.Membership):
+        return int(value) in {column.values.index(v.text) for v in expr.values}
+    assert isinstance(expr, ast.Comparison)
+    other = _operand(expr.value, column)
+    return _COMPARE[expr.operator](value, other)
+
+
+def _operand(value: ast.Value, column: m.Column) -> float:
+    if isinstance(value, ast.NumberValue):
+        return value.value
+    if isinstance(value, ast.Constant):
+        return 1.0 if value.value else 0.0
+    return float(column.values.index(value.name.text))
+
+
+_COMPARE: dict[str, Callable[[float, float], bool]] = {
+    "<": lambda a, b: a < b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b,
+    ">=": lambda a, b: a >= b, "==": lambda a, b: a == b, "!=": lambda a, b: a != b,
+}
