@@ -488,13 +488,26 @@ def test_only_a_cut_header(lib: Library, tmp_path: Path) -> None:
         ("T103", 1), ("WT124", 1)]
 
 
+def _edit_meaning(folder: Path) -> Path:
+    """Change what a feature means (its range), not just the text around it."""
+    world = (folder / "world.hfa").read_text()
+    edited = world.replace("feature RandomDraw: continuous [0, 1];",
+                           "feature RandomDraw: continuous [0, 2];")
+    assert edited != world
+    (folder / "world.hfa").write_text(edited)
+    return folder
+
+
 def test_stale_library_hash(lib: Library, tmp_path: Path) -> None:
     path = write(tmp_path / "goto.jsonl", lib, goto_demo(lib))
     copy = tmp_path / "forage"
     shutil.copytree(FORAGE, copy)
     assert tr.read_trace(path, load_library(copy))[2] == []  # same text elsewhere: not stale
     (copy / "world.hfa").write_text((copy / "world.hfa").read_text() + "// a comment\n")
-    changed = load_library(copy)
+    assert tr.read_trace(path, load_library(copy))[2] == []  # a comment changes no meaning
+    (copy / "trained.hfa").write_text('import "forager.hfa";\nhfa Copy { start state S: Goto(Deposit); }\n')
+    assert tr.read_trace(path, load_library(copy))[2] == []  # nor does an HFA beside it
+    changed = load_library(_edit_meaning(copy))
 
     _, examples, diagnostics = tr.read_trace(path, changed)
     assert codes(diagnostics) == [("T110", 1)] and diagnostics[0].is_error
@@ -691,7 +704,7 @@ def test_check_cli_errors_and_usage(lib: Library, tmp_path: Path,
 
     copy = tmp_path / "forage"
     shutil.copytree(FORAGE, copy)
-    (copy / "world.hfa").write_text((copy / "world.hfa").read_text() + "// changed\n")
+    _edit_meaning(copy)
     assert run(capsys, str(good), "--library", str(copy))[0] == 1
     code, out, err = run(capsys, str(good), "--library", str(copy), "--allow-stale")
     assert code == 0 and "warning[WT110]" in err

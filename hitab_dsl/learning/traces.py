@@ -139,16 +139,57 @@ def _sha256_json(value: object) -> str:
     return hashlib.sha256(text.encode("ascii")).hexdigest()
 
 
-def library_hash(library: m.Library) -> str:
-    """SHA-256 (hex) of the library's text: the sorted (path, text) pairs of its files, paths
-    relative to the folder that holds them all, so the hash does not depend on the working
-    directory or where the library lives. Texts are the loader's normalized texts (no BOM, LF)."""
+def library_hash(library: m.Library, hfa: str | m.HfaDef | None = None) -> str:
+    """SHA-256 (hex) of a library.
+
+    With ``hfa`` (what trace headers record): the hash of what that HFA's examples mean — the
+    world's primitives (flags, targets, behaviors, features) and every HFA it runs or directs,
+    recursively, as resolved data without source positions, but not the HFA's own rules and
+    learned trees, which training rewrites. Comments, formatting and unrelated HFAs (a trained
+    copy saved beside the original, say) leave it unchanged.
+
+    Without ``hfa``: the library's whole text — the sorted (path, text) pairs of its files,
+    paths relative to the folder that holds them all, so the hash depends on neither the
+    working directory nor where the library lives."""
+    if hfa is not None:
+        return _hfa_closure_hash(library, library.hfa(hfa) if isinstance(hfa, str) else hfa)
     paths = list(library.files)
     root = os.path.commonpath([os.path.dirname(os.path.abspath(p)) for p in paths]) if paths \
         else "."
     pairs = sorted((Path(os.path.relpath(os.path.abspath(p), root)).as_posix(), text)
                    for p, text in library.files.items())
     return _sha256_json({"library": SIGNATURE_VERSION, "files": [list(p) for p in pairs]})
+
+
+def _hfa_closure_hash(library: m.Library, hfa: m.HfaDef) -> str:
+    from hitab_dsl.bundle.compile import bundle
+    from hitab_dsl.graphs.build import uses_graph
+
+    document = _without_sources(bundle(library))
+    graph = uses_graph(library)
+    closure = sorted({hfa.qualified} | nx_descendants(graph, hfa.qualified))
+    hfas = {q: document["hfas"][q] for q in closure if q in document["hfas"]}
+    own = dict(hfas[hfa.qualified])
+    for key in ("rules", "any_rules", "learned"):
+        own.pop(key, None)
+    hfas[hfa.qualified] = own
+    return _sha256_json({"closure": SIGNATURE_VERSION, "hfa": hfa.qualified, "hfas": hfas,
+                         **{k: document[k] for k in ("world", "flags", "targets", "behaviors",
+                                                      "features")}})
+
+
+def nx_descendants(graph: "object", node: str) -> set[str]:
+    import networkx as nx
+
+    return set(nx.descendants(graph, node)) if node in graph else set()  # type: ignore[arg-type]
+
+
+def _without_sources(value: object) -> object:
+    if isinstance(value, dict):
+        return {k: _without_sources(v) for k, v in value.items() if k not in ("source", "files")}
+    if isinstance(value, list):
+        return [_without_sources(v) for v in value]
+    return value
 
 
 def hfa_signature(hfa: m.HfaDef) -> str:
@@ -196,7 +237,7 @@ def make_header(library: m.Library, hfa: str | m.HfaDef, *, seed: int | None = N
                 world: str | None = None, notes: str | None = None) -> TraceHeader:
     """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)."""
     definition = library.hfa(hfa) if isinstance(hfa, str) else hfa
-    return TraceHeader(library_hash=library_hash(library), hfa=definition.qualified,
+    return TraceHeader(library_hash=library_hash(library, definition), hfa=definition.qualified,
                        hfa_signature=hfa_signature(definition), created_by=_created_by(),
                        seed=seed, world=world, notes=notes)
 
@@ -614,7 +655,7 @@ class _Reader:
                      "re-record the demonstration against the current HFA; the lines below "
                      "were checked against the current HFA")
         recorded = obj.get("library_hash")
-        if isinstance(recorded, str) and recorded != library_hash(self.library):
+        if isinstance(recorded, str) and recorded != library_hash(self.library, self.hfa):
             if self.allow_stale:
                 self.add("WT110", "the library changed since this trace was recorded "
                          "(library_hash differs); accepted because of allow_stale", 1,
