@@ -33,6 +33,7 @@ STAGES: dict[str, int] = {
     "learning": 50,
     "runtime": 60,
     "worlds": 70,
+    "demonstrators": 75,  # scripted demonstrators: drive training sessions in worlds
     "experiments": 80,
     "viz": 90,
     "api": 95,

@@ -10,6 +10,8 @@ import sys
 import click
 
 from hitab_dsl.cli import compile_cmd, fmt_cmd, render_cmd, validate_cmd
+from hitab_dsl.cli import traces_cmd
+from hitab_dsl.cli import train_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -22,6 +24,8 @@ cli.add_command(validate_cmd.validate)
 cli.add_command(compile_cmd.compile_library)
 cli.add_command(render_cmd.render)
 cli.add_command(fmt_cmd.fmt)
+cli.add_command(traces_cmd.traces)
+cli.add_command(train_cmd.train)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -200,7 +200,6 @@ class ReferenceInterpreter:
         """S2-S7 for one level, then the level below; returns the basic behavior to perform."""
         code = instance.code
         hfa = code.hfa
-        instance.entered = False
         x = self._features(agent, instance)
         if chosen is not None:
             if chosen not in hfa.states:
@@ -214,6 +213,9 @@ class ReferenceInterpreter:
         state = hfa.states[instance.state]
         levels.append(LevelRecord(hfa.qualified, instance.state, tuple(float(v) for v in x),
                                   instance.entered))
+        # Entered this tick: by the decision above, or as a fresh instance started by the level
+        # above on this tick (S4); cleared once recorded, so it holds for one record only.
+        instance.entered = False
         command: tuple[str, Arguments] | None = None
         if state.behavior_kind == "basic":
             behavior = self.program.library.behaviors[state.behavior]
@@ -231,8 +233,8 @@ class ReferenceInterpreter:
         instance.raised_now = frozenset(state.raises)
         if state.is_flag_state:  # S6: raise for the parent, return to the start state
             flags.update(state.raises)
+            # The start state is current from the next tick: its record then shows it entered.
             self._enter(instance, hfa.start or instance.state)
-            instance.entered = False
         return command
 
     def _features(self, agent: int, instance: _Instance) -> np.ndarray:
@@ -276,6 +278,13 @@ class ReferenceInterpreter:
         return code.order[index]
 
     # ---- inspection --------------------------------------------------------------------------
+
+    def observe(self, agent: int) -> dict[str, float]:
+        """The top HFA's feature vector for ``agent`` as the next tick will see it (S2), by
+        column key; evaluating features changes nothing, so a demonstrator may look first."""
+        root = self.agents[agent]
+        values = self._features(agent, root)
+        return {c.key: float(values[c.index]) for c in root.code.hfa.columns}
 
     def stack(self, agent: int) -> tuple[str, ...]:
         out = []

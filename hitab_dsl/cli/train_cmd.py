@@ -1,0 +1,174 @@
+"""`hitab train LIBRARY --hfa NAME --traces FILE... -o OUT.hfa`: learn an HFA from traces.
+
+Reads the demonstration traces (every diagnostic printed; any error: exit 1 and nothing
+written), fits one decision tree per state (:class:`hitab_dsl.learning.fit.StateTrees`), and
+writes the trained HFA (:func:`hitab_dsl.learning.export.save_trained_hfa`): a new file that
+imports the original and defines ``<Name>Trained`` (``--name`` to choose), or, with
+``--replace``, the original file rewritten in place. The per-state summary goes to standard
+output, diagnostics and the "wrote" line to standard error. Training is seeded
+(``--random-state``, default 0) and deterministic: the same inputs give a byte-identical file.
+
+``--traces`` takes one or more files (``--traces a.jsonl b.jsonl``, a shell glob, or the option
+repeated). Exit codes: 0 written, 1 errors (library, traces, training), 2 usage.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from hitab_dsl.cli.common import load_one_library, print_diagnostics
+from hitab_dsl.diagnostics import Diagnostic
+
+
+@click.command("train")
+@click.argument("library", type=click.Path(exists=True))
+@click.argument("more_traces", nargs=-1, type=click.Path(exists=True, dir_okay=False),
+                metavar="[TRACE]...")
+@click.option("--hfa", "hfa_name", required=True, metavar="NAME",
+              help="The HFA to train (`Goto`, `ForageL1.ControlForage`).")
+@click.option("--traces", "trace_files", multiple=True, metavar="FILE...",
+              type=click.Path(exists=True, dir_okay=False),
+              help="Trace files (JSON Lines) recording demonstrations of the HFA.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False),
+              help="The .hfa file to write (imports the original file).")
+@click.option("--name", "new_name", metavar="NEW",
+              help="Name of the trained HFA (default: <NAME>Trained).")
+@click.option("--replace", is_flag=True,
+              help="Rewrite the HFA in its own file instead, keeping its name.")
+@click.option("--random-state", type=click.IntRange(0, 2**32 - 1), default=0,
+              show_default=True, help="Seed of the decision trees (stored with them).")
+@click.option("--max-depth", type=click.IntRange(min=1), default=None,
+              help="Deepest tree allowed (default: unlimited).")
+@click.option("--min-samples-leaf", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Fewest examples in a leaf.")
+@click.option("--criterion", type=click.Choice(["gini", "entropy", "log_loss"]),
+              default="gini", show_default=True, help="Split quality measure.")
+@click.option("--no-trim", is_flag=True,
+              help="Keep unreachable states and untested features.")
+@click.option("--drop-truncated", is_flag=True,
+              help="Drop a last line cut short by a crash (reported as a warning).")
+@click.option("--allow-stale", is_flag=True,
+              help="Accept traces recorded against another version of the library (reported).")
+def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
+          trace_files: tuple[str, ...], output: str | None, new_name: str | None,
+          replace: bool, random_state: int, max_depth: int | None, min_samples_leaf: int,
+          criterion: str, no_trim: bool, drop_truncated: bool, allow_stale: bool) -> int:
+    """Learn an HFA's transitions from demonstration traces and write the trained HFA."""
+    # scikit-learn is imported here, not at start-up: the other subcommands do not need it.
+    from hitab_dsl.diagnostics import HitabError
+    from hitab_dsl.learning.export import save_trained_hfa, trace_hash
+    from hitab_dsl.learning.fit import StateTrees, TrainingError
+    from hitab_dsl.learning.traces import read_trace
+
+    files = list(trace_files) + list(more_traces)
+    if not files:
+        raise click.UsageError("give the demonstration traces: --traces FILE...")
+    seen: dict[Path, str] = {}
+    for file in files:
+        resolved = Path(file).resolve()
+        if resolved in seen:
+            raise click.UsageError(f"trace `{file}` is given twice")
+        seen[resolved] = file
+    if replace and (output is not None or new_name is not None):
+        raise click.UsageError("--replace rewrites the HFA in its own file under its own name; "
+                               "do not give -o or --name with it")
+    if not replace and output is None:
+        raise click.UsageError("give -o OUT.hfa (or --replace to rewrite the original file)")
+
+    lib = load_one_library(library)
+    if lib is None:
+        return 2
+    if not lib.ok:
+        print_diagnostics(lib.diagnostics, lib.files)
+        click.echo(f"not trained: the library has {len(lib.errors)} error(s); fix them first "
+                   "(hitab validate)", err=True)
+        return 1
+    try:
+        hfa = lib.hfa(hfa_name)
+    except KeyError as error:
+        raise click.UsageError(str(error.args[0])) from None
+
+    examples = []
+    diagnostics: list[Diagnostic] = []
+    hashes: list[str] = []
+    for file in files:
+        _, found, problems = read_trace(file, lib, hfa=hfa.qualified,
+                                        drop_truncated_last_line=drop_truncated,
+                                        allow_stale=allow_stale)
+        diagnostics.extend(problems)
+        examples.extend(found)
+        hashes.append(trace_hash(Path(file).read_bytes()))
+    _print(diagnostics)
+    errors = sum(d.is_error for d in diagnostics)
+    if errors:
+        click.echo(f"not trained: {errors} error(s) in the traces; nothing written", err=True)
+        return 1
+
+    estimator = StateTrees(random_state=random_state, criterion=criterion,
+                           min_samples_leaf=min_samples_leaf, max_depth=max_depth)
+    try:
+        estimator.fit(examples, hfa)
+    except TrainingError as error:
+        _print(error.diagnostics)
+        click.echo(f"not trained: {sum(d.is_error for d in error.diagnostics)} error(s); "
+                   "nothing written", err=True)
+        return 1
+    _print(estimator.diagnostics_)
+    try:
+        saved = save_trained_hfa(lib, hfa.qualified, estimator, output, new_name=new_name,
+                                 trim=not no_trim, replace=replace, traces=hashes)
+    except HitabError as error:
+        _print(error.diagnostics)
+        click.echo("not written", err=True)
+        return 1
+
+    _summary(hfa, estimator, examples, len(files), saved)
+    click.echo(f"wrote {saved.path}: hfa `{saved.name}`", err=True)
+    return 0
+
+
+def _print(diagnostics: "list[Diagnostic] | tuple[Diagnostic, ...]") -> None:
+    texts: dict[str, str] = {}
+    for d in diagnostics:
+        if d.path not in texts:
+            try:
+                texts[d.path] = Path(d.path).read_text(encoding="utf-8", errors="replace")
+            except OSError:
+                texts[d.path] = ""
+    print_diagnostics(sorted(diagnostics, key=Diagnostic.sort_key), texts)
+
+
+def _summary(hfa, estimator, examples, traces: int, saved) -> None:  # type: ignore[no-untyped-def]
+    """Per state: examples learned and the tree's size, or why there is no tree."""
+    by_source: dict[str, int] = {}
+    for e in examples:
+        by_source[e.source] = by_source.get(e.source, 0) + 1
+    click.echo(f"hfa {hfa.qualified}: {len(examples)} example{'s' if len(examples) != 1 else ''}"
+               f" from {traces} trace{'s' if traces != 1 else ''} -> {saved.name}")
+    width = max(len(s) for s in hfa.states)
+    click.echo(f"  {'state':<{width}}  {'examples':>8}  tree")
+    for state, decl in hfa.states.items():
+        count = by_source.get(state, 0)
+        tree = estimator.trees_.get(state)
+        if tree is not None:
+            t = tree.tree_
+            what = (f"{t.node_count} node{'s' if t.node_count != 1 else ''}, "
+                    f"{tree.get_n_leaves()} lea{'ves' if tree.get_n_leaves() != 1 else 'f'}, "
+                    f"depth {tree.get_depth()}")
+            if state in hfa.rules:
+                what += " (replaces the hand-written rules)"
+        elif state in hfa.rules:
+            what = "hand-written rules kept"
+        elif decl.is_flag_state:
+            what = "flag state" + (" (examples not learned)" if count else "")
+        elif state in hfa.learned:
+            what = "earlier learned tree kept"
+        else:
+            what = "no examples: stays in itself"
+        if state in saved.dropped_states:
+            what += " [trimmed]"
+        click.echo(f"  {state:<{width}}  {count if count else '-':>8}  {what}")
+    if saved.dropped_columns:
+        click.echo("  trimmed features: " + ", ".join(saved.dropped_columns))

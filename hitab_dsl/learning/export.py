@@ -1,0 +1,416 @@
+"""Fitted trees -> the .hfa language: learned blocks, and the trained HFA saved as a file.
+
+A fitted ``DecisionTreeClassifier`` becomes an ``ast.LearnedBlock``: its splits are
+``if Feature <= threshold`` tests (scikit-learn's convention) with the threshold written as
+``repr(float(threshold))``, Python's shortest text that parses back to the identical float; its
+leaves are next-state distributions in the classifier's ``classes_`` order (zero-probability
+states omitted; ``-> S`` when one state has probability 1) with the leaf's training samples.
+The probabilities are scikit-learn's own leaf values — exactly what ``predict_proba`` returns —
+so a tree loaded back with :func:`hitab_dsl.learning.trees.from_ast` predicts what the fitted
+classifier predicted.
+
+:func:`save_trained_hfa` writes the trained HFA. The file holds ``format 1;``, an ``import``
+of the file that defines the original HFA (its path relative to the new file) and the trained
+HFA under a new name (``<Name>Trained`` by default), because an HFA name is unique in a
+library. The import, rather than a standalone copy of what the HFA needs, keeps one definition
+of every primitive and sub-HFA: a copy would redeclare them, and two definitions of one name in
+a library are an error (``E407``) — the trained file could not sit next to the original. With
+``replace=True`` the original file is rewritten instead: its declaration of the HFA is replaced
+by the trained one (same name) through the AST and the formatter, which keep the rest of the
+file and its comments. HFAs of a controller can only be saved that way (a controller cannot be
+reopened in another file).
+
+Saving trims, as the paper says: states never reached from the start state by any learned or
+hand-written transition and never a training target are dropped, and so are the feature
+columns no tree or rule tests (aliases kept). A trained state's learned block takes the place
+of its hand-written rules or earlier learned tree; the states that got no examples keep theirs.
+The text is checked by loading it before anything is written, and written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier
+
+from hitab_dsl.atomic import atomic_write
+from hitab_dsl.diagnostics import Diagnostic, HitabError
+from hitab_dsl.language import ast
+from hitab_dsl.language.fmt import format_ast
+from hitab_dsl.language.parser import parse_text
+from hitab_dsl.language.transformer import RESERVED_WORDS
+from hitab_dsl.learning.fit import StateTrees, corrections
+from hitab_dsl.model import load_library
+from hitab_dsl.model import model as m
+from hitab_dsl.model.loader import SUPPORTED_FORMAT
+
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+LEAF = -1
+
+
+# ---- one tree -----------------------------------------------------------------------------
+
+
+def number(value: float) -> ast.NumberValue:
+    """A number node whose text parses back to exactly ``value``."""
+    value = float(value)
+    return ast.NumberValue(repr(value), value)
+
+
+def _whole(value: int) -> ast.NumberValue:
+    return ast.NumberValue(str(int(value)), float(value))
+
+
+def tree_to_ast(classifier: DecisionTreeClassifier, classes: Sequence[str],
+                columns: Sequence[ast.Call]) -> ast.TreeNode:
+    """The fitted tree as language nodes. ``classes`` names ``classifier.classes_`` in order;
+    ``columns[j]`` is how the tree's feature ``j`` is written (an alias or a feature call)."""
+    t = classifier.tree_
+    if len(classes) != t.value.shape[2]:
+        raise ValueError(f"{len(classes)} class names for a tree of {t.value.shape[2]} classes")
+    built: list[ast.TreeNode | None] = [None] * t.node_count
+    # scikit-learn numbers nodes depth first, children after their parent: build bottom-up.
+    for i in range(t.node_count - 1, -1, -1):
+        left, right = int(t.children_left[i]), int(t.children_right[i])
+        if left == LEAF:
+            built[i] = _leaf(t.value[i, 0], classes, int(t.n_node_samples[i]))
+        else:
+            built[i] = ast.Split(columns[int(t.feature[i])], number(t.threshold[i]),
+                                 built[left], built[right])  # type: ignore[arg-type]
+            built[left] = built[right] = None
+    root = built[0]
+    assert root is not None
+    return root
+
+
+def _leaf(row: np.ndarray, classes: Sequence[str], samples: int) -> ast.Leaf:
+    total = float(row.sum())
+    if abs(total - 1.0) > 1e-9:  # scikit-learn < 1.4 stored counts; predict_proba normalised
+        row = row / total
+    entries = tuple(ast.Probability(ast.Name(classes[k]), number(row[k]))
+                    for k in range(len(classes)) if row[k] > 0.0)
+    single = len(entries) == 1 and entries[0].probability.value == 1.0
+    if single:  # written `-> S`; the parser reads that as probability "1"
+        entries = (ast.Probability(entries[0].state, ast.NumberValue("1", 1.0)),)
+    return ast.Leaf(entries, single=single, samples=samples)
+
+
+def column_calls(hfa: m.HfaDef, decl: ast.HfaDecl) -> list[ast.Call]:
+    """How each column is referred to in a tree: its alias, else the feature call as written."""
+    uses = [u for i in decl.items if isinstance(i, ast.FeaturesDecl) for u in i.uses]
+    if len(uses) != len(hfa.columns):  # only when the library has errors (checked before)
+        raise ValueError(f"hfa `{hfa.qualified}`: its features line and columns disagree")
+    return [ast.Call(ast.Name(u.alias.text)) if u.alias is not None else u.call for u in uses]
+
+
+def learned_block(trees: StateTrees, state: str, columns: Sequence[ast.Call], *,
+                  traces: Sequence[str] = ()) -> ast.LearnedBlock:
+    """``from State learned { provenance {...} tree }`` for one fitted state."""
+    classifier = trees.trees_[state]
+    classes = trees.classes_of(state)
+    examples = trees.examples_[state]
+    entries: list[ast.ProvenanceEntry] = []
+
+    def entry(key: str, *values: ast.Literal) -> None:
+        entries.append(ast.ProvenanceEntry(ast.Name(key), tuple(values)))
+
+    if traces:
+        entry("traces", *(ast.StringLiteral(h) for h in traces))
+    entry("examples", _whole(len(examples)))
+    fixes = corrections(examples)
+    if fixes:
+        entry("corrections", _whole(fixes))
+    entry("random_state", _whole(trees.random_state))
+    entry("sklearn", ast.StringLiteral(trees.sklearn_version_))
+    if trees.criterion != "gini":
+        entry("criterion", ast.StringLiteral(trees.criterion))
+    if trees.max_depth is not None:
+        entry("max_depth", _whole(trees.max_depth))
+    if trees.min_samples_leaf != 1:
+        entry("min_samples_leaf", _whole(trees.min_samples_leaf))
+    entry("classes", *(ast.StringLiteral(c) for c in classes))
+    return ast.LearnedBlock(ast.Name(state), tuple(entries),
+                            tree_to_ast(classifier, classes, columns))
+
+
+# ---- the trained HFA ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainedHfa:
+    """What :func:`trained_hfa` built and :func:`save_trained_hfa` wrote."""
+
+    name: str
+    decl: ast.HfaDecl
+    states: tuple[str, ...]  # kept, in declaration order
+    columns: tuple[str, ...]  # kept column keys, in order
+    dropped_states: tuple[str, ...]
+    dropped_columns: tuple[str, ...]
+    learned: tuple[str, ...]  # states given a new learned block
+    path: Path | None = None
+    text: str = ""
+    diagnostics: tuple[Diagnostic, ...] = ()  # warnings of the written file, when loaded
+
+
+def find_decl(file_ast: ast.FileAst, hfa: m.HfaDef) -> ast.HfaDecl:
+    """The declaration of ``hfa`` in the AST of the file that defines it."""
+    for item in file_ast.items:
+        if hfa.scope is None and isinstance(item, ast.HfaDecl) and item.name.text == hfa.name:
+            return item
+        if (hfa.scope is not None and isinstance(item, ast.ControllerDecl)
+                and item.name.text == hfa.scope):
+            for inner in item.items:
+                if isinstance(inner, ast.HfaDecl) and inner.name.text == hfa.name:
+                    return inner
+    raise KeyError(f"`{hfa.qualified}` is not declared in {hfa.path}")
+
+
+def hfa_decl(library: m.Library, hfa: m.HfaDef) -> ast.HfaDecl:
+    """The declaration of ``hfa`` as the library's text has it."""
+    return find_decl(_original(library, hfa), hfa)
+
+
+def _original(library: m.Library, hfa: m.HfaDef) -> ast.FileAst:
+    text = library.files.get(hfa.path)
+    if text is None:
+        text = Path(hfa.path).read_text(encoding="utf-8")
+    result = parse_text(text, hfa.path)
+    if result.ast is None or not result.ok:
+        raise HitabError(result.diagnostics)
+    return result.ast
+
+
+def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: str | None = None,
+                trim: bool = True, traces: Sequence[str] = ()) -> TrainedHfa:
+    """The trained HFA as a declaration (not written anywhere)."""
+    hfa = library.hfa(hfa_name)
+    if not hasattr(trees, "trees_"):
+        raise ValueError("the StateTrees instance is not fitted yet; call fit() first")
+    if trees.hfa_.qualified != hfa.qualified:
+        raise ValueError(f"the trees were fitted for `{trees.hfa_.qualified}`, not "
+                         f"`{hfa.qualified}`")
+    decl = hfa_decl(library, hfa)
+    calls = column_calls(hfa, decl)
+    new_blocks = {s: learned_block(trees, s, calls, traces=traces) for s in trees.trees_}
+    # Transitions as they will be: new trees (replacing rules or earlier trees), then the
+    # hand-written rules and earlier learned trees of the states not trained.
+    trees_by_state: dict[str, ast.TreeNode] = {s: t.root for s, t in hfa.learned.items()}
+    trees_by_state.update({s: b.tree for s, b in new_blocks.items()})
+    rules = {s: r for s, r in hfa.rules.items() if s not in new_blocks}
+    successors: dict[str, set[str]] = {}
+    any_targets = {r.target for r in hfa.any_rules}
+    for state in hfa.states.values():
+        out = set(any_targets)
+        out |= {r.target for r in rules.get(state.name, [])}
+        if state.name in trees_by_state:
+            out |= {p.state.text for leaf in _leaves(trees_by_state[state.name])
+                    for p in leaf.distribution}
+        if state.is_flag_state and hfa.start:
+            out.add(hfa.start)
+        successors[state.name] = out & set(hfa.states)
+    if trim:
+        seeds = [s for s in (hfa.start, *trees.targets_) if s]
+        kept = set(seeds)
+        queue = list(seeds)
+        while queue:
+            for nxt in sorted(successors[queue.pop()]):
+                if nxt not in kept:
+                    kept.add(nxt)
+                    queue.append(nxt)
+    else:
+        kept = set(hfa.states)
+    states = tuple(s for s in hfa.states if s in kept)
+    # Columns some kept rule or tree tests.
+    used: set[int] = set()
+    conditions = [r.condition for r in hfa.any_rules]
+    conditions += [r.condition for s in states for r in rules.get(s, [])]
+    for condition in conditions:
+        for node in _walk(condition):
+            if isinstance(node, (ast.FeatureTest, ast.Comparison, ast.Membership)):
+                column = m.column_of(hfa, node.feature)
+                if column is not None:
+                    used.add(column.index)
+    for s in states:
+        if s in trees_by_state:
+            for split in _splits(trees_by_state[s]):
+                column = m.column_of(hfa, split.feature)
+                if column is not None:
+                    used.add(column.index)
+    keep_columns = [c.index for c in hfa.columns if c.index in used or not trim]
+    items: list[ast.HfaItem] = []
+    placed: set[str] = set()
+    for item in decl.items:
+        if isinstance(item, ast.FeaturesDecl):
+            uses = [u for j, u in enumerate(item.uses) if j in keep_columns]
+            if uses:
+                items.append(ast.FeaturesDecl(tuple(uses), item.span))
+        elif isinstance(item, ast.StateDecl):
+            if item.name.text in kept:
+                items.append(item)
+        elif isinstance(item, ast.AnyBlock):
+            items.append(item)
+        elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock)):
+            state = item.state.text
+            if state not in kept:
+                continue
+            if state in new_blocks:
+                items.append(new_blocks[state])
+                placed.add(state)
+            else:
+                items.append(item)
+    items.extend(new_blocks[s] for s in states if s in new_blocks and s not in placed)
+    new_name = name or hfa.name
+    new_decl = ast.HfaDecl(ast.Name(new_name), decl.params, tuple(items), decl.span)
+    return TrainedHfa(
+        new_name, new_decl, states, tuple(hfa.columns[j].key for j in keep_columns),
+        tuple(s for s in hfa.states if s not in kept),
+        tuple(c.key for c in hfa.columns if c.index not in keep_columns),
+        tuple(s for s in states if s in new_blocks))
+
+
+def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
+                     out_path: str | Path | None = None, *, new_name: str | None = None,
+                     trim: bool = True, replace: bool = False,
+                     traces: Sequence[str] = ()) -> TrainedHfa:
+    """Write the trained HFA (see the module docstring) and return what was written.
+
+    ``traces`` are the content hashes written as each tree's ``traces`` provenance. Raises
+    HitabError (with diagnostics) and writes nothing when the name is taken or the text would
+    not load cleanly; ValueError for arguments that contradict each other.
+    """
+    hfa = library.hfa(hfa_name)
+    if not library.ok:
+        raise HitabError(library.errors)
+    if replace:
+        if new_name is not None and new_name != hfa.name:
+            raise ValueError("replace=True keeps the HFA's name; do not give new_name")
+        target = Path(hfa.path)
+        if out_path is not None and Path(out_path).resolve() != target.resolve():
+            raise ValueError(f"replace=True rewrites {hfa.path} in place; out_path must be "
+                             "that file or None")
+        built = trained_hfa(library, hfa.qualified, trees, name=hfa.name, trim=trim,
+                            traces=traces)
+        original = _original(library, hfa)
+        text = format_ast(_replace_decl(original, hfa, built.decl))
+    else:
+        if out_path is None:
+            raise ValueError("out_path is required unless replace=True")
+        if hfa.scope is not None:
+            raise HitabError([Diagnostic(
+                "L110", f"`{hfa.qualified}` belongs to controller `{hfa.scope}`, which cannot be "
+                "reopened in another file", hfa.path, hfa.span,
+                hint="save it in place (replace=True, `hitab train --replace`)")])
+        target = Path(out_path)
+        name = new_name or f"{hfa.name}Trained"
+        _check_name(library, name, target)
+        built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces)
+        source = Path(hfa.path).resolve()
+        relative = Path(os.path.relpath(source, target.resolve().parent)).as_posix()
+        file_ast = ast.FileAst((ast.FormatDecl(SUPPORTED_FORMAT), ast.Import(relative),
+                                built.decl))
+        text = (f"// {name}: `{hfa.qualified}` with transitions learned from demonstration.\n"
+                "// Written by hitab_dsl training; edit with care (provenance records what "
+                "it came from).\n\n" + format_ast(file_ast))
+    diagnostics = _check_loads(text, target)
+    atomic_write(target, text)
+    return TrainedHfa(built.name, built.decl, built.states, built.columns, built.dropped_states,
+                      built.dropped_columns, built.learned, target, text, tuple(diagnostics))
+
+
+def _replace_decl(file_ast: ast.FileAst, hfa: m.HfaDef, decl: ast.HfaDecl) -> ast.FileAst:
+    original = find_decl(file_ast, hfa)
+    items: list[ast.Item] = []
+    for item in file_ast.items:
+        if item is original:
+            items.append(decl)
+        elif isinstance(item, ast.ControllerDecl) and hfa.scope == item.name.text:
+            inner = tuple(decl if i is original else i for i in item.items)
+            items.append(ast.ControllerDecl(item.name, item.subordinates, inner, item.span))
+        else:
+            items.append(item)
+    return ast.FileAst(tuple(items), file_ast.comments)
+
+
+def _check_name(library: m.Library, name: str, target: Path) -> None:
+    if not _NAME.match(name) or name in RESERVED_WORDS:
+        raise HitabError([Diagnostic("L111", f"`{name}` cannot name an HFA", str(target),
+                                     hint="a name is letters, digits and _, not starting with a "
+                                     "digit, and not a reserved word")])
+    here = target.resolve()
+    for space in (library.hfas, library.behaviors):
+        for other, definition in space.items():
+            if other.lower() != name.lower():
+                continue
+            if Path(definition.path).resolve() == here:
+                continue  # the file being overwritten (an earlier training)
+            raise HitabError([Diagnostic(
+                "L111", f"the library already defines `{other}`; the trained HFA needs a name "
+                "of its own", definition.path, definition.span,
+                hint="give another name (`--name`), or replace the original (`--replace`)")])
+
+
+def _check_loads(text: str, target: Path) -> list[Diagnostic]:
+    """Load the text as it will be (next to ``target``, so imports resolve); raise on errors."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=".check.hfa")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        loaded = load_library(tmp)
+    finally:
+        os.unlink(tmp)
+    shown = Path(tmp).name
+    mine = [d for d in loaded.diagnostics if Path(d.path).name == shown]
+    if not loaded.ok:
+        raise HitabError([Diagnostic(d.code, d.message, str(target) if d in mine else d.path,
+                                     d.span, d.hint, d.related) for d in loaded.errors])
+    return [Diagnostic(d.code, d.message, str(target), d.span, d.hint, d.related) for d in mine]
+
+
+def trace_hash(data: bytes) -> str:
+    """How a trace is named in provenance: ``sha256:<hex>`` of its bytes."""
+    return "sha256:" + hashlib.sha256(data).hexdigest()
+
+
+# ---- walking ------------------------------------------------------------------------------
+
+
+def _leaves(root: ast.TreeNode) -> Iterable[ast.Leaf]:
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Split):
+            stack.extend((node.right, node.left))
+        else:
+            yield node
+
+
+def _splits(root: ast.TreeNode) -> Iterable[ast.Split]:
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Split):
+            yield node
+            stack.extend((node.right, node.left))
+
+
+def _walk(expr: ast.Expr) -> Iterable[ast.Expr]:
+    stack = [expr]
+    while stack:
+        node = stack.pop()
+        yield node
+        if isinstance(node, ast.Not):
+            stack.append(node.operand)
+        elif isinstance(node, (ast.And, ast.Or)):
+            stack.extend(node.operands)
+
+
+__all__ = ["TrainedHfa", "column_calls", "find_decl", "hfa_decl", "learned_block", "number",
+           "save_trained_hfa", "trace_hash", "trained_hfa", "tree_to_ast"]

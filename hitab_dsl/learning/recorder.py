@@ -1,0 +1,68 @@
+"""The paper's recording rule (section 3, "Single-Agent Training"), as a pure function.
+
+In training mode, each time the demonstrator chooses a new behavior the agent records
+
+- the switch ⟨S_t, f_t, S_t+1⟩: in the old state, seeing f_t, go to the new one; and,
+- unless S_t+1 runs exactly once, the default ⟨S_t+1, f_t, S_t+1⟩: in the new state, seeing
+  the same features, keep doing it.
+
+No change of behavior, no example. A choice made in testing mode is a *correction*: the switch
+is recorded with kind ``correction`` (and its default, as above). A correction that names the
+state the agent is already in ("no, stay here") is recorded too, as one ⟨S_t, f_t, S_t⟩
+correction — otherwise the demonstrator's intervention would leave no trace.
+
+"Runs exactly once" is decided by the caller: a state whose basic behavior is declared
+``once``, and a flag state (it returns to the start state at once, docs/semantics.md S6, so its
+transition function is never consulted and a default example for it would teach nothing).
+
+Nothing here touches a world or an interpreter: :class:`Recorder` only numbers the examples it
+makes, so the rule can be tested on its own and reused by any front end (notebook, scripted
+demonstrator, the training session of :mod:`hitab_dsl.runtime.session`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from hitab_dsl.learning.examples import Example, ExampleKind
+
+
+def record(previous: str, chosen: str, features: Mapping[str, float], *, once: bool,
+           correction: bool = False) -> list[tuple[str, str, ExampleKind]]:
+    """The examples one decision gives, as ``(source, target, kind)`` triples (features f_t).
+
+    ``previous`` is S_t, ``chosen`` is S_t+1, ``once`` says whether S_t+1 runs exactly once,
+    ``correction`` whether the choice was made in testing mode.
+    """
+    kind = ExampleKind.CORRECTION if correction else ExampleKind.SWITCH
+    if chosen == previous:
+        return [(previous, previous, kind)] if correction else []
+    out = [(previous, chosen, kind)]
+    if not once:
+        out.append((chosen, chosen, ExampleKind.DEFAULT))
+    return out
+
+
+@dataclass
+class Recorder:
+    """Turns the demonstrator's decisions for one agent's HFA into numbered examples.
+
+    ``next_id`` is the id the next example gets; ids increase by one per example.
+    """
+
+    hfa: str  # qualified HFA name
+    agent: int = 0
+    bindings: Mapping[str, str | float | bool] = field(default_factory=dict)
+    next_id: int = 0
+
+    def observe(self, tick: int, previous: str, chosen: str, features: Mapping[str, float], *,
+                once: bool, correction: bool = False) -> list[Example]:
+        """The examples of one tick's decision (maybe none), with ids assigned."""
+        out = []
+        for source, target, kind in record(previous, chosen, features, once=once,
+                                           correction=correction):
+            out.append(Example(self.next_id, tick, self.agent, self.hfa, dict(self.bindings),
+                               source, target, dict(features), kind))
+            self.next_id += 1
+        return out

@@ -1,0 +1,289 @@
+"""The paper's training workflow as a Python API, for notebooks and scripted demonstrators.
+
+::
+
+    session = TrainingSession(lib, "Seek", TinyWorld(...), arguments={"X": "Deposit"})
+    session.step("Left")          # training mode: the demonstrator picks the behavior
+    session.step()                # ... or keeps the current one (None)
+    session.testing()             # learn the transition functions, let them run
+    session.step()                # the learned trees decide
+    session.step("Ahead")         # a correction: recorded, back to training mode
+    session.testing()             # relearn only the states the correction touched
+    session.unlearn(ticks=(40, 60))
+    session.save("seek_trained.hfa")
+    session.write_trace("seek.jsonl")
+
+Training mode (section 3 of the paper): the agent performs exactly the behaviors the
+demonstrator directs; each change records the switch ⟨S_t, f_t, S_t+1⟩ and, unless S_t+1 runs
+once, the default ⟨S_t+1, f_t, S_t+1⟩ (:mod:`hitab_dsl.learning.recorder`). Testing mode:
+``testing()`` learns a tree per state (:class:`~hitab_dsl.learning.fit.StateTrees`) and the
+agent runs them. A choice given in testing mode is a correction: it overrides the trees for
+that tick, is recorded as ``correction`` examples, and switches back to training mode; the next
+``testing()`` relearns only the states whose examples changed.
+
+The world runs through the :class:`~hitab_dsl.runtime.interpreter.ReferenceInterpreter` with
+the trained HFA on top. The learned trees reach the interpreter as the arrays the saved file
+would give: each fitted tree is exported to the language's tree nodes
+(:func:`~hitab_dsl.learning.export.tree_to_ast`) and flattened with
+:func:`~hitab_dsl.learning.trees.from_ast`, then installed in the interpreter's compiled HFA —
+so testing mode behaves exactly as the saved .hfa file will, without writing or parsing a
+file on every ``testing()``. As in the saved file, a learned tree replaces the hand-written
+rules of its state; states that get no examples keep their rules or earlier learned tree. The demonstrator drives agent ``agent``; the other agents of the world (if
+any) run the HFA as it stands (its rules and current trees).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from hitab_dsl.diagnostics import Diagnostic, did_you_mean
+from hitab_dsl.learning import export, traces
+from hitab_dsl.learning.examples import Example
+from hitab_dsl.learning.fit import StateTrees
+from hitab_dsl.learning.recorder import Recorder
+from hitab_dsl.learning.trees import TreeArrays, from_ast
+from hitab_dsl.model import model as m
+from hitab_dsl.runtime.interpreter import (
+    ARGMAX,
+    Demonstration,
+    Program,
+    ReferenceInterpreter,
+    StepRecord,
+)
+from hitab_dsl.runtime.protocol import World
+
+
+class Mode(str, enum.Enum):
+    TRAINING = "training"
+    TESTING = "testing"
+
+
+class TrainingSession:
+    """Train one HFA from demonstration in a live world (see the module docstring).
+
+    ``seed`` seeds the run (sampled leaves, docs/semantics.md S10); ``random_state`` and the
+    other tree parameters go to :class:`~hitab_dsl.learning.fit.StateTrees`. ``leaves`` is how
+    learned trees choose in testing mode: ``"argmax"`` (the default: the most likely state, so a
+    test run is repeatable) or ``"sample"``.
+    """
+
+    def __init__(self, library: m.Library, hfa: str, world: World, *,
+                 arguments: Mapping[str, str | float | bool] | None = None, agent: int = 0,
+                 seed: int = 0, random_state: int = 0, leaves: str = ARGMAX,
+                 criterion: str = "gini", min_samples_leaf: int = 1,
+                 max_depth: int | None = None):
+        self.library = library
+        self.hfa = library.hfa(hfa)
+        self.world = world
+        self.arguments = dict(arguments or {})
+        if not 0 <= agent < world.agent_count:
+            raise ValueError(f"The 'agent' parameter of TrainingSession must be an agent of the "
+                             f"world, in [0, {world.agent_count - 1}]. Got {agent!r} instead.")
+        self.agent = agent
+        self.seed = seed
+        self.program = Program(library)
+        self.interpreter = ReferenceInterpreter(self.program, self.hfa.qualified, world,
+                                                arguments=self.arguments, seed=seed,
+                                                leaves=leaves)
+        self.estimator = StateTrees(random_state=random_state, criterion=criterion,
+                                    min_samples_leaf=min_samples_leaf, max_depth=max_depth)
+        self.mode = Mode.TRAINING
+        self.examples: list[Example] = []
+        self.last_record: StepRecord | None = None
+        self._keys = tuple(c.key for c in self.hfa.columns)
+        self._recorder = Recorder(self.hfa.qualified, agent, self.arguments)
+        self._compiled = self.program.compiled(self.hfa.qualified)
+        self._library_trees = dict(self._compiled.trees)  # learned blocks already in the file
+        self._columns = export.column_calls(self.hfa, export.hfa_decl(library, self.hfa))
+        self._arrays: dict[str, tuple[object, TreeArrays]] = {}
+        self._dirty: set[str] = set()  # states whose examples changed since the last (re)fit
+        self._written: tuple[tuple[int, ...], str] | None = None  # (example ids, file hash)
+
+    # ---- modes ---------------------------------------------------------------------------
+
+    def training(self) -> "TrainingSession":
+        """Training mode: the demonstrator chooses; the trees do not run for the agent."""
+        self.mode = Mode.TRAINING
+        return self
+
+    def testing(self) -> "TrainingSession":
+        """Learn (only the states whose examples changed, after the first time) and let the
+        learned transitions run. Raises TrainingError when the examples cannot be learned."""
+        self._bring_up_to_date()
+        self.mode = Mode.TESTING
+        return self
+
+    @property
+    def fitted(self) -> bool:
+        return hasattr(self.estimator, "trees_")
+
+    # ---- one tick ------------------------------------------------------------------------
+
+    def step(self, choose: str | None = None) -> StepRecord:
+        """Run one tick. Training mode: ``choose`` is the trained HFA's state for this tick
+        (None keeps the current one). Testing mode: the learned transitions decide, unless
+        ``choose`` is given: then it is a correction (see the module docstring)."""
+        hfa = self.hfa
+        if choose is not None and choose not in hfa.states:
+            hint = did_you_mean(choose, hfa.states)
+            raise ValueError(f"`{choose}` is not a state of `{hfa.qualified}`"
+                             + (f"; {hint}" if hint else ""))
+        previous = self.interpreter.agents[self.agent].state
+        correction = self.mode is Mode.TESTING and choose is not None
+        if self.mode is Mode.TRAINING:
+            chosen = previous if choose is None else choose
+            record = self.interpreter.step(Demonstration({self.agent: chosen}))
+        elif choose is None:
+            self.last_record = record = self.interpreter.step()
+            return record
+        else:
+            chosen = choose
+            record = self.interpreter.step(Demonstration({self.agent: chosen}))
+            self.mode = Mode.TRAINING  # the paper: a correction switches back to training
+        self.last_record = record
+        level = record.agents[self.agent].levels[0]
+        features = dict(zip(self._keys, level.features))
+        state = hfa.states[chosen]
+        new = self._recorder.observe(record.tick, previous, chosen, features,
+                                     once=state.once or state.is_flag_state,
+                                     correction=correction)
+        self.examples.extend(new)
+        self._dirty.update(e.source for e in new)
+        return record
+
+    def run(self, ticks: int, choose: str | None = None) -> list[StepRecord]:
+        """``ticks`` steps; ``choose`` (if any) is given on the first one only."""
+        return [self.step(choose if i == 0 else None) for i in range(ticks)]
+
+    @property
+    def state(self) -> str:
+        """The trained HFA's current state for the demonstrated agent."""
+        return self.interpreter.agents[self.agent].state
+
+    @property
+    def tick(self) -> int:
+        return self.interpreter.tick
+
+    # ---- learning ------------------------------------------------------------------------
+
+    def fit(self) -> "TrainingSession":
+        """Learn every state afresh from all examples (``testing()`` relearns incrementally)."""
+        self.estimator.fit(self.examples, self.hfa)
+        self._dirty.clear()
+        self._install()
+        return self
+
+    @property
+    def trees_(self) -> dict[str, Any]:
+        """State -> fitted ``DecisionTreeClassifier`` (after ``fit``/``testing``)."""
+        return self.estimator.trees_
+
+    @property
+    def diagnostics(self) -> list[Diagnostic]:
+        """The warnings of the last learning (``WL1xx``)."""
+        return list(getattr(self.estimator, "diagnostics_", []))
+
+    def unlearn(self, ids: Iterable[int] | None = None,
+                ticks: tuple[int, int] | None = None) -> list[Example]:
+        """Remove examples by id and/or by tick range ``(start, stop)`` (stop excluded) and,
+        once trees exist, relearn only the states they came from. Returns what was removed."""
+        if ids is None and ticks is None:
+            raise ValueError("unlearn() needs ids=... or ticks=(start, stop)")
+        wanted = set(ids or ())
+        start, stop = ticks if ticks is not None else (0, -1)
+        if ticks is not None and start > stop:
+            raise ValueError(f"The 'ticks' parameter of unlearn must be (start, stop) with "
+                             f"start <= stop. Got {ticks!r} instead.")
+        removed = [e for e in self.examples if e.id in wanted or start <= e.tick < stop]
+        unknown = wanted - {e.id for e in self.examples}
+        if unknown:
+            raise ValueError(f"no examples with ids {sorted(unknown)}")
+        gone = {e.id for e in removed}
+        self.examples = [e for e in self.examples if e.id not in gone]
+        affected = {e.source for e in removed}
+        if self.fitted and affected:
+            self.estimator.refit(self.examples, affected)
+            self._dirty -= affected
+            self._install()
+        else:
+            self._dirty |= affected
+        return removed
+
+    def _bring_up_to_date(self) -> None:
+        if not self.fitted:
+            self.fit()
+        elif self._dirty:
+            self.estimator.refit(self.examples, self._dirty)
+            self._dirty.clear()
+            self._install()
+
+    def _install(self) -> None:
+        """Give the interpreter the learned trees, as the saved file would give them."""
+        arrays: dict[str, TreeArrays] = {}
+        for state, classifier in self.estimator.trees_.items():
+            cached = self._arrays.get(state)
+            if cached is None or cached[0] is not classifier:
+                root = export.tree_to_ast(classifier, self.estimator.classes_of(state),
+                                          self._columns)
+                cached = (classifier, from_ast(root, self.hfa))
+                self._arrays[state] = cached
+            arrays[state] = cached[1]
+        for state in list(self._arrays):
+            if state not in self.estimator.trees_:
+                del self._arrays[state]
+        self._compiled.trees = {**self._library_trees, **arrays}
+        # A learned tree replaces the state's hand-written rules, as in the saved file (S3 tries
+        # rules first): the interpreter runs a copy of the HFA without them.
+        self._compiled.hfa = dataclasses.replace(
+            self.hfa, rules={s: r for s, r in self.hfa.rules.items() if s not in arrays})
+
+    # ---- saving --------------------------------------------------------------------------
+
+    def save(self, path: str | Path | None = None, **kwargs: Any) -> export.TrainedHfa:
+        """Learn what is pending, then write the trained HFA
+        (:func:`~hitab_dsl.learning.export.save_trained_hfa`; ``new_name``, ``trim``,
+        ``replace`` pass through). Provenance names the trace file written by
+        :meth:`write_trace` when the examples have not changed since, else the session."""
+        self._bring_up_to_date()
+        kwargs.setdefault("traces", [self.trace_id()])
+        return export.save_trained_hfa(self.library, self.hfa.qualified, self.estimator, path,
+                                       **kwargs)
+
+    def trace_header(self, notes: str | None = None) -> traces.TraceHeader:
+        return traces.make_header(self.library, self.hfa, seed=self.seed,
+                                  world=getattr(self.world, "name", None), notes=notes)
+
+    def write_trace(self, path: str | Path, notes: str | None = None) -> None:
+        """Write the current examples as a JSON Lines trace (atomically)."""
+        traces.write_trace(path, self.trace_header(notes), self.examples)
+        digest = export.trace_hash(Path(path).read_bytes())
+        self._written = (tuple(e.id for e in self.examples), digest)
+
+    def trace_id(self) -> str:
+        """How provenance names these examples: the hash of the trace file they were last
+        written to, if unchanged since; else ``session:sha256:...`` of their JSON lines."""
+        ids = tuple(e.id for e in self.examples)
+        if self._written is not None and self._written[0] == ids:
+            return self._written[1]
+        text = "".join(json.dumps(traces.example_to_json(e), sort_keys=True, allow_nan=False)
+                       + "\n" for e in self.examples)
+        return "session:sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+    def features_now(self) -> dict[str, float]:
+        """The trained HFA's feature vector as of the last tick (empty before the first)."""
+        if self.last_record is None:
+            return {}
+        level = self.last_record.agents[self.agent].levels[0]
+        return dict(zip(self._keys, level.features))
+
+    def __repr__(self) -> str:
+        return (f"<TrainingSession {self.hfa.qualified} {self.mode.value} tick {self.tick}, "
+                f"{len(self.examples)} examples, state {self.state}>")
+
+
+__all__ = ["Mode", "TrainingSession"]
