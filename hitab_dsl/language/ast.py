@@ -9,7 +9,7 @@ compare equal exactly when they say the same thing (the ``hitab fmt`` round-trip
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Union
+from typing import Iterator, Union
 
 from hitab_dsl.diagnostics import NOWHERE, Span
 
@@ -438,3 +438,42 @@ class Comment:
 class FileAst:
     items: tuple[Item, ...]
     comments: tuple[Comment, ...] = field(default=(), compare=False)
+
+
+# ---- walking (iterative: trees and conditions nest up to the language's nesting limit) -------
+
+
+def walk_expr(expr: Expr) -> Iterator[Expr]:
+    """Every node of a condition, parents before children, left to right."""
+    stack = [expr]
+    while stack:
+        node = stack.pop()
+        yield node
+        if isinstance(node, Not):
+            stack.append(node.operand)
+        elif isinstance(node, (And, Or)):
+            stack.extend(reversed(node.operands))
+
+
+def tree_leaves(root: TreeNode) -> Iterator[Leaf]:
+    """The leaves of a learned tree, left to right."""
+    for node in tree_nodes(root):
+        if isinstance(node, Leaf):
+            yield node
+
+
+def tree_splits(root: TreeNode) -> Iterator[Split]:
+    """The tests of a learned tree, in pre-order."""
+    for node in tree_nodes(root):
+        if isinstance(node, Split):
+            yield node
+
+
+def tree_nodes(root: TreeNode) -> Iterator[TreeNode]:
+    """Every node of a learned tree in pre-order (the order scikit-learn numbers them)."""
+    stack: list[TreeNode] = [root]
+    while stack:
+        node = stack.pop()
+        yield node
+        if isinstance(node, Split):
+            stack.extend((node.right, node.left))

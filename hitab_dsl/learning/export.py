@@ -210,7 +210,7 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
         out = set(any_targets)
         out |= {r.target for r in rules.get(state.name, [])}
         if state.name in trees_by_state:
-            out |= {p.state.text for leaf in _leaves(trees_by_state[state.name])
+            out |= {p.state.text for leaf in ast.tree_leaves(trees_by_state[state.name])
                     for p in leaf.distribution}
         if state.is_flag_state and hfa.start:
             out.add(hfa.start)
@@ -232,14 +232,14 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
     conditions = [r.condition for r in hfa.any_rules]
     conditions += [r.condition for s in states for r in rules.get(s, [])]
     for condition in conditions:
-        for node in _walk(condition):
+        for node in ast.walk_expr(condition):
             if isinstance(node, (ast.FeatureTest, ast.Comparison, ast.Membership)):
                 column = m.column_of(hfa, node.feature)
                 if column is not None:
                     used.add(column.index)
     for s in states:
         if s in trees_by_state:
-            for split in _splits(trees_by_state[s]):
+            for split in ast.tree_splits(trees_by_state[s]):
                 column = m.column_of(hfa, split.feature)
                 if column is not None:
                     used.add(column.index)
@@ -382,34 +382,6 @@ def trace_hash(data: bytes) -> str:
 # ---- walking ------------------------------------------------------------------------------
 
 
-def _leaves(root: ast.TreeNode) -> Iterable[ast.Leaf]:
-    stack = [root]
-    while stack:
-        node = stack.pop()
-        if isinstance(node, ast.Split):
-            stack.extend((node.right, node.left))
-        else:
-            yield node
-
-
-def _splits(root: ast.TreeNode) -> Iterable[ast.Split]:
-    stack = [root]
-    while stack:
-        node = stack.pop()
-        if isinstance(node, ast.Split):
-            yield node
-            stack.extend((node.right, node.left))
-
-
-def _walk(expr: ast.Expr) -> Iterable[ast.Expr]:
-    stack = [expr]
-    while stack:
-        node = stack.pop()
-        yield node
-        if isinstance(node, ast.Not):
-            stack.append(node.operand)
-        elif isinstance(node, (ast.And, ast.Or)):
-            stack.extend(node.operands)
 
 
 __all__ = ["TrainedHfa", "column_calls", "find_decl", "hfa_decl", "learned_block", "number",

@@ -400,7 +400,7 @@ class _Resolver:
                                 "count/fraction for conditions")
                 return None
             return self._subordinate_call(expr.feature, features, kinds, scope)
-        for node in _walk_expr(expr):
+        for node in ast.walk_expr(expr):
             if isinstance(node, ast.Raised):
                 self._flag(node.flag, scope)
             elif isinstance(node, (ast.FeatureTest, ast.Comparison, ast.Membership)):
@@ -883,7 +883,7 @@ class _Resolver:
 
     def _check_condition(self, expr: ast.Expr, hfa: m.HfaDef, state: str | None,
                          scope: _Scope) -> None:
-        for node in _walk_expr(expr):
+        for node in ast.walk_expr(expr):
             if isinstance(node, ast.Raised):
                 flag = self._flag(node.flag, scope)
                 if flag is not None:
@@ -1102,7 +1102,7 @@ class _Resolver:
             out |= {r.target for r in hfa.rules.get(state.name, []) if r.target in hfa.states}
             tree = hfa.learned.get(state.name)
             if tree is not None:
-                out |= {p.state.text for p in _leaves(tree.root)
+                out |= {p.state.text for p in ast.tree_leaves(tree.root)
                         for p in p.distribution if p.state.text in hfa.states}
             if state.is_flag_state:
                 out.add(hfa.start)
@@ -1261,31 +1261,6 @@ class _Resolver:
 
 
 # ---- helpers ------------------------------------------------------------------------------------
-
-
-def _walk_expr(expr: ast.Expr) -> list[ast.Expr]:
-    out: list[ast.Expr] = []
-    stack = [expr]
-    while stack:
-        node = stack.pop()
-        out.append(node)
-        if isinstance(node, ast.Not):
-            stack.append(node.operand)
-        elif isinstance(node, (ast.And, ast.Or)):
-            stack.extend(reversed(node.operands))
-    return out
-
-
-def _leaves(root: ast.TreeNode) -> list[ast.Leaf]:
-    out: list[ast.Leaf] = []
-    stack = [root]
-    while stack:
-        node = stack.pop()
-        if isinstance(node, ast.Split):
-            stack.extend((node.right, node.left))
-        else:
-            out.append(node)
-    return out
 
 
 def _hfa_flags(hfa: m.HfaDef, lib: m.Library) -> tuple[str, ...]:
