@@ -196,8 +196,8 @@ class _Semantics:
         entered: list[bool] = []
         raised_anywhere: set[str] = set()
         behavior: list[str | None] = []
-        after = self._level(list(config), self.top_bindings, vector, stack=stack, entered=entered, raised_anywhere=raised_anywhere,
-                            behavior=behavior)
+        after = self._level(list(config), self.top_bindings, vector, stack=stack,
+                            entered=entered, raised_anywhere=raised_anywhere, behavior=behavior)
         return tuple(after[0]), Output(tuple(stack), behavior[0], tuple(sorted(raised_anywhere)),
                                        tuple(entered))
 

@@ -141,6 +141,15 @@ class ReferenceInterpreter:
 
     def _top_bindings(self, arguments: Mapping[str, str | float | bool]) -> dict[str, m.Bound]:
         bound: dict[str, m.Bound] = {}
+        names = [p.name for p in self.top.params]
+        for name in arguments:
+            if name not in names:
+                from hitab_dsl.diagnostics import did_you_mean
+
+                hint = did_you_mean(name, names)
+                takes = ", ".join(f"`{n}`" for n in names) if names else "no arguments"
+                raise RuntimeFault(f"`{self.top.qualified}` has no parameter `{name}` (it takes "
+                                   f"{takes})" + (f"; {hint}" if hint else ""))
         for param in self.top.params:
             if param.name not in arguments:
                 raise RuntimeFault(f"`{self.top.qualified}` needs an argument for `{param.name}`")

@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Sequence
 
 from hitab_dsl.runtime.interpreter import AgentRecord, StepRecord
+from hitab_dsl.runtime.scripted import call_text
 
 
 def _agent(record: StepRecord, agent: int) -> AgentRecord:
@@ -61,8 +62,6 @@ def behaviors(records: Sequence[StepRecord], agent: int) -> list[str | None]:
 def trace(records: Sequence[StepRecord], agent: int) -> list[tuple[tuple[str, ...], str | None,
                                                                   tuple[str, ...]]]:
     """(stack, behavior call text, flags) per tick: what the flattened machine predicts."""
-    from hitab_dsl.runtime.scripted import call_text
-
     out = []
     for r in records:
         a = _agent(r, agent)
