@@ -233,3 +233,17 @@ def test_scripted_world_keeps_values_and_records_acts() -> None:
     assert world.performed(1) == [(0, "Cruise(0.5, true)")]
     with pytest.raises(ValueError, match="3 entries for 2 agents"):
         ScriptedWorld([{"Near": [1, 0, 1]}], agents=2)
+
+
+def test_top_level_arguments_are_checked_for_type_and_target() -> None:
+    """S8: what binds the top HFA's parameters is checked like a binding in the language."""
+    from hitab_dsl.runtime.interpreter import ReferenceInterpreter, RuntimeFault
+    from hitab_dsl.worlds.tiny import TinyConfig, TinyWorld
+
+    library = load_library(FORAGE)
+    world = TinyWorld(TinyConfig(agents=1))
+    with pytest.raises(RuntimeFault, match="did you mean `Deposit`"):
+        ReferenceInterpreter(library, "Goto", world, arguments={"X": "Depost"})
+    with pytest.raises(RuntimeFault, match="must be a target"):
+        ReferenceInterpreter(library, "Goto", world, arguments={"X": 3.0})
+    ReferenceInterpreter(library, "Goto", world, arguments={"X": "Deposit"})  # fine

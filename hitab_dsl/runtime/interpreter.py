@@ -154,8 +154,33 @@ class ReferenceInterpreter:
             if param.name not in arguments:
                 raise RuntimeFault(f"`{self.top.qualified}` needs an argument for `{param.name}`")
             value = arguments[param.name]
+            self._check_argument(param, value)
             bound[param.name] = m.Bound("target" if param.kind == "target" else "literal", value)
         return bound
+
+    def _check_argument(self, param: m.ParamDef, value: object) -> None:
+        """S8: a top-level argument has the parameter's type and lies in its range."""
+        where = f"argument `{param.name}` of `{self.top.qualified}`"
+        if param.kind == "target":
+            targets = self.program.library.targets
+            if not isinstance(value, str) or value not in targets:
+                from hitab_dsl.diagnostics import did_you_mean
+
+                hint = did_you_mean(str(value), targets)
+                raise RuntimeFault(f"{where} must be a target of the library, got {value!r}"
+                                   + (f"; {hint}" if hint else ""))
+            return
+        if param.kind == "bool":
+            if not isinstance(value, bool):
+                raise RuntimeFault(f"{where} is bool, got {value!r}")
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RuntimeFault(f"{where} is {param.kind}, got {value!r}")
+        if param.kind == "int" and not float(value).is_integer():
+            raise RuntimeFault(f"{where} is int, got {value!r}")
+        if param.low is not None and not (param.low <= value <= param.high):  # type: ignore[operator]
+            raise RuntimeFault(f"{where} is {value!r}, outside [{m._num(param.low)}, "
+                               f"{m._num(param.high)}]")
 
     def _new_instance(self, name: str, bindings: dict[str, m.Bound]) -> _Instance:
         instance = _Instance(self.program.compiled(name), bindings)
