@@ -12,6 +12,7 @@ import click
 from hitab_dsl.cli import compile_cmd, fmt_cmd, render_cmd, validate_cmd
 from hitab_dsl.cli import traces_cmd
 from hitab_dsl.cli import train_cmd
+from hitab_dsl.cli import run_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -26,6 +27,7 @@ cli.add_command(render_cmd.render)
 cli.add_command(fmt_cmd.fmt)
 cli.add_command(traces_cmd.traces)
 cli.add_command(train_cmd.train)
+cli.add_command(run_cmd.run)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -82,6 +82,8 @@ class Program:
             self._compiled[name] = _Compiled(hfa, trees, list(hfa.states))
 
     def compiled(self, name: str) -> _Compiled:
+        if name in self._compiled:  # qualified names, and runtime-made wrappers
+            return self._compiled[name]
         return self._compiled[self.library.hfa(name).qualified]
 
 

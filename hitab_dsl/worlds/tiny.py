@@ -70,6 +70,9 @@ class TinyWorld:
         if target in self.points:
             point = np.array(self.points[target], dtype=float)
             return np.tile(point, (len(agents), 1)), np.ones(len(agents), dtype=bool)
+        if target.startswith("agent:"):  # another agent, as controllers' derived targets name it
+            other = int(target.split(":", 1)[1])
+            return np.tile(self.position[other], (len(agents), 1)), np.ones(len(agents), dtype=bool)
         if target == "NearestVisibleBox":
             if len(self.boxes) == 0:
                 return np.zeros((len(agents), 2)), np.zeros(len(agents), dtype=bool)
@@ -78,6 +81,10 @@ class TinyWorld:
             visible = d[np.arange(len(agents)), nearest] <= self.config.sight
             return self.boxes[nearest], visible
         raise UnknownPrimitive("target", target, [*self.points, "NearestVisibleBox"])
+
+    def positions(self, agents: np.ndarray) -> np.ndarray:
+        """Where ``agents`` are (rows of x, y): what controllers' ``closest(...)`` measures."""
+        return self.position[agents].copy()
 
     # ---- features -----------------------------------------------------------------------------
 

@@ -1,0 +1,168 @@
+"""`hitab run CONFIG --library LIB --hfa NAME [--steps N] [--seed S] [--render OUT] [--every K]`.
+
+Runs one agent HFA on every agent of the foraging world (each agent on its own, no controllers)
+with the reference interpreter, prints a progress line every 10% (standard error) and the metric
+(standard output): the boxes collected at the end and the collected-over-time at 10 evenly
+spaced ticks. ``--render`` writes a picture of the final state (``.png``) or an animation of
+frames recorded every ``--every`` ticks, the first at tick 0 (``.gif``; ``.mp4`` needs ffmpeg).
+
+Seeds: ``--seed`` (default: the config's ``seed``) is the master seed; a
+``numpy.random.SeedSequence`` of it is spawned into two, the world's and the interpreter's.
+
+Exit codes: 0 ran, 1 errors (config, library, a fault while running, ffmpeg missing for .mp4),
+2 usage (an unknown or non-runnable HFA, a bad --render suffix).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from hitab_dsl.cli.common import load_one_library, print_diagnostics
+
+RENDER_FORMATS = (".png", ".gif", ".mp4")
+DEFAULT_STEPS = 1000
+
+
+def metric_ticks(steps: int, points: int = 10) -> list[int]:
+    """``points`` evenly spaced ticks in 1..steps, the last being ``steps`` (no duplicates)."""
+    ticks = sorted({max(1, round(steps * (i + 1) / points)) for i in range(points)})
+    return [t for t in ticks if t <= steps]
+
+
+@click.command("run")
+@click.argument("config_path", metavar="CONFIG", type=click.Path(exists=True, dir_okay=False))
+@click.option("--library", "library_path", required=True, type=click.Path(exists=True),
+              metavar="LIB", help="The behavior library (a folder or .hfa file).")
+@click.option("--hfa", "hfa_name", required=True, metavar="NAME",
+              help="The agent HFA every agent runs (`Forage`).")
+@click.option("--steps", type=click.IntRange(min=1), default=DEFAULT_STEPS, show_default=True,
+              help="Ticks to run (the config's experiment.steps is for full experiments).")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Master seed (default: the config's seed).")
+@click.option("--render", "render_path", type=click.Path(dir_okay=False), metavar="OUT",
+              help="Write a picture (.png: the final state) or an animation (.gif, .mp4).")
+@click.option("--every", type=click.IntRange(min=1), default=10, show_default=True,
+              help="With an animation: record a frame every K ticks.")
+@click.option("--rays", is_flag=True, help="Draw each agent's sight in the render.")
+def run(config_path: str, library_path: str, hfa_name: str, steps: int, seed: int | None,
+        render_path: str | None, every: int, rays: bool) -> int:
+    """Run an agent HFA on every agent of a foraging world and report the boxes collected.
+
+    Agents run independently, each its own copy of the HFA: controllers and hierarchy layouts
+    are not run yet (that comes with the hierarchy runtime). Configs are in
+    library/forage/worlds/ (exp1.toml, ...).
+    """
+    import numpy as np
+
+    from hitab_dsl.diagnostics import HitabError
+    from hitab_dsl.runtime.interpreter import ReferenceInterpreter, RuntimeFault
+    from hitab_dsl.runtime.protocol import UnknownPrimitive
+    from hitab_dsl.worlds.config import load_config
+    from hitab_dsl.worlds.forage import ForageWorld, PlacementError
+
+    suffix = Path(render_path).suffix.lower() if render_path else None
+    if render_path and suffix not in RENDER_FORMATS:
+        click.echo(f"error: cannot render to `{render_path}`: the file must end in "
+                   + ", ".join(RENDER_FORMATS), err=True)
+        return 2
+    if suffix == ".mp4":
+        import shutil
+
+        from matplotlib import rcParams
+
+        from hitab_dsl.viz.world_plot import FFMPEG_HINT
+
+        if shutil.which(str(rcParams["animation.ffmpeg_path"])) is None:
+            click.echo(f"error: {FFMPEG_HINT}", err=True)
+            return 1
+
+    try:
+        config = load_config(config_path)
+    except HitabError as error:
+        try:
+            text = Path(config_path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            text = ""
+        print_diagnostics(error.diagnostics, {config_path: text})
+        click.echo(f"not run: {len(error.diagnostics)} error(s) in the config", err=True)
+        return 1
+
+    lib = load_one_library(library_path)
+    if lib is None:
+        return 2
+    print_diagnostics(lib.diagnostics, lib.files)
+    if not lib.ok:
+        click.echo(f"not run: {len(lib.errors)} error(s) in the library", err=True)
+        return 1
+    try:
+        lib.hfa(hfa_name)
+    except KeyError as error:
+        click.echo(f"error: {error.args[0] if error.args else error}", err=True)
+        return 2
+
+    master = np.random.SeedSequence(config.seed if seed is None else seed)
+    world_seed, run_seed = master.spawn(2)
+    try:
+        world = ForageWorld(config, seed=world_seed)
+        interpreter = ReferenceInterpreter(lib, hfa_name, world, seed=run_seed)
+    except PlacementError as error:
+        click.echo(f"error: {error}", err=True)
+        return 1
+    except RuntimeFault as error:
+        click.echo(f"error: {error}; `hitab run` runs agent HFAs without parameters", err=True)
+        return 2
+
+    animate = suffix in (".gif", ".mp4")
+    frames = []
+    if animate:
+        from hitab_dsl.viz.world_plot import snapshot
+
+        frames.append(snapshot(world, [interpreter.stack(a)[0] for a in
+                                       range(world.agent_count)]))
+    tenth = max(1, steps // 10)
+    record = None
+    try:
+        for tick in range(1, steps + 1):
+            record = interpreter.step()
+            if animate and tick % every == 0:
+                from hitab_dsl.viz.world_plot import snapshot, top_states
+
+                frames.append(snapshot(world, top_states(record)))
+            if tick % tenth == 0 or tick == steps:
+                click.echo(f"step {tick}/{steps} ({100 * tick // steps}%): "
+                           f"{world.collected} collected", err=True)
+    except (RuntimeFault, UnknownPrimitive) as error:
+        click.echo(f"error at tick {interpreter.tick}: {error}", err=True)
+        return 1
+
+    history = world.collected_over_time()
+    click.echo(f"collected: {world.collected} box(es) in {steps} steps "
+               f"({config.name}, {config.agents} agents, HFA {hfa_name}, seed "
+               f"{config.seed if seed is None else seed})")
+    click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
+                                                   for t in metric_ticks(steps)))
+
+    if render_path:
+        from hitab_dsl.viz.world_plot import FFmpegMissing, animate_forage, draw_forage, top_states
+
+        try:
+            if animate:
+                animate_forage(frames, render_path, rays=rays)
+                click.echo(f"wrote {render_path} ({len(frames)} frames)", err=True)
+            else:
+                import io
+
+                from hitab_dsl.cli.common import atomic_write
+
+                figure = draw_forage(world, states=top_states(record) if record else None,
+                                     rays=rays)
+                buffer = io.BytesIO()
+                figure.savefig(buffer, format="png", dpi=100)
+                atomic_write(render_path, buffer.getvalue())
+                click.echo(f"wrote {render_path}", err=True)
+        except (FFmpegMissing, OSError) as error:
+            click.echo(f"error: cannot write {render_path}: {error}", err=True)
+            return 1
+    return 0
