@@ -139,3 +139,15 @@ def test_layout_must_match_the_world(squads) -> None:
         HierarchyInterpreter(squads, "TwoSquads", TinyWorld(TinyConfig(agents=5)))
     with pytest.raises(RuntimeFault, match="did you mean `TwoSquads`"):
         HierarchyInterpreter(squads, "TwoSquad", TinyWorld(TinyConfig(agents=6)))
+
+
+def test_forage_groups_run_in_the_pymunk_world() -> None:
+    from hitab_dsl.worlds.config import load_config
+    from hitab_dsl.worlds.forage import ForageWorld
+
+    world = ForageWorld(load_config(ROOT / "library" / "forage" / "worlds" / "exp1.toml"))
+    run = HierarchyInterpreter(load_library(ROOT / "library" / "forage"), "Groups10x5", world)
+    steps = run.run(200)
+    assert len(steps) == 200 and len(steps[-1].controllers) == 10
+    # An agent target names a real position: the world measures distances to it.
+    assert world.feature("DistanceTo", ("agent:1",), np.array([1]))[0] == 0.0

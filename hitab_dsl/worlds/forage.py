@@ -181,6 +181,11 @@ class ForageWorld:
             points = np.broadcast_to(self.deposit, (len(agents), 2))
             distance = np.linalg.norm(points - self.position[agents], axis=1)
             return points, np.ones(len(agents), dtype=bool), distance
+        if target.startswith("agent:"):  # another agent, as controllers' derived targets name it
+            other = int(target.split(":", 1)[1])
+            points = np.broadcast_to(self.position[other], (len(agents), 2))
+            distance = np.linalg.norm(points - self.position[agents], axis=1)
+            return points, np.ones(len(agents), dtype=bool), distance
         if target == "NearestVisibleBox":
             self._geometry()
             if not len(self.box_size):
@@ -189,6 +194,10 @@ class ForageWorld:
             edge = self._nearest_edge[agents]
             return self.box_position[self._nearest[agents]], edge <= self.config.sight, edge
         raise UnknownPrimitive("target", target, self.TARGETS)
+
+    def positions(self, agents: np.ndarray) -> np.ndarray:
+        """Where ``agents`` are (rows of x, y): what controllers' ``closest(...)`` measures."""
+        return self.position[np.asarray(agents, dtype=np.int64)].copy()
 
     # ---- features -----------------------------------------------------------------------------
 
