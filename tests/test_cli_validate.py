@@ -191,3 +191,21 @@ def test_installed_script(tmp_path: Path) -> None:
     usage = subprocess.run([command, "validate"], capture_output=True, text=True, timeout=120)
     assert usage.returncode == 2
     assert "Traceback" not in usage.stdout + usage.stderr
+
+
+def test_writes_keep_permissions_and_report_bad_paths(tmp_path, capsys) -> None:
+    """fmt keeps a file's mode; an unwritable -o is a message and exit 1, not a traceback."""
+    import os
+
+    from hitab_dsl.cli.main import main as hitab
+
+    source = tmp_path / "a.hfa"
+    source.write_text("behavior   Forward ;\n")
+    os.chmod(source, 0o644)
+    assert hitab(["fmt", str(source)]) == 0
+    assert source.read_text() == "behavior Forward;\n"
+    assert (source.stat().st_mode & 0o777) == 0o644
+    capsys.readouterr()
+    assert hitab(["compile", str(source), "-o", str(tmp_path / "missing" / "b.json")]) == 1
+    err = capsys.readouterr().err
+    assert "cannot access" in err and "Traceback" not in err

@@ -549,6 +549,9 @@ def test_written_file_validates_and_renders(library, lib_dir: Path, tmp_path: Pa
     assert out.exists() and out.stat().st_size > 0
     # Elsewhere than the library: the import goes back to it.
     other = tmp_path / "elsewhere" / "deep" / "seek.hfa"
+    with pytest.raises(FileNotFoundError):  # a folder that does not exist is not made up
+        save_trained_hfa(library, "Seek", est, other)
+    other.parent.mkdir(parents=True)
     saved = save_trained_hfa(library, "Seek", est, other)
     assert 'import "../../lib/lib.hfa";' in saved.text
     assert load_library(other).errors == []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import subprocess
@@ -102,6 +103,7 @@ def test_regeneration_is_byte_identical(lib_dir: Path, tmp_path: Path, capsys) -
     a = trace(lib_dir, tmp_path / "a.jsonl", seed=1)
     b = trace(lib_dir, tmp_path / "b.jsonl", n=60, seed=2)
     outputs = []
+    (tmp_path / "out").mkdir()
     for name in ("one.hfa", "two.hfa", "one.hfa"):
         code, stdout, _ = run(capsys, "train", str(lib_dir / "lib.hfa"), "--hfa", "Seek",
                               "--traces", str(a), str(b), "--random-state", "3",
@@ -109,7 +111,12 @@ def test_regeneration_is_byte_identical(lib_dir: Path, tmp_path: Path, capsys) -
         assert code == 0
         outputs.append(((tmp_path / "out" / name).read_bytes(), stdout))
     assert outputs[0] == outputs[1] == outputs[2]
-    assert b"examples 60;" in outputs[0][0] or b"traces" in outputs[0][0]
+    # Provenance names both traces and counts every example of each learned state.
+    text = outputs[0][0].decode()
+    for digest in (a, b):
+        assert hashlib.sha256(digest.read_bytes()).hexdigest() in text
+    counted = sum(int(n) for n in re.findall(r"examples (\d+);", text))
+    assert counted == len(a.read_text().splitlines()) + len(b.read_text().splitlines()) - 2
     # Another process, same bytes (no hash seeds, no set order, no time).
     script = ("import sys; from hitab_dsl.cli.main import main; sys.exit(main(sys.argv[1:]))")
     subprocess.run([sys.executable, "-c", script, "train", str(lib_dir / "lib.hfa"), "--hfa",
@@ -255,3 +262,28 @@ def test_trace_of_another_hfa(lib_dir: Path, tmp_path: Path, capsys) -> None:
                             str(other), "-o", str(tmp_path / "o.hfa"))
     assert status == 1 and "error[T111]" in stderr
     json.dumps(stderr)  # plain text
+
+
+def test_train_never_overwrites_a_library_file(lib_dir: Path, tmp_path: Path, capsys) -> None:
+    """Nothing already saved is lost: -o naming a file of the library is refused (L112)."""
+    a = trace(lib_dir, tmp_path / "a.jsonl", seed=1)
+    original = (lib_dir / "lib.hfa").read_bytes()
+    code, _, err = run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(a),
+                       "-o", str(lib_dir / "lib.hfa"))
+    assert code == 1 and "L112" in err
+    assert (lib_dir / "lib.hfa").read_bytes() == original
+    # Regenerating an earlier training output of the same HFA is allowed.
+    out = lib_dir / "seek_trained.hfa"
+    assert run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(a), "-o",
+               str(out))[0] == 0
+    assert run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(a), "-o",
+               str(out))[0] == 0
+
+
+def test_train_output_must_be_hfa_and_writable(lib_dir: Path, tmp_path: Path, capsys) -> None:
+    a = trace(lib_dir, tmp_path / "a.jsonl", seed=1)
+    assert run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(a), "-o",
+               str(tmp_path / "x.txt"))[0] == 2
+    code, _, err = run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(a), "-o",
+                       str(tmp_path / "no" / "such" / "dir" / "x.hfa"))
+    assert code == 1 and "Traceback" not in err and "cannot" in err

@@ -41,6 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     except click.ClickException as error:  # usage errors and bad options
         error.show()
         return 2 if isinstance(error, click.UsageError) else 1
+    except OSError as error:  # a file that cannot be read or written: say which, and why
+        where = f" {error.filename}" if error.filename else ""
+        click.echo(f"error: cannot access{where}: {error.strerror or error}", err=True)
+        return 1
     return int(result or 0)
 
 

@@ -76,6 +76,9 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
                                "do not give -o or --name with it")
     if not replace and output is None:
         raise click.UsageError("give -o OUT.hfa (or --replace to rewrite the original file)")
+    if output is not None and not output.endswith(".hfa"):
+        raise click.UsageError(f"-o {output}: a trained HFA is written to a .hfa file (a library "
+                               "loads only those)")
 
     lib = load_one_library(library)
     if lib is None:

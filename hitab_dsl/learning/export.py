@@ -310,6 +310,7 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
         target = Path(out_path)
         name = new_name or f"{hfa.name}Trained"
         _check_name(library, name, target)
+        _check_not_a_library_file(library, name, target)
         built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces)
         source = Path(hfa.path).resolve()
         relative = Path(os.path.relpath(source, target.resolve().parent)).as_posix()
@@ -356,9 +357,29 @@ def _check_name(library: m.Library, name: str, target: Path) -> None:
                 hint="give another name (`--name`), or replace the original (`--replace`)")])
 
 
+def _check_not_a_library_file(library: m.Library, name: str, target: Path) -> None:
+    """Saving may overwrite an earlier training output of the same HFA, never a library file
+    that holds anything else: nothing already saved is lost."""
+    here = target.resolve()
+    for path in library.files:
+        if Path(path).resolve() != here:
+            continue
+        result = parse_text(library.files[path], path)
+        decls = [i for i in (result.ast.items if result.ast else ())
+                 if not isinstance(i, (ast.FormatDecl, ast.Import))]
+        if len(decls) == 1 and isinstance(decls[0], ast.HfaDecl) and decls[0].name.text == name:
+            return  # an earlier `hitab train` of this HFA: regenerate it
+        raise HitabError([Diagnostic(
+            "L112", f"{path} is a file of the library; saving the trained HFA there would "
+            "overwrite what it holds", path, hint="write to a new file (e.g. "
+            f"`{Path(path).with_name(name.lower() + '.hfa').as_posix()}`), or use --replace to "
+            "rewrite the HFA in its own file")])
+
+
 def _check_loads(text: str, target: Path) -> list[Diagnostic]:
     """Load the text as it will be (next to ``target``, so imports resolve); raise on errors."""
-    target.parent.mkdir(parents=True, exist_ok=True)
+    if not target.parent.is_dir():  # a mistyped -o is an error, not a new directory tree
+        raise FileNotFoundError(2, "no such directory", str(target.parent))
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=".check.hfa")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
