@@ -87,3 +87,41 @@ def test_mp4_without_ffmpeg_is_exit_1_before_running(tmp_path, capsys, monkeypat
 def test_metric_ticks():
     assert metric_ticks(200) == [20, 40, 60, 80, 100, 120, 140, 160, 180, 200]
     assert metric_ticks(5) == [1, 2, 3, 4, 5]
+
+
+def test_a_layout_runs_with_controllers(capsys):
+    code = main(["run", EXP1, "--library", LIBRARY, "--layout", "Groups10x5", "--steps", "50"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "collected" in captured.out and "layout Groups10x5" in captured.out
+    assert captured.err.splitlines()[-1].startswith("step 50/50 (100%)")
+
+
+def test_a_layout_renders_with_top_states(tmp_path, capsys):
+    out = tmp_path / "layout.gif"
+    assert main(["run", EXP1, "--library", LIBRARY, "--layout", "Groups10x5", "--steps", "10",
+                 "--render", str(out), "--every", "5"]) == 0
+    assert Image.open(out).n_frames == 3
+
+
+def test_a_layout_of_another_agent_count_is_exit_1(capsys):
+    exp3 = str(ROOT / "library" / "forage" / "worlds" / "exp3.toml")
+    code = main(["run", exp3, "--library", LIBRARY, "--layout", "Groups10x5", "--steps", "5"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "50 agents" in err and "625" in err and "step" not in err
+
+
+def test_hfa_and_layout_together_are_exit_2(tmp_path, capsys):
+    code = main(["run", EXP1, "--library", LIBRARY, "--hfa", "Forage", "--layout",
+                 "Groups10x5", "--steps", "5"])
+    assert code == 2 and "exactly one of --hfa" in capsys.readouterr().err
+
+
+def test_neither_hfa_nor_layout_is_exit_2(capsys):
+    assert main(["run", EXP1, "--library", LIBRARY, "--steps", "5"]) == 2
+
+
+def test_unknown_layout_is_exit_2_with_a_close_match(capsys):
+    code = main(["run", EXP1, "--library", LIBRARY, "--layout", "Groups10x6", "--steps", "5"])
+    assert code == 2 and "did you mean `Groups10x5`" in capsys.readouterr().err

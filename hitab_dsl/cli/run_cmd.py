@@ -1,16 +1,22 @@
-"""`hitab run CONFIG --library LIB --hfa NAME [--steps N] [--seed S] [--render OUT] [--every K]`.
+"""`hitab run CONFIG --library LIB (--hfa NAME | --layout NAME) [--steps N] [--seed S]
+[--render OUT] [--every K]`.
 
-Runs one agent HFA on every agent of the foraging world (each agent on its own, no controllers)
-with the reference interpreter, prints a progress line every 10% (standard error) and the metric
-(standard output): the boxes collected at the end and the collected-over-time at 10 evenly
-spaced ticks. ``--render`` writes a picture of the final state (``.png``) or an animation of
-frames recorded every ``--every`` ticks, the first at tick 0 (``.gif``; ``.mp4`` needs ffmpeg).
+Runs one agent HFA on every agent of the foraging world (``--hfa``: each agent on its own, no
+controllers) with the reference interpreter, or a hierarchy layout of the library (``--layout``:
+controllers over groups of agents, :class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`;
+the world's agent count must be the layout's), prints a progress line every 10% (standard
+error) and the metric (standard output): the boxes collected at the end and the
+collected-over-time at 10 evenly spaced ticks. ``--render`` writes a picture of the final state
+(``.png``) or an animation of frames recorded every ``--every`` ticks, the first at tick 0
+(``.gif``; ``.mp4`` needs ffmpeg).
 
 Seeds: ``--seed`` (default: the config's ``seed``) is the master seed; a
 ``numpy.random.SeedSequence`` of it is spawned into two, the world's and the interpreter's.
 
 Exit codes: 0 ran, 1 errors (config, library, a fault while running, ffmpeg missing for .mp4),
-2 usage (an unknown or non-runnable HFA, a bad --render suffix).
+2 usage (an unknown or non-runnable HFA, an unknown layout, both or neither of --hfa and
+--layout, a bad --render suffix). A layout whose agent count differs from the world's
+is 1.
 """
 
 from __future__ import annotations
@@ -35,8 +41,11 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.argument("config_path", metavar="CONFIG", type=click.Path(exists=True, dir_okay=False))
 @click.option("--library", "library_path", required=True, type=click.Path(exists=True),
               metavar="LIB", help="The behavior library (a folder or .hfa file).")
-@click.option("--hfa", "hfa_name", required=True, metavar="NAME",
-              help="The agent HFA every agent runs (`Forage`).")
+@click.option("--hfa", "hfa_name", default=None, metavar="NAME",
+              help="The agent HFA every agent runs on its own (`Forage`).")
+@click.option("--layout", "layout_name", default=None, metavar="NAME",
+              help="A hierarchy layout of the library to run, controllers and agents "
+                   "(`Groups10x5`); its agent count must be the world's. Not with --hfa.")
 @click.option("--steps", type=click.IntRange(min=1), default=DEFAULT_STEPS, show_default=True,
               help="Ticks to run (the config's experiment.steps is for full experiments).")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
@@ -46,22 +55,28 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.option("--every", type=click.IntRange(min=1), default=10, show_default=True,
               help="With an animation: record a frame every K ticks.")
 @click.option("--rays", is_flag=True, help="Draw each agent's sight in the render.")
-def run(config_path: str, library_path: str, hfa_name: str, steps: int, seed: int | None,
-        render_path: str | None, every: int, rays: bool) -> int:
-    """Run an agent HFA on every agent of a foraging world and report the boxes collected.
+def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: str | None,
+        steps: int, seed: int | None, render_path: str | None, every: int, rays: bool) -> int:
+    """Run an agent HFA or a hierarchy layout on a foraging world; report the boxes collected.
 
-    Agents run independently, each its own copy of the HFA: controllers and hierarchy layouts
-    are not run yet (that comes with the hierarchy runtime). Configs are in
-    library/forage/worlds/ (exp1.toml, ...).
+    With --hfa every agent runs its own copy of the HFA, independently. With --layout the
+    layout's controllers run over groups of agents (the world must have as many agents as the
+    layout: exp1 and exp2 have 50, for Swarm50, Groups10x5, TwoLevel2x5x5; exp3 has 625, for
+    Swarm625, FourLevel625). Give exactly one of --hfa and --layout. Configs are in
+    library/forage/worlds/ (exp1.toml, ...), layouts in library/forage/layouts.hfa.
     """
     import numpy as np
 
-    from hitab_dsl.diagnostics import HitabError
+    from hitab_dsl.diagnostics import HitabError, did_you_mean
+    from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
     from hitab_dsl.runtime.interpreter import ReferenceInterpreter, RuntimeFault
     from hitab_dsl.runtime.protocol import UnknownPrimitive
     from hitab_dsl.worlds.config import load_config
     from hitab_dsl.worlds.forage import ForageWorld, PlacementError
 
+    if (hfa_name is None) == (layout_name is None):
+        raise click.UsageError("give exactly one of --hfa NAME and --layout NAME"
+                               + (" (not both)" if hfa_name else ""))
     suffix = Path(render_path).suffix.lower() if render_path else None
     if render_path and suffix not in RENDER_FORMATS:
         click.echo(f"error: cannot render to `{render_path}`: the file must end in "
@@ -96,21 +111,41 @@ def run(config_path: str, library_path: str, hfa_name: str, steps: int, seed: in
     if not lib.ok:
         click.echo(f"not run: {len(lib.errors)} error(s) in the library", err=True)
         return 1
-    try:
-        lib.hfa(hfa_name)
-    except KeyError as error:
-        click.echo(f"error: {error.args[0] if error.args else error}", err=True)
-        return 2
+    if layout_name is not None:
+        if layout_name not in lib.layouts:
+            hint = did_you_mean(layout_name, lib.layouts)
+            click.echo(f"error: no layout `{layout_name}` in the library"
+                       + (f"; {hint}" if hint else ""), err=True)
+            return 2
+        layout_agents = lib.layouts[layout_name].agents
+        if layout_agents != config.agents:
+            click.echo(f"error: layout `{layout_name}` has {layout_agents} agents but the world "
+                       f"of {config_path} ({config.name}) has {config.agents}", err=True)
+            return 1
+    else:
+        try:
+            lib.hfa(hfa_name)
+        except KeyError as error:
+            click.echo(f"error: {error.args[0] if error.args else error}", err=True)
+            return 2
 
     master = np.random.SeedSequence(config.seed if seed is None else seed)
     world_seed, run_seed = master.spawn(2)
     try:
         world = ForageWorld(config, seed=world_seed)
-        interpreter = ReferenceInterpreter(lib, hfa_name, world, seed=run_seed)
+        if layout_name is not None:
+            hierarchy = HierarchyInterpreter(lib, layout_name, world, seed=run_seed)
+            interpreter = hierarchy.agents
+        else:
+            hierarchy = None
+            interpreter = ReferenceInterpreter(lib, hfa_name, world, seed=run_seed)
     except PlacementError as error:
         click.echo(f"error: {error}", err=True)
         return 1
     except RuntimeFault as error:
+        if layout_name is not None:
+            click.echo(f"error: {error}", err=True)
+            return 1
         click.echo(f"error: {error}; `hitab run` runs agent HFAs without parameters", err=True)
         return 2
 
@@ -125,7 +160,7 @@ def run(config_path: str, library_path: str, hfa_name: str, steps: int, seed: in
     record = None
     try:
         for tick in range(1, steps + 1):
-            record = interpreter.step()
+            record = hierarchy.step().agents if hierarchy is not None else interpreter.step()
             if animate and tick % every == 0:
                 from hitab_dsl.viz.world_plot import snapshot, top_states
 
@@ -138,8 +173,9 @@ def run(config_path: str, library_path: str, hfa_name: str, steps: int, seed: in
         return 1
 
     history = world.collected_over_time()
+    what = f"layout {layout_name}" if layout_name else f"HFA {hfa_name}"
     click.echo(f"collected: {world.collected} box(es) in {steps} steps "
-               f"({config.name}, {config.agents} agents, HFA {hfa_name}, seed "
+               f"({config.name}, {config.agents} agents, {what}, seed "
                f"{config.seed if seed is None else seed})")
     click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
                                                    for t in metric_ticks(steps)))

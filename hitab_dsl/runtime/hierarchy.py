@@ -22,8 +22,8 @@ then the agents decide and act as in :class:`~hitab_dsl.runtime.interpreter.Refe
 - H4: a unit that no superior has directed yet runs the behavior its layout level ``runs``.
 - H5: controllers decide top down, then agents; all against the same snapshot of the world.
 
-Derived targets over subordinate controllers and world-provided controller features beyond
-``controller_feature`` are not supported yet: they raise :class:`RuntimeFault` naming them.
+Over subordinate controllers, ``argmax``/``argmin`` descend level by level to one agent;
+``closest`` over controllers is not supported (they have no position): RuntimeFault says so.
 """
 
 from __future__ import annotations
@@ -228,8 +228,7 @@ class HierarchyInterpreter:
         if target is None or target.derivation is None:
             return m.Bound("target", name)
         if depth != len(self.levels) - 1:
-            raise RuntimeFault(f"derived target `{target.qualified}` over subordinate "
-                               "controllers is not supported yet")
+            return m.Bound("target", f"agent:{self._descend(depth, unit, target)}")
         members = np.array(unit.subordinates, dtype=np.int64)
         if target.derivation == "closest":
             ok = np.array([self._subordinate_holds(depth, unit, target.argument, a)
@@ -248,6 +247,24 @@ class HierarchyInterpreter:
                            for a in unit.subordinates])
         pick = int(np.argmax(values)) if target.derivation == "argmax" else int(np.argmin(values))
         return m.Bound("target", f"agent:{int(members[pick])}")
+
+    def _descend(self, depth: int, unit: _Unit, target: m.TargetDef) -> int:
+        """H3 over subordinate controllers: ``argmax(f)``/``argmin(f)`` picks the subordinate
+        with the largest/smallest ``f``, then the same inside it, level by level, down to one
+        agent (``AttachedBoxSize`` = the max of its agents' leads to the agent holding the
+        biggest box). ``closest`` needs positions, which controllers do not have."""
+        if target.derivation not in ("argmax", "argmin"):
+            raise RuntimeFault(f"derived target `{target.qualified}`: `{target.derivation}` over "
+                               "subordinate controllers is not supported (they have no position)")
+        assert target.argument is not None
+        pick = np.argmax if target.derivation == "argmax" else np.argmin
+        while True:
+            values = [self._subordinate_value(depth, unit, target.argument, s)
+                      for s in unit.subordinates]
+            chosen = unit.subordinates[int(pick(np.array(values)))]
+            if depth == len(self.levels) - 1:
+                return chosen
+            depth, unit = depth + 1, self.levels[depth + 1][chosen]
 
     # ---- features (H1) -----------------------------------------------------------------------
 

@@ -224,6 +224,20 @@ class ForageWorld:
             return self._draw[agents].copy()
         raise UnknownPrimitive("feature", name, self.FEATURES)
 
+    CONTROLLER_FEATURES = ("NeedsHelp",)
+
+    def controller_feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> float:
+        """A world-provided controller feature over ``agents``, all the agents below the
+        controller (hitab_dsl/runtime/hierarchy.py, H1). ``NeedsHelp``: some agent of
+        ``agents`` holds a box whose size exceeds ``len(agents)`` (the group cannot pull it
+        alone)."""
+        agents = np.asarray(agents, dtype=np.int64)
+        if name == "NeedsHelp":
+            held = self.attached[agents]
+            held = held[held >= 0]
+            return float(bool(len(held)) and bool((self.box_size[held] > len(agents)).any()))
+        raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+
     # ---- behaviors ----------------------------------------------------------------------------
 
     def act(self, behavior: str, arguments: Arguments, agents: np.ndarray) -> None:
