@@ -8,6 +8,7 @@ import click
 
 from hitab_dsl.cli.common import print_diagnostics
 from hitab_dsl.model import load_libraries
+from hitab_dsl.worlds.registry import check_library
 
 
 @click.command()
@@ -16,9 +17,14 @@ from hitab_dsl.model import load_libraries
               show_default=True, help="Text for people, JSON for tools.")
 @click.option("--strict", is_flag=True, help="Treat warnings as errors.")
 def validate(paths: tuple[str, ...], output: str, strict: bool) -> int:
-    """Check .hfa files or library directories and report every problem at once."""
+    """Check .hfa files or library directories and report every problem at once, including
+    primitives the library's world does not implement."""
     libraries = load_libraries(list(paths))
-    diagnostics = [d for library in libraries for d in library.diagnostics]
+    diagnostics = []
+    for library in libraries:
+        # A library is also checked against the world it names (once it resolved cleanly).
+        found = library.diagnostics + (check_library(library) if library.ok else [])
+        diagnostics.extend(sorted(found, key=lambda d: d.sort_key()))
     if output == "json":
         click.echo(json.dumps({
             "libraries": [sorted(lib.files) for lib in libraries],
