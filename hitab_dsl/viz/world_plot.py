@@ -23,14 +23,14 @@ Every artist carries a ``gid`` so that tests and callers can find them: ``"arena
 from __future__ import annotations
 
 import math
-import os
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
+
+from hitab_dsl.atomic import replacing
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -282,21 +282,9 @@ def animate_forage(frames: Sequence[Frame], path: str | Path, fps: int = 20, *,
         raise FFmpegMissing(FFMPEG_HINT)
     animation = _animation(frames, fps, rays, dpi)
     writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
-    target.parent.mkdir(parents=True, exist_ok=True)
     # The writers pick the format from the name: the temporary file keeps the suffix.
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
-    os.close(fd)
-    try:
-        animation.save(tmp, writer=writer, dpi=dpi)
-        with open(tmp, "rb") as handle:
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with replacing(target, suffix=suffix) as tmp:
+        animation.save(str(tmp), writer=writer, dpi=dpi)
     return target
 
 

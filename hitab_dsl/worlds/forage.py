@@ -23,6 +23,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
+from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 from hitab_dsl.worlds.config import ForageConfig
 
@@ -45,11 +46,10 @@ class PlacementError(RuntimeError):
 class ForageWorld:
     name = "forage"
 
-    FEATURES = ("DistanceTo", "DirectionTo", "ICanSeeABox", "IAmAttachedToABox",
-                "AttachedBoxSize", "RandomDraw")
-    BEHAVIORS = ("Forward", "RotateLeft", "RotateRight", "GrabBox", "ReleaseBox",
-                 "ReleaseBoxAndFinish", "Done")
-    TARGETS = ("Deposit", "NearestVisibleBox")
+    # What it implements, as published for `hitab validate` (worlds/registry.py).
+    FEATURES = tuple(FORAGE.features)
+    BEHAVIORS = tuple(FORAGE.behaviors)
+    TARGETS = FORAGE.targets
 
     def __init__(self, config: ForageConfig | None = None, *,
                  seed: int | np.random.SeedSequence | None = None):
@@ -224,7 +224,7 @@ class ForageWorld:
             return self._draw[agents].copy()
         raise UnknownPrimitive("feature", name, self.FEATURES)
 
-    CONTROLLER_FEATURES = ("NeedsHelp",)
+    CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
 
     def controller_feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> float:
         """A world-provided controller feature over ``agents``, all the agents below the

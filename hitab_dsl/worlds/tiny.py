@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 
 
@@ -38,10 +39,9 @@ class TinyConfig:
 class TinyWorld:
     name = "forage"
 
-    FEATURES = ("DistanceTo", "DirectionTo", "ICanSeeABox", "IAmAttachedToABox",
-                "AttachedBoxSize", "RandomDraw")
-    BEHAVIORS = ("Forward", "RotateLeft", "RotateRight", "GrabBox", "ReleaseBox",
-                 "ReleaseBoxAndFinish", "Done")
+    # What it implements, as published for `hitab validate` (worlds/registry.py).
+    FEATURES = tuple(FORAGE.features)
+    BEHAVIORS = tuple(FORAGE.behaviors)
 
     def __init__(self, config: TinyConfig | None = None, *,
                  points: dict[str, tuple[float, float]] | None = None):
