@@ -1,0 +1,60 @@
+"""The committed trained HFAs of the forage library (tools/make_trained_library.py) are what
+`hitab train` makes from the committed traces, and the library stays clean with them."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from hitab_dsl.cli.main import main
+from hitab_dsl.model import load_library
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = ROOT / "library" / "forage"
+TRAINED = {"goto": "Goto", "wander": "Wander", "return_with_box": "ReturnWithBox",
+           "forage": "Forage"}
+
+
+def _examples(stem: str) -> list[dict]:
+    lines = (LIBRARY / "traces" / f"{stem}.jsonl").read_text(encoding="utf-8").splitlines()
+    return [json.loads(line) for line in lines[1:]]
+
+
+@pytest.mark.parametrize("stem", sorted(TRAINED))
+def test_retraining_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
+    # A copy of the library without the trained files, so the output imports forager.hfa by
+    # the same relative path and no name clashes with the committed trained HFA.
+    folder = tmp_path / "forage"
+    shutil.copytree(LIBRARY, folder, ignore=shutil.ignore_patterns("*_trained.hfa"))
+    out = folder / f"{stem}_trained.hfa"
+    code = main(["train", str(folder), "--hfa", TRAINED[stem],
+                 "--traces", str(folder / "traces" / f"{stem}.jsonl"),
+                 "-o", str(out), "--name", f"{TRAINED[stem]}Trained"])
+    assert code == 0
+    assert out.read_bytes() == (LIBRARY / f"{stem}_trained.hfa").read_bytes()
+
+
+@pytest.mark.parametrize("stem", sorted(TRAINED))
+def test_committed_traces_check_and_are_not_stale(stem: str) -> None:
+    # The trained files sit beside forager.hfa; the trace header hashes only the HFA's
+    # dependency closure, so they do not make the traces stale.
+    assert main(["traces", "check", "--library", str(LIBRARY),
+                 str(LIBRARY / "traces" / f"{stem}.jsonl")]) == 0
+
+
+@pytest.mark.parametrize("stem", ["goto", "wander"])
+def test_few_switches(stem: str) -> None:
+    switches = sum(e["kind"] == "switch" for e in _examples(stem))
+    assert 0 < switches <= 30
+
+
+def test_trained_library_validates_cleanly() -> None:
+    library = load_library(LIBRARY)
+    assert not library.diagnostics, [f"{d.location()} {d.message}" for d in library.diagnostics]
+    for stem, hfa in TRAINED.items():
+        assert library.hfa(f"{hfa}Trained").learned
+    assert main(["validate", str(ROOT / "library")]) == 0
+    assert main(["fmt", "--check", str(ROOT / "library")]) == 0
