@@ -31,3 +31,19 @@ def load_one_library(path: str) -> "Library | None":
                    "name one of them", err=True)
         return None
     return libraries[0]
+
+
+def load_usable_library(path: str, refusal: str, *, show_warnings: bool = True) -> Library | int:
+    """The library at ``path`` for a command that needs it free of errors, or the exit code to
+    return: 2 when the path holds several libraries, 1 (diagnostics printed, and ``refusal``
+    saying what was not done) when it has errors."""
+    library = load_one_library(path)
+    if library is None:
+        return 2
+    if show_warnings or not library.ok:
+        print_diagnostics(library.diagnostics, library.files)
+    if not library.ok:
+        click.echo(f"{refusal}: {len(library.errors)} error(s) in the library; fix them first "
+                   "(hitab validate)", err=True)
+        return 1
+    return library

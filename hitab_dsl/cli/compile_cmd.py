@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from hitab_dsl.bundle.compile import bundle_json
-from hitab_dsl.cli.common import atomic_write, load_one_library, print_diagnostics
+from hitab_dsl.cli.common import atomic_write, load_usable_library
 
 
 @click.command("compile")
@@ -14,13 +14,9 @@ from hitab_dsl.cli.common import atomic_write, load_one_library, print_diagnosti
               help="Where to write the bundle (`-` for standard output).")
 def compile_library(library: str, output: str) -> int:
     """Compile a library into one JSON bundle (schema: hitab_dsl/schemas/bundle.schema.json)."""
-    lib = load_one_library(library)
-    if lib is None:
-        return 2
-    print_diagnostics(lib.diagnostics, lib.files)
-    if not lib.ok:
-        click.echo(f"not compiled: {len(lib.errors)} error(s)", err=True)
-        return 1
+    lib = load_usable_library(library, "not compiled")
+    if isinstance(lib, int):
+        return lib
     text = bundle_json(lib)
     if output == "-":
         click.echo(text, nl=False)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import atomic_write, load_one_library, print_diagnostics
+from hitab_dsl.cli.common import atomic_write, load_usable_library
 from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, render_to
 
 
@@ -37,13 +37,9 @@ def render(library: str, hfa_name: str | None, layout_name: str | None, expand: 
         click.echo(f"error: cannot render to `{output}`: the output must end in "
                    + ", ".join(FORMATS), err=True)
         return 2
-    lib = load_one_library(library)
-    if lib is None:
-        return 2
-    print_diagnostics(lib.diagnostics, lib.files)
-    if not lib.ok:
-        click.echo(f"not rendered: {len(lib.errors)} error(s)", err=True)
-        return 1
+    lib = load_usable_library(library, "not rendered")
+    if isinstance(lib, int):
+        return lib
     try:
         if hfa_name is not None:
             dot = hfa_dot(lib, hfa_name, expand=expand)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_one_library, print_diagnostics
+from hitab_dsl.cli.common import load_usable_library, print_diagnostics
 
 RENDER_FORMATS = (".png", ".gif", ".mp4")
 DEFAULT_STEPS = 1000
@@ -104,13 +104,9 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
         click.echo(f"not run: {len(error.diagnostics)} error(s) in the config", err=True)
         return 1
 
-    lib = load_one_library(library_path)
-    if lib is None:
-        return 2
-    print_diagnostics(lib.diagnostics, lib.files)
-    if not lib.ok:
-        click.echo(f"not run: {len(lib.errors)} error(s) in the library", err=True)
-        return 1
+    lib = load_usable_library(library_path, "not run")
+    if isinstance(lib, int):
+        return lib
     if layout_name is not None:
         if layout_name not in lib.layouts:
             hint = did_you_mean(layout_name, lib.layouts)

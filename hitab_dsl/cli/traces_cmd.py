@@ -11,7 +11,7 @@ import json
 
 import click
 
-from hitab_dsl.cli.common import load_one_library, print_diagnostics
+from hitab_dsl.cli.common import load_usable_library, print_diagnostics
 from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.learning.traces import Report, analyse, read_trace
@@ -40,14 +40,10 @@ def check(files: tuple[str, ...], library_path: str, hfa_name: str | None, drop_
           allow_stale: bool, min_examples: int, output: str) -> int:
     """Check traces against a library and report, per state of each HFA: examples by kind,
     contradictions, leave-one-out accuracy of a decision tree, thin states, constant features."""
-    library = load_one_library(library_path)
-    if library is None:
-        return 2
-    if not library.ok:
-        print_diagnostics(library.diagnostics, library.files)
-        click.echo(f"{library_path}: the library has {len(library.errors)} error(s); fix them "
-                   "first (hitab validate)", err=True)
-        return 1
+    library = load_usable_library(library_path, f"{library_path}: not checked",
+                                  show_warnings=False)
+    if isinstance(library, int):
+        return library
     if hfa_name is not None:
         try:
             hfa_name = library.hfa(hfa_name).qualified

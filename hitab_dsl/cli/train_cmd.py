@@ -18,7 +18,7 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_one_library, print_diagnostics
+from hitab_dsl.cli.common import load_usable_library, print_diagnostics
 from hitab_dsl.diagnostics import Diagnostic
 
 
@@ -80,14 +80,9 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
         raise click.UsageError(f"-o {output}: a trained HFA is written to a .hfa file (a library "
                                "loads only those)")
 
-    lib = load_one_library(library)
-    if lib is None:
-        return 2
-    if not lib.ok:
-        print_diagnostics(lib.diagnostics, lib.files)
-        click.echo(f"not trained: the library has {len(lib.errors)} error(s); fix them first "
-                   "(hitab validate)", err=True)
-        return 1
+    lib = load_usable_library(library, "not trained", show_warnings=False)
+    if isinstance(lib, int):
+        return lib
     try:
         hfa = lib.hfa(hfa_name)
     except KeyError as error:

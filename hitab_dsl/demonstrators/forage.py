@@ -25,6 +25,16 @@ TURN_AT = 0.3
 FACE_AT = 0.05
 
 
+def take_back(session: TrainingSession, wrong: str, back: str) -> None:
+    """A demonstrator's slip: choose ``wrong``, see it one tick later, return to ``back`` and
+    unlearn the examples of both ticks (the second switch was only needed by the mistake)."""
+    tick = session.tick
+    session.step(wrong)
+    session.unlearn(ticks=(tick, tick + 1))
+    session.step(back)
+    session.unlearn(ticks=(tick + 1, tick + 2))
+
+
 def goto_teacher(state: str, bearing: float) -> str:
     """What the demonstrator wants Goto(X) to do next, from ``state`` at ``bearing``."""
     if state == "Ahead":
@@ -63,15 +73,8 @@ def demonstrate_goto(library: m.Library, *, seed: int = 0, target: str = "Deposi
             continue
         switches += 1
         if switches == mistake_at and session.state == "Ahead":
-            wrong = "TurnRight" if wanted == "TurnLeft" else "TurnLeft"
-            tick = session.tick
-            session.step(wrong)
-            # One tick later the demonstrator sees the agent turning the wrong way: take the
-            # examples of that tick back, then show what was meant.
-            session.unlearn(ticks=(tick, tick + 1))
+            take_back(session, "TurnRight" if wanted == "TurnLeft" else "TurnLeft", "Ahead")
             mistakes += 1
-            session.step("Ahead")  # back where it was: a switch only the mistake needed
-            session.unlearn(ticks=(tick + 1, tick + 2))
             continue
         session.step(wanted)
     return Demonstration(session, switches, mistakes)
@@ -186,12 +189,8 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
             continue
         switches += 1
         if switches == mistake_at and session.state == "Approach" and wanted == "Grab":
-            tick = session.tick
-            session.step("Haul")  # wrong: the box is not held yet
-            session.unlearn(ticks=(tick, tick + 1))
+            take_back(session, "Haul", "Approach")  # wrong: the box is not held yet
             mistakes += 1
-            session.step("Approach")  # back where it was: a switch only the mistake needed
-            session.unlearn(ticks=(tick + 1, tick + 2))
             continue
         session.step(wanted)
 

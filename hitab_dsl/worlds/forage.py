@@ -23,6 +23,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
+from hitab_dsl.worlds.geometry import relative_bearing, wrap_angle
 from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 from hitab_dsl.worlds.config import ForageConfig
@@ -208,9 +209,7 @@ class ForageWorld:
             return np.where(known, distance, MISSING_DISTANCE)
         if name == "DirectionTo":
             points, known, _ = self.target_points(str(arguments[0]), agents)
-            delta = points - self.position[agents]
-            bearing = np.arctan2(delta[:, 1], delta[:, 0]) - self.heading[agents]
-            bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+            bearing = relative_bearing(points, self.position[agents], self.heading[agents])
             return np.where(known, bearing, 0.0)
         if name == "ICanSeeABox":
             return self.target_points("NearestVisibleBox", agents)[1].astype(float)
@@ -274,7 +273,7 @@ class ForageWorld:
 
     def advance(self) -> None:
         c = self.config
-        self.heading = (self.heading + self._turn + math.pi) % (2 * math.pi) - math.pi
+        self.heading = wrap_angle(self.heading + self._turn)
         free = self._forward & (self.attached < 0)
         step = c.speed * np.column_stack((np.cos(self.heading[free]), np.sin(self.heading[free])))
         self.position[free] = np.clip(self.position[free] + step, 0.0, c.arena)

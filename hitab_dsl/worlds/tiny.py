@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hitab_dsl.worlds.geometry import relative_bearing, wrap_angle
 from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 
@@ -95,9 +96,7 @@ class TinyWorld:
             return np.where(known, distance, self.config.sight)  # unseen: at the edge of sight
         if name == "DirectionTo":
             points, known = self.target_points(str(arguments[0]), agents)
-            delta = points - self.position[agents]
-            bearing = np.arctan2(delta[:, 1], delta[:, 0]) - self.heading[agents]
-            bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+            bearing = relative_bearing(points, self.position[agents], self.heading[agents])
             return np.where(known, bearing, 0.0)
         if name == "ICanSeeABox":
             return self.target_points("NearestVisibleBox", agents)[1].astype(float)
@@ -140,7 +139,7 @@ class TinyWorld:
 
     def advance(self) -> None:
         c = self.config
-        self.heading = (self.heading + self._turns + math.pi) % (2 * math.pi) - math.pi
+        self.heading = wrap_angle(self.heading + self._turns)
         step = self._moves[:, None] * np.column_stack((np.cos(self.heading), np.sin(self.heading)))
         self.position = np.clip(self.position + step, 0.0, c.size)
         held = self.holder >= 0
