@@ -129,7 +129,8 @@ def test_a_box_moves_only_once_its_number_of_agents_pull_it():
         world.act("Forward", (), np.arange(5))
         world.advance()
     moved = world.box_position[0] - start
-    toward = world.deposit - start
+    lead = holders_before[np.argmin(np.linalg.norm(holders_before - world.deposit, axis=1))]
+    toward = world.deposit - lead  # the lead puller (nearest the deposit) walks straight home
     assert np.linalg.norm(moved) == pytest.approx(100 * world.config.speed, rel=1e-6)
     assert np.dot(moved, toward) / (np.linalg.norm(moved) * np.linalg.norm(toward)) \
         == pytest.approx(1.0)
@@ -159,6 +160,7 @@ def test_a_collected_box_reappears_elsewhere_and_collected_counts_it():
         ticks += 1
     assert world.collected == 1
     assert np.all(world.attached == -1)  # its agents let go
+    assert not world.arrived.any()
     edge = np.linalg.norm(world.box_position[0] - d) - world.box_radius[0]
     assert edge > world.config.deposit_radius + world.config.grab  # away from the deposit
     assert world.collected_over_time()[-1] == 1 and world.collected_over_time()[0] == 0
@@ -345,3 +347,57 @@ def test_load_config_raises_one_error_with_every_diagnostic(tmp_path):
     with pytest.raises(HitabError) as caught:
         load_config(path)
     assert sorted(d.code for d in caught.value.diagnostics) == ["C101", "C103"]
+
+
+# ---- delivery: release at home, then the box is collected ---------------------------------
+
+
+def test_an_arrived_box_is_held_one_more_tick_then_collected():
+    world = world_with_one_box(size=5, agents=5)
+    d = world.deposit
+    world.place_box(0, (d[0] + world.box_radius[0] + 3.5, d[1]))
+    attach_around(world, np.arange(5))
+    while not world.arrived.any():
+        world.act("Forward", (), np.arange(5))
+        world.advance()
+    assert world.collected == 0 and np.all(world.attached == 0)  # still held, at the deposit
+    home = np.linalg.norm(world.position - d, axis=1) <= world.config.deposit_radius
+    assert home.any()
+    at_rest = world.box_position[0].copy()
+    world.act("ReleaseBoxAndFinish", (), np.flatnonzero(home))  # the one at home lets go
+    world.act("Forward", (), np.flatnonzero(~home))
+    world.advance()
+    assert world.collected == 1 and np.all(world.attached == -1)
+    assert not np.allclose(world.box_position[0], at_rest)  # respawned elsewhere
+
+
+def _hauling_group(seed: int, behind: bool = False):
+    """Five agents round a size-5 box 30 units from the deposit, each running the forage
+    library's ReturnWithBox; ``behind``: all on the far side of the box from the deposit."""
+    rng = np.random.default_rng(seed)
+    world = ForageWorld(ForageConfig(agents=5, boxes=(BoxKind(5, 1),), seed=seed))
+    centre = world.deposit + np.array([30.0, 0.0])
+    world.place_box(0, centre)
+    angles = (rng.uniform(-0.6, 0.6, 5) if behind else rng.uniform(0, 2 * math.pi, 5))
+    ring = centre + 7.0 * np.column_stack((np.cos(angles), np.sin(angles)))
+    world.place_agents(np.arange(5), ring, rng.uniform(-math.pi, math.pi, 5))
+    library = load_library(ROOT / "library" / "forage")
+    return world, ReferenceInterpreter(library, "ReturnWithBox", world, seed=seed)
+
+
+@pytest.mark.parametrize("seed, behind", [(0, False), (1, False), (2, False), (3, True),
+                                          (4, True)])
+def test_a_group_hauling_a_box_raises_finished_and_the_box_is_counted(seed, behind):
+    world, run = _hauling_group(seed, behind)
+    finished_at = None
+    for tick in range(1500):
+        record = run.step()
+        if finished_at is None and any("finished" in a.flags for a in record.agents):
+            finished_at = tick
+            assert world.collected == 1  # released at home, and collected at the end of it
+            assert [a.states[:1] for a in record.agents].count(("Release",)) >= 1
+        if world.collected:
+            break
+    assert finished_at is not None, "nobody released the box at home"
+    assert world.collected == 1 and world.collected_over_time()[-1] == 1
+    assert finished_at == world.tick - 1  # the release tick is the collection tick

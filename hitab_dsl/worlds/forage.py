@@ -5,9 +5,12 @@ they do not collide with anything, and they are clipped to the walled arena. pym
 boxes, as dynamic circles that cannot rotate, and the four walls, as static segments; box
 state is read and written in bulk with :mod:`pymunk.batch` (one read of all positions, one
 write of all velocities per tick). A box moves only while at least ``size`` attached agents
-pull it (perform ``Forward``); it then heads for the deposit at the agents' speed, and its
-agents move with it. A box that reaches the deposit is collected and a new box of the same size
-appears at a random free place. Every choice the paper leaves open is in docs/worlds.md.
+pull it (perform ``Forward``); it then heads for the deposit at the agents' speed, along the
+line from its lead puller (the holder nearest the deposit) to the deposit, and its agents move
+with it. The tick a holder comes within the deposit radius the box has arrived: its holders
+keep it for one more tick (the one at home sees itself there with the box and releases it, as
+the paper's ReturnWithBox does), then it is collected and a new box of the same size appears at
+a random free place. Every choice the paper leaves open is in docs/worlds.md.
 
 The world speaks the runtime's protocol (:mod:`hitab_dsl.runtime.protocol`) with the same
 conventions as :class:`hitab_dsl.worlds.tiny.TinyWorld`: features by name over an index array
@@ -79,6 +82,8 @@ class ForageWorld:
 
         self.collected = 0
         self.history: list[int] = []  # `collected` after each tick
+        # Boxes that arrived at the deposit on the last tick: collected at the end of this one.
+        self.arrived = np.zeros(n, dtype=bool)
         self.tick = 0
         self._draw = self.rng.random(c.agents)
         self._forward = np.zeros(c.agents, dtype=bool)
@@ -279,8 +284,9 @@ class ForageWorld:
         self.position[free] = np.clip(self.position[free] + step, 0.0, c.arena)
 
         if len(self.box_size):
-            moving = self.pulling() >= self.box_size
-            to_deposit = self.deposit - self.box_position
+            due = self.arrived.copy()  # arrived last tick: they wait at the deposit, then go
+            moving = (self.pulling() >= self.box_size) & ~due
+            to_deposit = self._lead_to_deposit(moving)
             distance = np.hypot(to_deposit[:, 0], to_deposit[:, 1])
             scale = np.where(moving & (distance > 0),
                              np.minimum(c.speed, distance) / np.maximum(distance, 1e-12), 0.0)
@@ -292,7 +298,7 @@ class ForageWorld:
             held = self.attached >= 0
             self.position[held] = np.clip(self.position[held] + shift[self.attached[held]],
                                           0.0, c.arena)
-            self._collect()
+            self._collect(due)
 
         self.history.append(self.collected)
         self._forward[:] = False
@@ -300,17 +306,33 @@ class ForageWorld:
         self._draw = self.rng.random(c.agents)
         self.tick += 1
 
-    def _collect(self) -> None:
-        """Boxes that reached the deposit (their edge, or an agent holding them, within
-        ``deposit_radius`` of it) are collected: their agents let go, a new box replaces them."""
-        c = self.config
-        edge = np.linalg.norm(self.box_position - self.deposit, axis=1) - self.box_radius
-        arrived = edge <= c.deposit_radius
+    def _lead_to_deposit(self, moving: np.ndarray) -> np.ndarray:
+        """Per box, the vector from its lead puller (the holder nearest the deposit) to the
+        deposit; zero for boxes not ``moving``. A moving box follows it, so its lead walks
+        straight home and reaches the deposit whatever side of the box it holds."""
+        to_deposit = np.zeros((len(self.box_size), 2))
         held = np.flatnonzero(self.attached >= 0)
-        if len(held):
-            near = np.linalg.norm(self.position[held] - self.deposit, axis=1) <= c.deposit_radius
-            arrived[self.attached[held[near]]] = True
-        for box in np.flatnonzero(arrived):  # a few per run: body by body is fine here
+        if not moving.any() or not len(held):
+            return to_deposit
+        offsets = self.deposit - self.position[held]
+        distance = np.hypot(offsets[:, 0], offsets[:, 1])
+        boxes = self.attached[held]
+        # Holders sorted by box, then distance (agent index breaks ties): the first of each box
+        # is its lead. np.lexsort is stable, so the order is the same on every run.
+        order = np.lexsort((held, distance, boxes))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = boxes[order][1:] != boxes[order][:-1]
+        lead = order[first]
+        to_deposit[boxes[lead]] = offsets[lead]
+        to_deposit[~moving] = 0.0
+        return to_deposit
+
+    def _collect(self, due: np.ndarray) -> None:
+        """Boxes ``due`` (they arrived on the last tick) are collected: whoever still holds
+        them lets go and a new box replaces each. Then the boxes that arrive now (a holder
+        within ``deposit_radius`` of the deposit) are marked, to be collected next tick."""
+        c = self.config
+        for box in np.flatnonzero(due):  # a few per run: body by body is fine here
             self.attached[self.attached == box] = -1
             self.collected += 1
             others = np.flatnonzero(np.arange(len(self.box_size)) != box)
@@ -319,6 +341,11 @@ class ForageWorld:
             body.position = tuple(self.box_position[box])
             body.velocity = (0.0, 0.0)
             self.space.reindex_shapes_for_body(body)
+        self.arrived[:] = False
+        held = np.flatnonzero(self.attached >= 0)
+        if len(held):
+            near = np.linalg.norm(self.position[held] - self.deposit, axis=1) <= c.deposit_radius
+            self.arrived[self.attached[held[near]]] = True
         self._cache_tick = -1
 
     # ---- set-ups for tests, demos and notebooks -----------------------------------------------
