@@ -89,6 +89,7 @@ class ForageWorld:
         self._forward = np.zeros(c.agents, dtype=bool)
         self._turn = np.zeros(c.agents)
         self._cache_tick = -1
+        self._values: dict[tuple, np.ndarray] = {}  # (feature, arguments) -> all agents, this tick
         self._build_space()
 
     # ---- pymunk ------------------------------------------------------------------------------
@@ -166,6 +167,7 @@ class ForageWorld:
         """Nearest box (by edge distance) of every agent, computed once per tick."""
         if self._cache_tick == self.tick:
             return
+        self._values.clear()
         if len(self.box_size):
             dx = self.position[:, 0:1] - self.box_position[:, 0]
             dy = self.position[:, 1:2] - self.box_position[:, 1]
@@ -208,7 +210,18 @@ class ForageWorld:
     # ---- features -----------------------------------------------------------------------------
 
     def feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> np.ndarray:
+        """``name(arguments)`` for ``agents``. Computed once per tick for every agent and
+        then indexed: the reference interpreter asks agent by agent."""
         agents = np.asarray(agents, dtype=np.int64)
+        self._geometry()  # starts a new cache on a new tick
+        key = (name, tuple(arguments))
+        values = self._values.get(key)
+        if values is None:
+            values = self._feature(name, arguments, np.arange(self.config.agents))
+            self._values[key] = values
+        return values[agents]
+
+    def _feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> np.ndarray:
         if name == "DistanceTo":
             _, known, distance = self.target_points(str(arguments[0]), agents)
             return np.where(known, distance, MISSING_DISTANCE)
@@ -227,6 +240,7 @@ class ForageWorld:
         if name == "RandomDraw":
             return self._draw[agents].copy()
         raise UnknownPrimitive("feature", name, self.FEATURES)
+
 
     CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
 
@@ -258,12 +272,14 @@ class ForageWorld:
             # number may hold one). An agent that already holds a box keeps it.
             if not len(self.box_size):
                 return
+            self._values.clear()  # `attached` changes now
             free = agents[self.attached[agents] < 0]
             self._geometry()
             reach = self._nearest_edge[free] <= c.grab
             self.attached[free[reach]] = self._nearest[free[reach]]
         elif behavior in ("ReleaseBox", "ReleaseBoxAndFinish"):
             self.attached[agents] = -1
+            self._values.clear()
         elif behavior == "Done":
             pass
         else:
