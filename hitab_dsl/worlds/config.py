@@ -1,4 +1,6 @@
-"""World configurations from TOML: the foraging world's experiments (docs/worlds.md).
+"""World configurations from TOML: the foraging world's experiments and the patrol world
+(docs/worlds.md). The optional top-level key ``world`` says which (default ``forage``);
+:func:`load_world_config` reads either.
 
 A config file is data only, read with the standard library's ``tomllib``. Every key is checked:
 an unknown key is an error with close-match suggestions, never ignored; numbers must be finite
@@ -9,7 +11,8 @@ the key can be found in the text, its line; :func:`load_config` raises them toge
 
 Codes: ``C100`` TOML syntax, ``C101`` unknown key, ``C102`` wrong type, ``C103`` bad ``dt``,
 ``C104`` a count that is not a positive integer, ``C105`` a length or rate out of range or not
-finite, ``C106`` boxes or deposit that do not fit in the arena, ``C107`` bad seed.
+finite, ``C106`` boxes, deposit, obstacles, home base, paths or spawn points that do not fit in
+the arena (or overlap), ``C107`` bad seed, ``C108`` an unknown or mismatched ``world``.
 """
 
 from __future__ import annotations
@@ -72,7 +75,7 @@ class ForageConfig:
         return self.box_radius_scale * math.sqrt(size)
 
 
-_TOP_KEYS = ("name", "arena", "agents", "speed", "turn_rate", "dt", "sight", "grab",
+_TOP_KEYS = ("world", "name", "arena", "agents", "speed", "turn_rate", "dt", "sight", "grab",
              "box_radius_scale", "seed", "deposit", "boxes", "experiment")
 _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
@@ -94,7 +97,7 @@ class _Checker:
         table: list[Any] = []
         counts: dict[str, int] = {}
         header = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-]+)\s*\]")
-        key_line = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
+        key_line = re.compile(r"^\s*([A-Za-z0-9_.\-]+)\s*=")  # dotted keys too
         for number, line in enumerate(self.lines, start=1):
             h = header.match(line)
             if h:
@@ -108,7 +111,8 @@ class _Checker:
                     return number
                 continue
             k = key_line.match(line)
-            if k and [*table, k.group(1)] == want[:len(table) + 1]:
+            parts = k.group(1).split(".") if k else []
+            if k and [*table, *parts] == want[:len(table) + len(parts)]:
                 return number  # the key itself, or an inline table holding it
         return 0
 
@@ -158,6 +162,16 @@ class _Checker:
             return default
         return value
 
+    def world_is(self, data: dict[str, Any], expected: str) -> None:
+        """The optional ``world`` key names the world the config is for (C108 if another)."""
+        world = data.get("world", expected)
+        if world != expected:
+            known = tuple(WORLD_CONFIGS)
+            hint = did_you_mean(str(world), known) if world not in known else \
+                f"this is read as a `{expected}` config; load it with load_world_config"
+            self.error("C108", ("world",), f"a `{expected}` config cannot be for world "
+                       f"{world!r}", hint or "known worlds: " + ", ".join(known))
+
     def table(self, data: dict[str, Any], key: str) -> dict[str, Any]:
         value = data.get(key, {})
         if not isinstance(value, dict):
@@ -166,18 +180,28 @@ class _Checker:
         return value
 
 
-def check_config(text: str, path: str = "<config>") -> tuple[ForageConfig | None, list[Diagnostic]]:
-    """Parse and check a config text: (the config or None, the diagnostics)."""
-    checker = _Checker(text, path)
+def _parse(text: str, path: str) -> tuple[dict[str, Any] | None, list[Diagnostic]]:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), []
     except tomllib.TOMLDecodeError as error:
         found = re.search(r"line (\d+), column (\d+)", str(error))
         span = Span(int(found[1]), int(found[2]), int(found[1]), int(found[2])) if found else \
             Span(0, 0, 0, 0)
         return None, [Diagnostic("C100", f"not valid TOML: {error}", path, span)]
 
+
+def check_config(text: str, path: str = "<config>") -> tuple[ForageConfig | None, list[Diagnostic]]:
+    """Parse and check a config text: (the config or None, the diagnostics)."""
+    data, diagnostics = _parse(text, path)
+    if data is None:
+        return None, diagnostics
+    return _check_forage(data, _Checker(text, path))
+
+
+def _check_forage(data: dict[str, Any],
+                  checker: "_Checker") -> tuple[ForageConfig | None, list[Diagnostic]]:
     checker.unknown(data, _TOP_KEYS, ())
+    checker.world_is(data, "forage")
     name = data.get("name", "forage")
     if not isinstance(name, str):
         checker.error("C102", ("name",), f"must be a string, not {name!r}")
@@ -259,3 +283,378 @@ def load_config(path: str | Path) -> ForageConfig:
     if config is None:
         raise HitabError(diagnostics)
     return config
+
+
+# ---- the patrol world (paper section 4) ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static box standing on the floor: axis-aligned, centre (x, y), in metres."""
+
+    x: float
+    y: float
+    width: float
+    height: float
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1)."""
+        return (self.x - self.width / 2, self.y - self.height / 2,
+                self.x + self.width / 2, self.y + self.height / 2)
+
+    def gap_to(self, point: tuple[float, float], radius: float = 0.0) -> float:
+        """Distance from a disc of ``radius`` at ``point`` to the box (negative: overlapping)."""
+        x0, y0, x1, y1 = self.bounds()
+        dx = max(x0 - point[0], 0.0, point[0] - x1)
+        dy = max(y0 - point[1], 0.0, point[1] - y1)
+        return math.hypot(dx, dy) - radius
+
+
+@dataclass(frozen=True)
+class IntruderConfig:
+    """Intruders appear one at a time, at a seeded tick and a seeded free place (or ``at``)."""
+
+    count: int = 1  # intruders in a run, one after the other (0: none)
+    first: tuple[int, int] = (50, 150)  # the first appears at a tick drawn from this range
+    gap: tuple[int, int] = (200, 400)  # each next one this many ticks after a capture
+    radius: float = 0.25  # metres; dressed all over in the intruder colour
+    capture_size: float = 0.6  # captured once it fills more than this share of a robot's image
+    at: tuple[float, float] | None = None  # a fixed place instead of a random free one
+
+
+@dataclass(frozen=True)
+class BossConfig:
+    """The boss walks in along ``path``, stands at its last point, walks back out."""
+
+    enter: tuple[int, int] = (300, 400)  # enters at a tick drawn from this range
+    stay: int = 150  # ticks standing at the end of the path
+    speed: float = 0.3  # metres per second, walking
+    radius: float = 0.3
+    path: tuple[tuple[float, float], ...] = ((5.6, 3.0), (4.3, 3.0))  # in from the east door
+
+
+#: The default arena's furniture: four boxes, one in each quarter (metres).
+DEFAULT_OBSTACLES = (Obstacle(1.5, 1.5, 0.6, 0.6), Obstacle(4.5, 4.5, 0.6, 0.6),
+                     Obstacle(1.5, 4.5, 1.2, 0.3), Obstacle(4.5, 1.5, 0.3, 1.2))
+
+
+@dataclass(frozen=True)
+class PatrolConfig:
+    """The patrol world of paper section 4. Lengths in metres, times in seconds or ticks."""
+
+    name: str = "patrol"
+    width: float = 6.0  # the arena is [0, width] x [0, height], walled
+    height: float = 6.0
+    robots: int = 4
+    dt: float = 0.1  # seconds per tick: the library's 10 Hz control loop
+    robot_radius: float = 0.25
+    forward_speed: float = 0.3  # m/s
+    backward_speed: float = 0.1  # m/s: Backwards is the slow reverse
+    turn_rate: float = 0.8  # rad/s, Left / Right in place
+    sonar_range: float = 5.0  # metres; the feature's declared maximum
+    camera_fov: float = 60.0  # degrees, horizontal (the image is square)
+    camera_range: float = 4.0  # blobs farther than this (centre distance) are not seen
+    camera_offset: float = 0.15  # camera this far ahead of the robot's centre
+    home: tuple[float, float] = (3.0, 3.0)  # the arena's centre when a config omits it
+    home_radius: float = 0.3
+    home_seen_over_obstacles: bool = True  # the home marker is tall: obstacles never hide it
+    obstacles: tuple[Obstacle, ...] = DEFAULT_OBSTACLES
+    intruder: IntruderConfig = field(default_factory=IntruderConfig)
+    boss: BossConfig | None = None
+    spawn: tuple[tuple[float, float, float], ...] | None = None  # x, y, heading (degrees)
+    seed: int = 0
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+    @property
+    def agents(self) -> int:
+        return self.robots
+
+
+_PATROL_TOP = ("world", "name", "width", "height", "robots", "dt", "seed", "robot", "sonar",
+               "camera", "home_base", "obstacles", "intruder", "boss", "spawn", "experiment")
+_ROBOT_KEYS = ("radius", "forward_speed", "backward_speed", "turn_rate")
+_SONAR_KEYS = ("range",)
+_CAMERA_KEYS = ("fov", "range", "offset")
+_HOME_KEYS = ("x", "y", "radius", "seen_over_obstacles")
+_OBSTACLE_KEYS = ("x", "y", "width", "height")
+_INTRUDER_KEYS = ("count", "first", "gap", "radius", "capture_size", "at")
+_BOSS_KEYS = ("enter", "stay", "speed", "radius", "path")
+_SPAWN_KEYS = ("x", "y", "heading")
+#: Robots, the intruder and the boss keep at least this far from walls and obstacles when
+#: placed (metres).
+PLACEMENT_CLEARANCE = 0.1
+
+
+def _point(checker: _Checker, table: dict[str, Any], key: str, default, prefix) -> Any:
+    value = table.get(key, default)
+    if value is default:
+        return default
+    if (not isinstance(value, list) or len(value) != 2
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)):
+        checker.error("C102", (*prefix, key), f"must be a point [x, y] in metres, not {value!r}")
+        return default
+    if not all(math.isfinite(v) for v in value):
+        checker.error("C105", (*prefix, key), f"must be finite, got {value!r}")
+        return default
+    return (float(value[0]), float(value[1]))
+
+
+def _tick_range(checker: _Checker, table: dict[str, Any], key: str,
+                default: tuple[int, int], prefix) -> tuple[int, int]:
+    value = table.get(key, default)
+    if value is default:
+        return default
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = [value, value]
+    if (not isinstance(value, list) or len(value) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) for v in value)):
+        checker.error("C102", (*prefix, key), "must be a tick or a range of ticks [low, high], "
+                      f"not {value!r}")
+        return default
+    low, high = value
+    if low < 0 or high < low:
+        checker.error("C104", (*prefix, key), f"must be ticks 0 <= low <= high, got {value!r}")
+        return default
+    return (low, high)
+
+
+def _check_patrol(data: dict[str, Any],
+                  checker: _Checker) -> tuple[PatrolConfig | None, list[Diagnostic]]:
+    d = PatrolConfig
+    checker.unknown(data, _PATROL_TOP, ())
+    checker.world_is(data, "patrol")
+    name = data.get("name", "patrol")
+    if not isinstance(name, str):
+        checker.error("C102", ("name",), f"must be a string, not {name!r}")
+        name = "patrol"
+    width = checker.number(data, "width", d.width)
+    height = checker.number(data, "height", d.height)
+    robots = checker.positive_int(data, "robots", d.robots)
+    dt = checker.number(data, "dt", d.dt, code="C103")
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        checker.error("C107", ("seed",), f"must be a non-negative integer, not {seed!r}")
+        seed = 0
+
+    def section(key: str, keys: tuple[str, ...]) -> dict[str, Any]:
+        table = checker.table(data, key)
+        checker.unknown(table, keys, (key,))
+        return table
+
+    robot = section("robot", _ROBOT_KEYS)
+    radius = checker.number(robot, "radius", d.robot_radius, ("robot",))
+    motion = {key: checker.number(robot, key, getattr(d, key), ("robot",))
+              for key in ("forward_speed", "backward_speed", "turn_rate")}
+    sonar_range = checker.number(section("sonar", _SONAR_KEYS), "range", d.sonar_range,
+                                 ("sonar",))
+    camera = section("camera", _CAMERA_KEYS)
+    fov = checker.number(camera, "fov", d.camera_fov, ("camera",))
+    if not 0 < fov < 180:
+        checker.error("C105", ("camera", "fov"), f"must be between 0 and 180 degrees, got {fov:g}")
+    camera_range = checker.number(camera, "range", d.camera_range, ("camera",))
+    offset = checker.number(camera, "offset", d.camera_offset, ("camera",), positive=False)
+    if not 0 <= offset < radius:
+        checker.error("C105", ("camera", "offset"), f"must be in [0, robot radius {radius:g}), "
+                      f"got {offset:g}: the camera sits on the robot")
+
+    home_table = section("home_base", _HOME_KEYS)
+    home = (checker.number(home_table, "x", width / 2, ("home_base",), positive=False),
+            checker.number(home_table, "y", height / 2, ("home_base",), positive=False))
+    home_radius = checker.number(home_table, "radius", d.home_radius, ("home_base",))
+    over = home_table.get("seen_over_obstacles", d.home_seen_over_obstacles)
+    if not isinstance(over, bool):
+        checker.error("C102", ("home_base", "seen_over_obstacles"),
+                      f"must be true or false, not {over!r}")
+        over = d.home_seen_over_obstacles
+
+    def inside(point: tuple[float, float], r: float) -> bool:
+        return r <= point[0] <= width - r and r <= point[1] <= height - r
+
+    if not inside(home, home_radius):
+        checker.error("C106", ("home_base",), f"the home base at ({home[0]:g}, {home[1]:g}) with "
+                      f"radius {home_radius:g} does not fit in the {width:g} x {height:g} arena")
+
+    obstacles: list[Obstacle] = []
+    raw = data.get("obstacles", None)
+    if raw is None:
+        obstacles = [o for o in DEFAULT_OBSTACLES]
+    elif not isinstance(raw, list):
+        checker.error("C102", ("obstacles",), "must be an array of tables: [[obstacles]] x, y, "
+                      "width, height")
+    else:
+        for index, entry in enumerate(raw):
+            where = ("obstacles", index)
+            if not isinstance(entry, dict):
+                checker.error("C102", where, f"must be a table, not {entry!r}")
+                continue
+            checker.unknown(entry, _OBSTACLE_KEYS, where)
+            missing = [k for k in _OBSTACLE_KEYS if k not in entry]
+            if missing:
+                checker.error("C102", where, "an obstacle needs " + ", ".join(missing))
+                continue
+            box = Obstacle(checker.number(entry, "x", 0.0, where, positive=False),
+                           checker.number(entry, "y", 0.0, where, positive=False),
+                           checker.number(entry, "width", 1.0, where),
+                           checker.number(entry, "height", 1.0, where))
+            x0, y0, x1, y1 = box.bounds()
+            if x0 < 0 or y0 < 0 or x1 > width or y1 > height:
+                checker.error("C106", where, f"the obstacle [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] "
+                              f"is outside the {width:g} x {height:g} arena")
+            elif box.gap_to(home, home_radius) < 2 * radius:
+                checker.error("C106", where, "the obstacle leaves less than a robot's width "
+                              "round the home base")
+            obstacles.append(box)
+    if raw is None and (width, height) != (d.width, d.height):
+        # The default furniture is laid out for the default 6 x 6 arena.
+        checker.error("C106", ("width",), "the default obstacles are laid out for the 6 x 6 "
+                      "arena", "give [[obstacles]] tables for this arena, or `obstacles = []`")
+
+    def free_of_furniture(point: tuple[float, float], r: float) -> bool:
+        return (inside(point, r + PLACEMENT_CLEARANCE)
+                and all(o.gap_to(point, r) >= PLACEMENT_CLEARANCE for o in obstacles)
+                and math.dist(point, home) - home_radius - r >= PLACEMENT_CLEARANCE)
+
+    intruder_table = section("intruder", _INTRUDER_KEYS)
+    p = ("intruder",)
+    count = intruder_table.get("count", IntruderConfig.count)
+    if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+        checker.error("C104", ("intruder", "count"), f"must be a non-negative integer, got "
+                      f"{count!r}")
+        count = IntruderConfig.count
+    intruder = IntruderConfig(
+        count=count,
+        first=_tick_range(checker, intruder_table, "first", IntruderConfig.first, p),
+        gap=_tick_range(checker, intruder_table, "gap", IntruderConfig.gap, p),
+        radius=checker.number(intruder_table, "radius", IntruderConfig.radius, p),
+        capture_size=checker.number(intruder_table, "capture_size", IntruderConfig.capture_size,
+                                    p),
+        at=_point(checker, intruder_table, "at", None, p))
+    if not 0 < intruder.capture_size <= 1:
+        checker.error("C105", ("intruder", "capture_size"), "must be in (0, 1] (a share of the "
+                      f"image), got {intruder.capture_size:g}")
+    if intruder.at is not None and not free_of_furniture(intruder.at, intruder.radius):
+        checker.error("C106", ("intruder", "at"), f"the intruder at {intruder.at} is outside "
+                      "the arena or on an obstacle or the home base")
+
+    boss: BossConfig | None = None
+    if "boss" in data:
+        boss_table = section("boss", _BOSS_KEYS)
+        p = ("boss",)
+        # By default the boss comes in at the middle of the east wall, 1.3 m into the room.
+        path = ((width - 0.4, height / 2), (width - 1.7, height / 2))
+        raw_path = boss_table.get("path", path)
+        if raw_path is not path:
+            if not isinstance(raw_path, list) or not raw_path:
+                checker.error("C102", ("boss", "path"), "must be a list of points [[x, y], ...]")
+            else:
+                points = [_point(checker, {"path": v}, "path", None, p) for v in raw_path]
+                path = tuple(pt for pt in points if pt is not None) or path
+        boss = BossConfig(enter=_tick_range(checker, boss_table, "enter", BossConfig.enter, p),
+                          stay=checker.positive_int(boss_table, "stay", BossConfig.stay, p),
+                          speed=checker.number(boss_table, "speed", BossConfig.speed, p),
+                          radius=checker.number(boss_table, "radius", BossConfig.radius, p),
+                          path=path)
+        for point in boss.path:
+            if not inside(point, boss.radius):
+                checker.error("C106", ("boss", "path"), f"the boss's path point {list(point)} is "
+                              f"outside the {width:g} x {height:g} arena")
+
+    spawn: list[tuple[float, float, float]] | None = None
+    if "spawn" in data:
+        raw_spawn = data["spawn"]
+        spawn = []
+        if not isinstance(raw_spawn, list):
+            checker.error("C102", ("spawn",), "must be an array of tables: [[spawn]] x, y, "
+                          "heading")
+            raw_spawn = []
+        for index, entry in enumerate(raw_spawn):
+            where = ("spawn", index)
+            if not isinstance(entry, dict):
+                checker.error("C102", where, f"must be a table, not {entry!r}")
+                continue
+            checker.unknown(entry, _SPAWN_KEYS, where)
+            pose = (checker.number(entry, "x", width / 2, where, positive=False),
+                    checker.number(entry, "y", height / 2, where, positive=False),
+                    checker.number(entry, "heading", 0.0, where, positive=False))
+            if not free_of_furniture(pose[:2], radius):
+                checker.error("C106", where, f"robot {index} at ({pose[0]:g}, {pose[1]:g}) is "
+                              "outside the arena or overlaps an obstacle or the home base")
+            for other, earlier in enumerate(spawn):
+                if math.dist(pose[:2], earlier[:2]) < 2 * radius:
+                    checker.error("C106", where, f"robot {index} overlaps robot {other}")
+            spawn.append(pose)
+        if len(raw_spawn) != robots:
+            checker.error("C104", ("spawn",), f"gives {len(raw_spawn)} pose(s) for {robots} "
+                          "robot(s): give one [[spawn]] per robot, or none (random places)")
+    free_area = width * height - sum(o.width * o.height for o in obstacles)
+    if robots * math.pi * (2 * radius) ** 2 > 0.25 * free_area:
+        checker.error("C106", ("robots",), f"{robots} robots of radius {radius:g} do not fit at "
+                      f"random in the {width:g} x {height:g} arena")
+
+    experiment_table = section("experiment", _EXPERIMENT_KEYS)
+    experiment = ExperimentConfig(
+        steps=checker.positive_int(experiment_table, "steps", ExperimentConfig.steps,
+                                   ("experiment",)),
+        runs=checker.positive_int(experiment_table, "runs", ExperimentConfig.runs,
+                                  ("experiment",)))
+    if checker.items:
+        return None, checker.items
+    return PatrolConfig(name=name, width=width, height=height, robots=robots, dt=dt,
+                        robot_radius=radius, sonar_range=sonar_range, camera_fov=fov,
+                        camera_range=camera_range, camera_offset=offset, home=home,
+                        home_radius=home_radius, home_seen_over_obstacles=over,
+                        obstacles=tuple(obstacles), intruder=intruder, boss=boss,
+                        spawn=None if spawn is None else tuple(spawn), seed=seed,
+                        experiment=experiment, **motion), []
+
+
+def check_patrol_config(text: str,
+                        path: str = "<config>") -> tuple[PatrolConfig | None, list[Diagnostic]]:
+    """Parse and check a patrol world config text: (the config or None, the diagnostics)."""
+    data, diagnostics = _parse(text, path)
+    if data is None:
+        return None, diagnostics
+    return _check_patrol(data, _Checker(text, path))
+
+
+WorldConfig = ForageConfig | PatrolConfig
+#: The checker of each world's configs, by the `world` key (absent: forage).
+WORLD_CONFIGS = {"forage": _check_forage, "patrol": _check_patrol}
+
+
+def check_world_config(text: str,
+                       path: str = "<config>") -> tuple[WorldConfig | None, list[Diagnostic]]:
+    """Parse and check a config of any world; the ``world`` key picks it (default forage)."""
+    data, diagnostics = _parse(text, path)
+    if data is None:
+        return None, diagnostics
+    checker = _Checker(text, path)
+    world = data.get("world", "forage")
+    check = WORLD_CONFIGS.get(world) if isinstance(world, str) else None
+    if check is None:
+        checker.error("C108", ("world",), f"unknown world {world!r}",
+                      did_you_mean(str(world), WORLD_CONFIGS) or
+                      "known worlds: " + ", ".join(WORLD_CONFIGS))
+        return None, checker.items
+    return check(data, checker)
+
+
+def _read(path: Path, check) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise HitabError([Diagnostic("C100", f"cannot read the config: {error}", str(path))])
+    config, diagnostics = check(text, str(path))
+    if config is None:
+        raise HitabError(diagnostics)
+    return config
+
+
+def load_patrol_config(path: str | Path) -> PatrolConfig:
+    """Read a patrol world config file; raises HitabError carrying every diagnostic found."""
+    return _read(Path(path), check_patrol_config)
+
+
+def load_world_config(path: str | Path) -> WorldConfig:
+    """Read a config of any world (its ``world`` key, default forage); raises HitabError."""
+    return _read(Path(path), check_world_config)

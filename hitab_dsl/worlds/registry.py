@@ -40,7 +40,22 @@ FORAGE = WorldSpec(
     implementations=("hitab_dsl.worlds.forage.ForageWorld", "hitab_dsl.worlds.tiny.TinyWorld"),
 )
 
-WORLDS: dict[str, WorldSpec] = {FORAGE.name: FORAGE}
+PATROL = WorldSpec(
+    name="patrol",
+    features={
+        "FrontLeft": ((), "continuous"),
+        "FrontRight": ((), "continuous"),
+        "Rear": ((), "continuous"),
+        "X": (("target",), "continuous"),
+        "Size": (("target",), "continuous"),
+    },
+    behaviors={"Forwards": (), "Backwards": (), "Left": (), "Right": (), "Stop": (),
+               "Done": ()},
+    targets=("Teammate", "Intruder", "Boss", "HomeBase"),
+    implementations=("hitab_dsl.worlds.patrol.PatrolWorld",),
+)
+
+WORLDS: dict[str, WorldSpec] = {FORAGE.name: FORAGE, PATROL.name: PATROL}
 
 
 def check_library(library: m.Library) -> list[Diagnostic]:
