@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
@@ -82,7 +83,8 @@ class HierarchyInterpreter:
     """Run a hierarchy layout of the library in a world (one agent per world agent)."""
 
     def __init__(self, library: m.Library | Program, layout: str, world: World, *,
-                 seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE):
+                 seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE,
+                 runs: Mapping[int, str] | None = None):
         program = library if isinstance(library, Program) else Program(library)
         lib = program.library
         if layout not in lib.layouts:
@@ -101,18 +103,69 @@ class HierarchyInterpreter:
                                                       agent_level.arguments.items()})
         self.program, self.library, self.world = program, lib, world
         self._last: StepRecord | None = None
+        self._peeking = False
         self.levels: list[list[_Unit]] = []  # top level first, controllers only
         count = self.layout.roots
+        # ``runs`` overrides what a controller level runs (H4), e.g. the HFA being trained.
+        self.runs = {level.level: level.runs for level in self.layout.levels[:-1]}
+        for number, name in (runs or {}).items():
+            self.runs[number] = self._checked_runs(number, name)
         for level in self.layout.levels[:-1]:
             controller = lib.controllers[level.kind]
             group = level.group or 1
             units = [_Unit(level.level, i, controller, list(range(i * group, (i + 1) * group)))
                      for i in range(count)]
             for unit in units:
-                unit.instance = self._controller_instance(level.runs, level.arguments, unit)
+                unit.instance = self._controller_instance(self.runs[level.level],
+                                                          level.arguments, unit)
             self.levels.append(units)
             count *= group
         self.tick = 0
+
+    def _checked_runs(self, number: int, name: str) -> str:
+        from hitab_dsl.diagnostics import did_you_mean
+
+        levels = {level.level: level for level in self.layout.levels[:-1]}
+        if number not in levels:
+            raise RuntimeFault(f"layout `{self.layout.name}` has no controller level {number} "
+                               f"(it has {', '.join(map(str, sorted(levels))) or 'none'})")
+        controller = self.library.controllers[levels[number].kind]
+        hfa = controller.hfas.get(name.split(".")[-1]) if name.startswith(
+            controller.name + ".") or "." not in name else None
+        if hfa is None:
+            hint = did_you_mean(name.split(".")[-1], controller.hfas)
+            raise RuntimeFault(f"controller `{controller.name}` (level {number}) has no HFA "
+                               f"`{name}`" + (f"; {hint}" if hint else ""))
+        if hfa.params:
+            raise RuntimeFault(f"`{hfa.qualified}` takes parameters; a level can only run an "
+                               "HFA without")
+        return hfa.qualified
+
+    def unit(self, level: int, index: int) -> _Unit:
+        """The controller unit ``index`` (0-based) of layout level ``level``."""
+        for units in self.levels:
+            if units and units[0].level == level:
+                if not 0 <= index < len(units):
+                    raise RuntimeFault(f"level {level} has {len(units)} controllers; no "
+                                       f"controller {index}")
+                return units[index]
+        raise RuntimeFault(f"layout `{self.layout.name}` has no controller level {level}")
+
+    def observe(self, level: int, index: int) -> dict[str, float]:
+        """The top HFA's feature vector of a controller as the next tick will see it (H1), by
+        column key. Changes nothing (``within`` windows are read, not advanced), so a
+        demonstrator may look before choosing."""
+        unit = self.unit(level, index)
+        depth = next(d for d, units in enumerate(self.levels) if units[0].level == level)
+        assert unit.instance is not None
+        hfa = unit.instance.code.hfa
+        cache: dict[tuple[int, int, str], float] = {}
+        self._peeking = True  # read every window below, do not advance it
+        try:
+            return {c.key: self._controller_feature(depth, unit, c.feature.split(".")[-1],
+                                                    cache) for c in hfa.columns}
+        finally:
+            self._peeking = False
 
     # ---- set-up ------------------------------------------------------------------------------
 
@@ -134,12 +187,16 @@ class HierarchyInterpreter:
 
     # ---- one tick ----------------------------------------------------------------------------
 
-    def step(self) -> HierarchyStep:
+    def step(self, choices: Mapping[tuple[int, int], str] | None = None) -> HierarchyStep:
+        """One tick (H5). ``choices`` maps ``(level, index)`` of a controller to the next state
+        of its top HFA, chosen by a demonstrator instead of its transitions."""
         records: list[ControllerRecord] = []
         cache: dict[tuple[int, int, str], float] = {}
+        choices = choices or {}
         for depth, units in enumerate(self.levels):
             for unit in units:
-                records.append(self._step_controller(depth, unit, cache))
+                records.append(self._step_controller(depth, unit, cache,
+                                                     choices.get((unit.level, unit.index))))
         agents = self.agents.step()
         self._last = agents
         self.tick += 1
@@ -148,8 +205,8 @@ class HierarchyInterpreter:
     def run(self, ticks: int) -> list[HierarchyStep]:
         return [self.step() for _ in range(ticks)]
 
-    def _step_controller(self, depth: int, unit: _Unit,
-                         cache: dict[tuple[int, int, str], float]) -> ControllerRecord:
+    def _step_controller(self, depth: int, unit: _Unit, cache: dict[tuple[int, int, str], float],
+                         chosen: str | None = None) -> ControllerRecord:
         instance = unit.instance
         assert instance is not None
         states: list[str] = []
@@ -161,7 +218,13 @@ class HierarchyInterpreter:
                           for c in hfa.columns])
             if not states:
                 features = tuple(float(v) for v in x)
-            target = self.agents._decide(instance, x)
+            if not states and chosen is not None:  # the demonstrator picks the top state
+                if chosen not in hfa.states:
+                    raise RuntimeFault(f"the demonstrator chose `{chosen}`, not a state of "
+                                       f"`{hfa.qualified}`")
+                target = chosen
+            else:
+                target = self.agents._decide(instance, x)
             if target != instance.state:
                 self._enter(instance, target, unit)
             state = hfa.states[instance.state]
@@ -293,10 +356,14 @@ class HierarchyInterpreter:
             value = _aggregate(function, values)
             if feature.window is not None:
                 history = unit.history.setdefault(name, deque(maxlen=feature.window))
-                if not cache.get((depth, unit.index, "#" + name)):
-                    history.append(value)
-                    cache[(depth, unit.index, "#" + name)] = 1.0
-                value = _aggregate_window(function, list(history))
+                if self._peeking:  # what the window will hold once this tick's value is in
+                    window = (list(history) + [value])[-feature.window:]
+                    value = _aggregate_window(function, window)
+                else:
+                    if not cache.get((depth, unit.index, "#" + name)):
+                        history.append(value)
+                        cache[(depth, unit.index, "#" + name)] = 1.0
+                    value = _aggregate_window(function, list(history))
         cache[key] = value
         return value
 

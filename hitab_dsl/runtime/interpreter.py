@@ -70,7 +70,7 @@ class _Compiled:
 class Program:
     """A library prepared for running: learned trees flattened, lookups built once."""
 
-    def __init__(self, library: m.Library):
+    def __init__(self, library: m.Library, substitute: Mapping[str, str] | None = None):
         if not library.ok:
             first = library.errors[0]
             raise RuntimeFault(f"the library has errors; first: {first.location()}: "
@@ -80,11 +80,35 @@ class Program:
         for name, hfa in library.all_hfas().items():
             trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
             self._compiled[name] = _Compiled(hfa, trees, list(hfa.states))
+        self.substitute = self._checked_substitutes(substitute or {})
+
+    def _checked_substitutes(self, substitute: Mapping[str, str]) -> dict[str, str]:
+        """``{HFA: replacement}``: wherever HFA would start (a state bound to it, a directive,
+        a layout level), the replacement runs instead — a trained behavior standing in for the
+        one it was trained from. Both must take the same parameters and belong to the same
+        controller (or none)."""
+        out: dict[str, str] = {}
+        for old_name, new_name in substitute.items():
+            old, new = self._hfa_named(old_name), self._hfa_named(new_name)
+            if old.scope != new.scope:
+                raise RuntimeFault(f"`{new.qualified}` cannot stand in for `{old.qualified}`: "
+                                   "they belong to different controllers")
+            if [p.kind for p in old.params] != [p.kind for p in new.params]:
+                raise RuntimeFault(f"`{new.qualified}` cannot stand in for `{old.qualified}`: "
+                                   "their parameters differ")
+            out[old.qualified] = new.qualified
+        return out
+
+    def _hfa_named(self, name: str) -> m.HfaDef:
+        try:
+            return self.library.hfa(name)
+        except KeyError as missing:
+            raise RuntimeFault(f"cannot substitute: {missing.args[0]}") from None
 
     def compiled(self, name: str) -> _Compiled:
-        if name in self._compiled:  # qualified names, and runtime-made wrappers
-            return self._compiled[name]
-        return self._compiled[self.library.hfa(name).qualified]
+        if name not in self._compiled:  # qualified names, and runtime-made wrappers
+            name = self.library.hfa(name).qualified
+        return self._compiled[self.substitute.get(name, name)]
 
 
 # ---- instances --------------------------------------------------------------------------------

@@ -81,15 +81,10 @@ class TrainingSession:
         self.hfa = library.hfa(hfa)
         self.world = world
         self.arguments = dict(arguments or {})
-        if not 0 <= agent < world.agent_count:
-            raise ValueError(f"The 'agent' parameter of TrainingSession must be an agent of the "
-                             f"world, in [0, {world.agent_count - 1}]. Got {agent!r} instead.")
         self.agent = agent
         self.seed = seed
         self.program = Program(library)
-        self.interpreter = ReferenceInterpreter(self.program, self.hfa.qualified, world,
-                                                arguments=self.arguments, seed=seed,
-                                                leaves=leaves)
+        self.interpreter = self._make_interpreter(leaves)
         self.estimator = StateTrees(random_state=random_state, criterion=criterion,
                                     min_samples_leaf=min_samples_leaf, max_depth=max_depth)
         self.mode = Mode.TRAINING
@@ -103,6 +98,14 @@ class TrainingSession:
         self._arrays: dict[str, tuple[object, TreeArrays]] = {}
         self._dirty: set[str] = set()  # states whose examples changed since the last (re)fit
         self._written: tuple[tuple[int, ...], str] | None = None  # (example ids, file hash)
+
+    def _make_interpreter(self, leaves: str) -> Any:
+        if not 0 <= self.agent < self.world.agent_count:
+            raise ValueError(f"The 'agent' parameter of TrainingSession must be an agent of the "
+                             f"world, in [0, {self.world.agent_count - 1}]. Got {self.agent!r} "
+                             "instead.")
+        return ReferenceInterpreter(self.program, self.hfa.qualified, self.world,
+                                    arguments=self.arguments, seed=self.seed, leaves=leaves)
 
     # ---- modes ---------------------------------------------------------------------------
 
@@ -133,21 +136,20 @@ class TrainingSession:
             hint = did_you_mean(choose, hfa.states)
             raise ValueError(f"`{choose}` is not a state of `{hfa.qualified}`"
                              + (f"; {hint}" if hint else ""))
-        previous = self.interpreter.agents[self.agent].state
+        previous = self.state
         correction = self.mode is Mode.TESTING and choose is not None
         if self.mode is Mode.TRAINING:
             chosen = previous if choose is None else choose
-            record = self.interpreter.step(Demonstration({self.agent: chosen}))
+            record = self._tick(chosen)
         elif choose is None:
-            self.last_record = record = self.interpreter.step()
+            self.last_record = record = self._tick(None)
             return record
         else:
             chosen = choose
-            record = self.interpreter.step(Demonstration({self.agent: chosen}))
+            record = self._tick(chosen)
             self.mode = Mode.TRAINING  # the paper: a correction switches back to training
         self.last_record = record
-        level = record.agents[self.agent].levels[0]
-        features = dict(zip(self._keys, level.features))
+        features = dict(zip(self._keys, self._features_in(record)))
         state = hfa.states[chosen]
         new = self._recorder.observe(record.tick, previous, chosen, features,
                                      once=state.once or state.is_flag_state,
@@ -164,6 +166,19 @@ class TrainingSession:
     def state(self) -> str:
         """The trained HFA's current state for the demonstrated agent."""
         return self.interpreter.agents[self.agent].state
+
+    def observe(self) -> dict[str, float]:
+        """The trained HFA's feature vector as the next tick will see it, by column key."""
+        return self.interpreter.observe(self.agent)
+
+    # What the controller session (runtime/controller_session.py) replaces: how one tick runs
+    # with the demonstrator's choice, and where the trained HFA's features are in its record.
+    def _tick(self, chosen: str | None) -> Any:
+        return self.interpreter.step(Demonstration({self.agent: chosen}) if chosen is not None
+                                     else None)
+
+    def _features_in(self, record: Any) -> tuple[float, ...]:
+        return record.agents[self.agent].levels[0].features
 
     @property
     def tick(self) -> int:
@@ -278,8 +293,7 @@ class TrainingSession:
         """The trained HFA's feature vector as of the last tick (empty before the first)."""
         if self.last_record is None:
             return {}
-        level = self.last_record.agents[self.agent].levels[0]
-        return dict(zip(self._keys, level.features))
+        return dict(zip(self._keys, self._features_in(self.last_record)))
 
     def __repr__(self) -> str:
         return (f"<TrainingSession {self.hfa.qualified} {self.mode.value} tick {self.tick}, "
