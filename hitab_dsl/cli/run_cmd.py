@@ -1,12 +1,15 @@
 """`hitab run CONFIG --library LIB (--hfa NAME | --layout NAME) [--steps N] [--seed S]
 [--render OUT] [--every K]`.
 
-Runs one agent HFA on every agent of the foraging world (``--hfa``: each agent on its own, no
-controllers) with the reference interpreter, or a hierarchy layout of the library (``--layout``:
-controllers over groups of agents, :class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`;
-the world's agent count must be the layout's), prints a progress line every 10% (standard
-error) and the metric (standard output): the boxes collected at the end and the
-collected-over-time at 10 evenly spaced ticks. ``--render`` writes a picture of the final state
+The config's ``world`` key picks the world: the foraging world (the default) or the patrol
+world (``world = "patrol"``). Runs one agent HFA on every agent (``--hfa``: each agent on its
+own, no controllers) with the reference interpreter, or a hierarchy layout of the library
+(``--layout``: controllers over groups of agents,
+:class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`; the world's agent count must be the
+layout's), prints a progress line every 10% (standard error) and the metric (standard output):
+for the foraging world the boxes collected at the end and the collected-over-time at 10 evenly
+spaced ticks; for the patrol world the intruders captured, each one's time to capture, the
+boss's visits and the captured-over-time. ``--render`` writes a picture of the final state
 (``.png``) or an animation of frames recorded every ``--every`` ticks, the first at tick 0
 (``.gif``; ``.mp4`` needs ffmpeg).
 
@@ -57,13 +60,15 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.option("--rays", is_flag=True, help="Draw each agent's sight in the render.")
 def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: str | None,
         steps: int, seed: int | None, render_path: str | None, every: int, rays: bool) -> int:
-    """Run an agent HFA or a hierarchy layout on a foraging world; report the boxes collected.
+    """Run an agent HFA or a hierarchy layout in a world; report its metric.
 
     With --hfa every agent runs its own copy of the HFA, independently. With --layout the
     layout's controllers run over groups of agents (the world must have as many agents as the
     layout: exp1 and exp2 have 50, for Swarm50, Groups10x5, TwoLevel2x5x5; exp3 has 625, for
-    Swarm625, FourLevel625). Give exactly one of --hfa and --layout. Configs are in
-    library/forage/worlds/ (exp1.toml, ...), layouts in library/forage/layouts.hfa.
+    Swarm625, FourLevel625; the patrol world has 4 robots, for FourIndependentRobots and
+    FourRobotsUnderController). Give exactly one of --hfa and --layout. Configs are in
+    library/forage/worlds/ (exp1.toml, ...) and library/patrol/worlds/ (patrol.toml,
+    boss.toml), layouts in each library's layouts.hfa.
     """
     import numpy as np
 
@@ -71,7 +76,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
     from hitab_dsl.runtime.interpreter import ReferenceInterpreter, RuntimeFault
     from hitab_dsl.runtime.protocol import UnknownPrimitive
-    from hitab_dsl.worlds.config import load_config
+    from hitab_dsl.worlds import patrol
+    from hitab_dsl.worlds.config import PatrolConfig, load_world_config
     from hitab_dsl.worlds.forage import ForageWorld, PlacementError
 
     if (hfa_name is None) == (layout_name is None):
@@ -94,7 +100,7 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             return 1
 
     try:
-        config = load_config(config_path)
+        config = load_world_config(config_path)
     except HitabError as error:
         try:
             text = Path(config_path).read_text(encoding="utf-8")
@@ -128,14 +134,16 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     master = np.random.SeedSequence(config.seed if seed is None else seed)
     world_seed, run_seed = master.spawn(2)
     try:
-        world = ForageWorld(config, seed=world_seed)
+        is_patrol = isinstance(config, PatrolConfig)
+        world = patrol.PatrolWorld(config, seed=world_seed) if is_patrol \
+            else ForageWorld(config, seed=world_seed)
         if layout_name is not None:
             hierarchy = HierarchyInterpreter(lib, layout_name, world, seed=run_seed)
             interpreter = hierarchy.agents
         else:
             hierarchy = None
             interpreter = ReferenceInterpreter(lib, hfa_name, world, seed=run_seed)
-    except PlacementError as error:
+    except (PlacementError, patrol.PlacementError) as error:
         click.echo(f"error: {error}", err=True)
         return 1
     except RuntimeFault as error:
@@ -146,38 +154,44 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
         return 2
 
     animate = suffix in (".gif", ".mp4")
+    # Robots under a controller are labelled by what they were directed to run (Attack, ...).
+    directed = is_patrol and hierarchy is not None and len(hierarchy.levels) > 0
     frames = []
     if animate:
-        from hitab_dsl.viz.world_plot import snapshot
+        from hitab_dsl.viz.world_plot import snapshot, snapshot_patrol
 
-        frames.append(snapshot(world, [interpreter.stack(a)[0] for a in
-                                       range(world.agent_count)]))
+        first = [interpreter.agents[a].code.hfa.name if directed else interpreter.stack(a)[0]
+                 for a in range(world.agent_count)]
+        frames.append(snapshot_patrol(world, first) if is_patrol else snapshot(world, first))
     tenth = max(1, steps // 10)
     record = None
+    counted = "captured" if is_patrol else "collected"
     try:
         for tick in range(1, steps + 1):
             record = hierarchy.step().agents if hierarchy is not None else interpreter.step()
             if animate and tick % every == 0:
-                from hitab_dsl.viz.world_plot import snapshot, top_states
-
-                frames.append(snapshot(world, top_states(record)))
+                frames.append(_frame(world, record, is_patrol, directed))
             if tick % tenth == 0 or tick == steps:
                 click.echo(f"step {tick}/{steps} ({100 * tick // steps}%): "
-                           f"{world.collected} collected", err=True)
-    except (RuntimeFault, UnknownPrimitive) as error:
+                           f"{getattr(world, counted)} {counted}", err=True)
+    except (RuntimeFault, UnknownPrimitive, patrol.PlacementError) as error:
         click.echo(f"error at tick {interpreter.tick}: {error}", err=True)
         return 1
 
-    history = world.collected_over_time()
     what = f"layout {layout_name}" if layout_name else f"HFA {hfa_name}"
-    click.echo(f"collected: {world.collected} box(es) in {steps} steps "
-               f"({config.name}, {config.agents} agents, {what}, seed "
-               f"{config.seed if seed is None else seed})")
-    click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
-                                                   for t in metric_ticks(steps)))
+    shown_seed = config.seed if seed is None else seed
+    if is_patrol:
+        _patrol_metric(world, steps, what, shown_seed)
+    else:
+        history = world.collected_over_time()
+        click.echo(f"collected: {world.collected} box(es) in {steps} steps "
+                   f"({config.name}, {config.agents} agents, {what}, seed {shown_seed})")
+        click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
+                                                       for t in metric_ticks(steps)))
 
     if render_path:
-        from hitab_dsl.viz.world_plot import FFmpegMissing, animate_forage, draw_forage, top_states
+        from hitab_dsl.viz.world_plot import (FFmpegMissing, animate_forage, draw_forage,
+                                              draw_patrol, top_hfas, top_states)
 
         try:
             if animate:
@@ -188,8 +202,13 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
 
                 from hitab_dsl.cli.common import atomic_write
 
-                figure = draw_forage(world, states=top_states(record) if record else None,
-                                     rays=rays)
+                if is_patrol:
+                    labels = (top_hfas(record) if directed else top_states(record)) \
+                        if record else None
+                    figure = draw_patrol(world, states=labels, sonar=rays, camera=rays)
+                else:
+                    figure = draw_forage(world, states=top_states(record) if record else None,
+                                         rays=rays)
                 buffer = io.BytesIO()
                 figure.savefig(buffer, format="png", dpi=100)
                 atomic_write(render_path, buffer.getvalue())
@@ -198,3 +217,28 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: cannot write {render_path}: {error}", err=True)
             return 1
     return 0
+
+
+def _frame(world, record, is_patrol: bool, directed: bool):
+    from hitab_dsl.viz.world_plot import snapshot, snapshot_patrol, top_hfas, top_states
+
+    if is_patrol:
+        return snapshot_patrol(world, top_hfas(record) if directed else top_states(record))
+    return snapshot(world, top_states(record))
+
+
+def _patrol_metric(world, steps: int, what: str, seed: int) -> None:
+    """The patrol world's metric: captures, each one's time to capture, the boss's visits."""
+    config = world.config
+    click.echo(f"captured: {world.captured} intruder(s) of {len(world.captures)} that appeared, "
+               f"in {steps} steps ({config.name}, {config.robots} robots, {what}, seed {seed})")
+    times = world.times_to_capture()
+    click.echo("time to capture: " + (", ".join(f"{int(t)} ticks ({t * config.dt:.1f} s)"
+                                                for t in times) if len(times) else "none"))
+    if world.boss_visits:
+        click.echo("boss: " + ", ".join(f"in at {entered}, out at "
+                                        f"{left if left is not None else 'still in'}"
+                                        for entered, left in world.boss_visits))
+    history = world.captured_over_time()
+    click.echo("captured over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
+                                                  for t in metric_ticks(steps)))

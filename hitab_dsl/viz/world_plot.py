@@ -1,4 +1,6 @@
-"""Pictures and animations of the foraging world (:class:`hitab_dsl.worlds.forage.ForageWorld`).
+"""Pictures and animations of the foraging world (:class:`hitab_dsl.worlds.forage.ForageWorld`)
+and of the patrol world (:class:`hitab_dsl.worlds.patrol.PatrolWorld`: :func:`draw_patrol`,
+:func:`snapshot_patrol`, :func:`animate_patrol`, at the end of this module).
 
 Drawn with our own matplotlib code (pymunk 7 deprecated ``pymunk.matplotlib_util``), from the
 world's numpy arrays only; nothing here changes the world. A leaf of the package: nothing
@@ -38,11 +40,14 @@ if TYPE_CHECKING:
 
     from hitab_dsl.runtime.interpreter import StepRecord
     from hitab_dsl.worlds.config import ForageConfig
+    from hitab_dsl.worlds.config import PatrolConfig
     from hitab_dsl.worlds.forage import ForageWorld
+    from hitab_dsl.worlds.patrol import PatrolWorld
 
 __all__ = [
-    "ANIMATION_FORMATS", "FFMPEG_HINT", "FFmpegMissing", "Frame", "animate_forage",
-    "draw_forage", "snapshot", "state_palette", "to_html", "top_states",
+    "ANIMATION_FORMATS", "FFMPEG_HINT", "FFmpegMissing", "Frame", "PatrolFrame",
+    "animate_forage", "animate_patrol", "draw_forage", "draw_patrol", "snapshot",
+    "snapshot_patrol", "state_palette", "to_html", "top_hfas", "top_states",
 ]
 
 ANIMATION_FORMATS = (".gif", ".mp4")
@@ -253,7 +258,10 @@ def _animation(frames: Sequence[Frame], fps: int, rays: bool, dpi: float | None 
 
     def draw(index: int):
         ax.clear()
-        draw_forage(frames[index], ax, rays=rays, palette=palette)
+        if isinstance(frames[index], PatrolFrame):
+            draw_patrol(frames[index], ax, palette=palette, sonar=rays, camera=rays)
+        else:
+            draw_forage(frames[index], ax, rays=rays, palette=palette)
         return []
 
     draw(0)
@@ -261,9 +269,11 @@ def _animation(frames: Sequence[Frame], fps: int, rays: bool, dpi: float | None 
                          repeat=False)
 
 
-def animate_forage(frames: Sequence[Frame], path: str | Path, fps: int = 20, *,
+def animate_forage(frames: Sequence["Frame | PatrolFrame"], path: str | Path, fps: int = 20, *,
                    rays: bool = False, dpi: float = 80) -> Path:
-    """Write ``frames`` as an animation; the suffix of ``path`` picks GIF or MP4.
+    """Write ``frames`` as an animation; the suffix of ``path`` picks GIF or MP4. Patrol
+    frames (:class:`PatrolFrame`) are drawn by :func:`draw_patrol`, ``rays`` then showing the
+    sonar rays and camera fields of view.
 
     ``.gif`` uses Pillow (always available); ``.mp4`` needs the ffmpeg program
     (:class:`FFmpegMissing` otherwise, checked before any drawing). The file is written to a
@@ -288,8 +298,154 @@ def animate_forage(frames: Sequence[Frame], path: str | Path, fps: int = 20, *,
     return target
 
 
-def to_html(frames: Sequence[Frame], fps: int = 20, *, rays: bool = False,
+def to_html(frames: Sequence["Frame | PatrolFrame"], fps: int = 20, *, rays: bool = False,
             dpi: float = 72) -> str:
     """The animation as self-contained HTML/JavaScript (``Animation.to_jshtml``), for
     notebooks: ``IPython.display.HTML(to_html(frames))``."""
     return _animation(frames, fps, rays, dpi).to_jshtml(fps=fps)
+
+
+# ---- the patrol world ----------------------------------------------------------------------------
+
+#: Marker colours of the patrol world's targets (the paper's coloured paper).
+PATROL_COLORS = {"Intruder": "tab:green", "Boss": "tab:red", "HomeBase": "gold",
+                 "obstacle": "#8c8c8c"}
+
+
+@dataclass(frozen=True)
+class PatrolFrame:
+    """The patrol world at one tick (copies), and the robots' states if known."""
+
+    tick: int
+    captured: int
+    position: np.ndarray  # (n, 2)
+    heading: np.ndarray  # (n,)
+    intruder: np.ndarray | None  # (2,) or None when no intruder is in the room
+    boss: np.ndarray | None
+    sonar_start: np.ndarray  # (n, k, 2)
+    sonar_direction: np.ndarray  # (n, k, 2)
+    sonar_reading: np.ndarray  # (n, k)
+    config: "PatrolConfig"
+    states: tuple[str, ...] | None = None
+
+
+def top_hfas(record: "StepRecord") -> list[str]:
+    """Each agent's top-level HFA in a step record: under a controller, what it was directed
+    to run (``Disperse``, ``Attack``, ``RunAway``)."""
+    return [agent.levels[0].hfa if agent.levels else "?" for agent in record.agents]
+
+
+def snapshot_patrol(world: "PatrolWorld", states: Sequence[str] | None = None) -> PatrolFrame:
+    """Copy the patrol world's state now (and the robots' states) into a :class:`PatrolFrame`."""
+    if states is not None and len(states) != world.agent_count:
+        raise ValueError(f"The 'states' parameter of snapshot_patrol must name one state per "
+                         f"robot ({world.agent_count}). Got {len(states)} instead.")
+    start, direction, reading = world.sonar_rays()
+    return PatrolFrame(
+        tick=int(world.tick), captured=int(world.captured),
+        position=np.array(world.position, dtype=float),
+        heading=np.array(world.heading, dtype=float),
+        intruder=np.array(world.intruder_position) if world.intruder_present else None,
+        boss=np.array(world.boss_position) if world.boss_present else None,
+        sonar_start=start.copy(), sonar_direction=direction.copy(),
+        sonar_reading=reading.copy(), config=world.config,
+        states=None if states is None else tuple(str(s) for s in states))
+
+
+def draw_patrol(world: "PatrolWorld | PatrolFrame", ax: "Axes | None" = None, *,
+                states: Sequence[str] | None = None, sonar: bool = False, camera: bool = False,
+                palette: Mapping[str, Any] | None = None, title: bool = True) -> "Figure":
+    """Draw the patrol world's current state; returns the figure.
+
+    The walled room, the obstacles (grey), the home base (gold), the intruder (green) and the
+    boss (red) when they are in the room, and the robots as discs with a heading tick,
+    coloured by ``states`` (one name per robot; the legend lists the distinct ones; colours by
+    :func:`state_palette` unless ``palette`` is given). ``sonar=True`` draws every sonar ray
+    as far as it reads; ``camera=True`` each camera's field of view out to its range. Artists
+    carry the gids ``arena``, ``obstacle``, ``home``, ``intruder``, ``boss``, ``robot``,
+    ``sonar``, ``camera``.
+    """
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Rectangle, Wedge
+
+    frame = world if isinstance(world, PatrolFrame) else snapshot_patrol(world)
+    if ax is None:
+        ax = _new_axes()
+    c = frame.config
+    n = len(frame.position)
+    if states is None:
+        states = frame.states
+    if states is not None and len(states) != n:
+        raise ValueError(f"The 'states' parameter of draw_patrol must name one state per robot "
+                         f"({n}). Got {len(states)} instead.")
+    ax.add_patch(Rectangle((0.0, 0.0), c.width, c.height, fill=False, edgecolor="black",
+                           linewidth=2.0, gid="arena"))
+    for box in c.obstacles:
+        x0, y0, x1, y1 = box.bounds()
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=PATROL_COLORS["obstacle"],
+                               edgecolor="black", linewidth=0.5, gid="obstacle"))
+    ax.add_patch(Circle(tuple(c.home), c.home_radius, facecolor=PATROL_COLORS["HomeBase"],
+                        edgecolor="black", linewidth=0.8, gid="home"))
+    if frame.intruder is not None:
+        ax.add_patch(Circle(tuple(frame.intruder), c.intruder.radius,
+                            facecolor=PATROL_COLORS["Intruder"], edgecolor="black",
+                            linewidth=0.8, gid="intruder"))
+    if frame.boss is not None and c.boss is not None:
+        ax.add_patch(Circle(tuple(frame.boss), c.boss.radius, facecolor=PATROL_COLORS["Boss"],
+                            edgecolor="black", linewidth=0.8, gid="boss"))
+    if sonar and n:
+        ends = frame.sonar_start + frame.sonar_direction * frame.sonar_reading[..., None]
+        segments = np.stack((frame.sonar_start, ends), axis=2).reshape(-1, 2, 2)
+        ax.add_collection(LineCollection(segments, colors="tab:orange", linewidths=0.5,
+                                         alpha=0.6, gid="sonar"))
+    if camera:
+        half = c.camera_fov / 2
+        for (x, y), heading in zip(frame.position, frame.heading):
+            centre = (x + c.camera_offset * math.cos(heading),
+                      y + c.camera_offset * math.sin(heading))
+            degrees = math.degrees(heading)
+            ax.add_patch(Wedge(centre, c.camera_range, degrees - half, degrees + half,
+                               facecolor="tab:blue", alpha=0.06, edgecolor="tab:blue",
+                               linewidth=0.3, gid="camera"))
+
+    colors: dict[str, Any] = {}
+    if states is not None:
+        colors = dict(palette) if palette is not None else state_palette(states)
+        missing = sorted(set(states) - set(colors))
+        if missing:
+            colors.update(state_palette(missing))
+    for robot in range(n):
+        x, y = frame.position[robot]
+        color = colors[states[robot]] if states is not None else AGENT_COLOR
+        ax.add_patch(Circle((float(x), float(y)), c.robot_radius, facecolor=color,
+                            edgecolor="black", linewidth=0.8, gid="robot"))
+        heading = float(frame.heading[robot])
+        ax.plot([x, x + c.robot_radius * math.cos(heading)],
+                [y, y + c.robot_radius * math.sin(heading)], color="black", linewidth=1.2,
+                gid="robot")
+        ax.annotate(str(robot), (float(x), float(y)), ha="center", va="center", fontsize=6,
+                    color="white")
+
+    ax.set_xlim(-0.02 * c.width, 1.02 * c.width)
+    ax.set_ylim(-0.02 * c.height, 1.02 * c.height)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(f"{c.name}: tick {frame.tick} ({frame.tick * c.dt:.1f} s), "
+                     f"{frame.captured} captured", fontsize=10)
+    if states is not None:
+        shown = sorted(set(states))
+        handles = [Line2D([], [], marker="o", linestyle="none", markersize=7,
+                          markerfacecolor=colors[s], markeredgecolor="black") for s in shown]
+        ax.legend(handles, shown, title="state", loc="upper right", fontsize=7,
+                  title_fontsize=7, framealpha=0.8)
+    return ax.figure
+
+
+def animate_patrol(frames: Sequence[PatrolFrame], path: str | Path, fps: int = 20, *,
+                   rays: bool = False, dpi: float = 80) -> Path:
+    """Write patrol ``frames`` as a GIF or MP4 (as :func:`animate_forage`; ``rays`` draws the
+    sonar rays and camera fields of view)."""
+    return animate_forage(frames, path, fps, rays=rays, dpi=dpi)

@@ -56,6 +56,8 @@ _LINE_OF_SIGHT = pymunk.ShapeFilter(mask=WALL | OBSTACLE)  # obstacles hide blob
 _ABSENT = pymunk.ShapeFilter(categories=0, mask=0)  # an intruder or boss not in the room
 #: Where an absent intruder or boss is parked, far outside the room.
 OFFSTAGE = (-100.0, -100.0)
+#: pymunk steps per tick (velocities are written once per tick).
+PHYSICS_SUBSTEPS = 2
 #: Attempts to place one robot or intruder before giving up.
 PLACEMENT_ATTEMPTS = 10_000
 #: Robots are placed at least this far apart (edge to edge), and intruders this far from any
@@ -143,6 +145,10 @@ class PatrolWorld:
         space.threads = 1
         space.gravity = (0.0, 0.0)
         space.collision_slop = 0.002  # metres: pymunk's default (0.1) is for pixels
+        # pymunk moves bodies before it resolves contacts, and the robots' velocities are set
+        # anew every tick: with the default bias a robot driving into a wall settles 6 cm into
+        # it. Correcting overlap in full, over two substeps, keeps it under 3 mm.
+        space.collision_bias = 0.0
         w, h = c.width, c.height
         for start, end in (((0, 0), (w, 0)), ((w, 0), (w, h)), ((w, h), (0, h)), ((0, h), (0, 0))):
             self._static(space, pymunk.Segment(space.static_body, start, end, 0.0), WALL)
@@ -393,7 +399,8 @@ class PatrolWorld:
         update = batch.Buffer()
         update.set_float_buf(self._velocity_rows.tobytes())
         batch.set_space_bodies(self.space, batch.BodyFields.VELOCITY, update)
-        self.space.step(c.dt)
+        for _ in range(PHYSICS_SUBSTEPS):
+            self.space.step(c.dt / PHYSICS_SUBSTEPS)
         self._buffer.clear()
         batch.get_space_bodies(self.space, batch.BodyFields.POSITION, self._buffer)
         rows = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(self._rows, 2)
