@@ -16,6 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "library" / "forage"
 TRAINED = {"goto": "Goto", "wander": "Wander", "return_with_box": "ReturnWithBox",
            "forage": "Forage"}
+# In dependency order (tools/make_trained_library.py): the trained sub-behaviors each runs.
+ORDER = ["goto", "wander", "return_with_box", "forage"]
+USES = {"return_with_box": {"Goto": "GotoTrained"},
+        "forage": {"Wander": "WanderTrained", "ReturnWithBox": "ReturnWithBoxTrained"}}
 
 
 def _examples(stem: str) -> list[dict]:
@@ -25,14 +29,17 @@ def _examples(stem: str) -> list[dict]:
 
 @pytest.mark.parametrize("stem", sorted(TRAINED))
 def test_retraining_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
-    # A copy of the library without the trained files, so the output imports forager.hfa by
-    # the same relative path and no name clashes with the committed trained HFA.
+    # A copy of the library without this trained file and those made after it, so the output
+    # imports the same files by the same relative paths and no name clashes with the committed
+    # trained HFA; the trained sub-behaviors it runs (--use) are there.
     folder = tmp_path / "forage"
-    shutil.copytree(LIBRARY, folder, ignore=shutil.ignore_patterns("*_trained.hfa"))
+    later = [f"{s}_trained.hfa" for s in ORDER[ORDER.index(stem):]]
+    shutil.copytree(LIBRARY, folder, ignore=shutil.ignore_patterns(*later))
     out = folder / f"{stem}_trained.hfa"
+    uses = [a for old, new in USES.get(stem, {}).items() for a in ("--use", f"{old}={new}")]
     code = main(["train", str(folder), "--hfa", TRAINED[stem],
                  "--traces", str(folder / "traces" / f"{stem}.jsonl"),
-                 "-o", str(out), "--name", f"{TRAINED[stem]}Trained"])
+                 "-o", str(out), "--name", f"{TRAINED[stem]}Trained", *uses])
     assert code == 0
     assert out.read_bytes() == (LIBRARY / f"{stem}_trained.hfa").read_bytes()
 
@@ -58,3 +65,12 @@ def test_trained_library_validates_cleanly() -> None:
         assert library.hfa(f"{hfa}Trained").learned
     assert main(["validate", str(ROOT / "library")]) == 0
     assert main(["fmt", "--check", str(ROOT / "library")]) == 0
+
+
+def test_trained_hfas_run_trained_sub_behaviors() -> None:
+    library = load_library(LIBRARY)
+    runs = {name: {s.behavior for s in library.hfa(name).states.values()
+                   if s.behavior_kind == "hfa"}
+            for name in ("ReturnWithBoxTrained", "ForageTrained")}
+    assert runs == {"ReturnWithBoxTrained": {"GotoTrained"},
+                    "ForageTrained": {"WanderTrained", "ReturnWithBoxTrained"}}

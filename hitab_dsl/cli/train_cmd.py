@@ -3,8 +3,11 @@
 Reads the demonstration traces (every diagnostic printed; any error: exit 1 and nothing
 written), fits one decision tree per state (:class:`hitab_dsl.learning.fit.StateTrees`), and
 writes the trained HFA (:func:`hitab_dsl.learning.export.save_trained_hfa`): a new file that
-imports the original and defines ``<Name>Trained`` (``--name`` to choose), or, with
-``--replace``, the original file rewritten in place. The per-state summary goes to standard
+imports the original and defines ``<Name>Trained`` (``--name`` to choose); with
+``--replace``, the original file rewritten in place; for an HFA of a controller without
+``-o``, the trained HFA inserted beside the original in its controller block. ``--use
+Goto=GotoTrained`` (repeatable) makes the trained HFA's states run another HFA than the one
+demonstrated (checked: L113-L116). The per-state summary goes to standard
 output, diagnostics and the "wrote" line to standard error. Training is seeded
 (``--random-state``, default 0) and deterministic: the same inputs give a byte-identical file.
 
@@ -49,12 +52,16 @@ from hitab_dsl.diagnostics import Diagnostic
               help="Keep unreachable states and untested features.")
 @click.option("--drop-truncated", is_flag=True,
               help="Drop a last line cut short by a crash (reported as a warning).")
+@click.option("--use", "uses", multiple=True, metavar="OLD=NEW",
+              help="Rebind the states running HFA OLD to HFA NEW in the trained HFA "
+              "(e.g. Goto=GotoTrained); repeatable.")
 @click.option("--allow-stale", is_flag=True,
               help="Accept traces recorded against another version of the library (reported).")
 def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
           trace_files: tuple[str, ...], output: str | None, new_name: str | None,
           replace: bool, random_state: int, max_depth: int | None, min_samples_leaf: int,
-          criterion: str, no_trim: bool, drop_truncated: bool, allow_stale: bool) -> int:
+          criterion: str, no_trim: bool, drop_truncated: bool, uses: tuple[str, ...],
+          allow_stale: bool) -> int:
     """Learn an HFA's transitions from demonstration traces and write the trained HFA."""
     # scikit-learn is imported here, not at start-up: the other subcommands do not need it.
     from hitab_dsl.diagnostics import HitabError
@@ -74,11 +81,19 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     if replace and (output is not None or new_name is not None):
         raise click.UsageError("--replace rewrites the HFA in its own file under its own name; "
                                "do not give -o or --name with it")
-    if not replace and output is None:
-        raise click.UsageError("give -o OUT.hfa (or --replace to rewrite the original file)")
     if output is not None and not output.endswith(".hfa"):
         raise click.UsageError(f"-o {output}: a trained HFA is written to a .hfa file (a library "
                                "loads only those)")
+
+    substitute: dict[str, str] = {}
+    for use in uses:
+        old, sep, new = use.partition("=")
+        old, new = old.strip(), new.strip()
+        if not sep or not old or not new:
+            raise click.UsageError(f"--use {use}: write OLD=NEW, e.g. --use Goto=GotoTrained")
+        if old in substitute:
+            raise click.UsageError(f"--use: `{old}` is substituted twice")
+        substitute[old] = new
 
     lib = load_usable_library(library, "not trained", show_warnings=False)
     if isinstance(lib, int):
@@ -87,6 +102,8 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
         hfa = lib.hfa(hfa_name)
     except KeyError as error:
         raise click.UsageError(str(error.args[0])) from None
+    if not replace and output is None and hfa.scope is None:
+        raise click.UsageError("give -o OUT.hfa (or --replace to rewrite the original file)")
 
     examples = []
     diagnostics: list[Diagnostic] = []
@@ -116,7 +133,8 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     _print(estimator.diagnostics_)
     try:
         saved = save_trained_hfa(lib, hfa.qualified, estimator, output, new_name=new_name,
-                                 trim=not no_trim, replace=replace, traces=hashes)
+                                 trim=not no_trim, replace=replace, traces=hashes,
+                                 substitute=substitute)
     except HitabError as error:
         _print(error.diagnostics)
         click.echo("not written", err=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 
@@ -114,7 +115,9 @@ def bearing_grid(count: int, seed: int = 1) -> np.ndarray:
 
 # ---- ReturnWithBox and Forage ------------------------------------------------------------
 # The demonstrator of the two composite HFAs only picks their top-level state; the sub-HFAs
-# (Goto(NearestVisibleBox), Goto(Deposit), Wander, ReturnWithBox) run as the library defines them.
+# (Goto(NearestVisibleBox), Goto(Deposit), Wander, ReturnWithBox) run as the library defines
+# them, or the trained ones given as ``substitute`` (``{"Goto": "GotoTrained"}``), as in the
+# paper: trained behaviors join the library and become states of the next HFA.
 
 GRAB_AT = 4.0  # the demonstrator grabs once the box is this close (grab range is 5)
 HOME_AT = 3.0  # ... and lets go this close to the deposit
@@ -158,7 +161,8 @@ def return_with_box_tolerates(state: str, wanted: str, chosen: str, to_box: floa
 
 def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int = 2,
                                 watched: int = 3, mistake_at: int | None = 4,
-                                max_switches: int = 30, max_ticks: int = 20_000) -> Demonstration:
+                                max_switches: int = 30, max_ticks: int = 20_000,
+                                substitute: Mapping[str, str] | None = None) -> Demonstration:
     """Teach ReturnWithBox in a small world where a box is nearly always in sight.
 
     Training mode first: the demonstrator fetches ``shown`` boxes; its ``mistake_at``-th switch,
@@ -173,7 +177,7 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
     leads into it), so only corrections teach it when not to grab yet. Some box is always in
     sight in this world, so GiveUp is never shown."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=4, size=20.0))
-    session = TrainingSession(library, "ReturnWithBox", world, seed=seed)
+    session = TrainingSession(library, "ReturnWithBox", world, seed=seed, substitute=substitute)
     flag_states = {s for s, d in session.hfa.states.items() if d.is_flag_state}
 
     def wanted_now() -> str:
@@ -221,21 +225,23 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
 
 def forage_teacher(state: str, can_see: bool, done: bool, failed: bool) -> str:
     """What the demonstrator wants Forage to do next: wander until a box is in sight, then
-    fetch it until ReturnWithBox is done or has failed, then wander again."""
+    fetch it until ReturnWithBox is done or has failed, or the box is out of sight (what
+    ReturnWithBox's failed means), then wander again."""
     if state == "Search":
         return "Fetch" if can_see else "Search"
     if state == "Fetch":
-        return "Search" if done or failed else "Fetch"
+        return "Search" if done or failed or not can_see else "Fetch"
     raise ValueError(f"Forage has no state `{state}`")
 
 
 def demonstrate_forage(library: m.Library, *, seed: int = 0, max_switches: int = 16,
-                       max_ticks: int = 30_000) -> Demonstration:
+                       max_ticks: int = 30_000,
+                       substitute: Mapping[str, str] | None = None) -> Demonstration:
     """Teach Forage in a world large enough that boxes must be searched for. The demonstrator
     sees ReturnWithBox's flags as they reach Forage (``failed`` is not one of Forage's feature
     columns, so the learned HFA has to tell the same from ICanSeeABox and Done)."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=3, size=40.0))
-    session = TrainingSession(library, "Forage", world, seed=seed)
+    session = TrainingSession(library, "Forage", world, seed=seed, substitute=substitute)
     switches = 0
     while switches < max_switches and session.tick < max_ticks:
         f = session.interpreter.observe(0)

@@ -35,13 +35,13 @@ import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 from sklearn.tree import DecisionTreeClassifier
 
 from hitab_dsl.atomic import atomic_write
-from hitab_dsl.diagnostics import Diagnostic, HitabError
+from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.language import ast
 from hitab_dsl.language.fmt import format_ast
 from hitab_dsl.language.parser import parse_text
@@ -157,6 +157,8 @@ class TrainedHfa:
     path: Path | None = None
     text: str = ""
     diagnostics: tuple[Diagnostic, ...] = ()  # warnings of the written file, when loaded
+    reads_flags: tuple[str, ...] = ()  # flags its kept columns and rules read (raised(...))
+    substitute: tuple[tuple[str, str], ...] = ()  # (original, substitute) the states now run
 
 
 def find_decl(file_ast: ast.FileAst, hfa: m.HfaDef) -> ast.HfaDecl:
@@ -188,8 +190,11 @@ def _original(library: m.Library, hfa: m.HfaDef) -> ast.FileAst:
 
 
 def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: str | None = None,
-                trim: bool = True, traces: Sequence[str] = ()) -> TrainedHfa:
-    """The trained HFA as a declaration (not written anywhere)."""
+                trim: bool = True, traces: Sequence[str] = (),
+                substitute: Mapping[str, str] | None = None) -> TrainedHfa:
+    """The trained HFA as a declaration (not written anywhere). ``substitute`` rebinds the
+    states that run an HFA to another HFA (``{"Goto": "GotoTrained"}``); it is checked with
+    :func:`check_substitute` (HitabError on any problem)."""
     hfa = library.hfa(hfa_name)
     if not hasattr(trees, "trees_"):
         raise ValueError("the StateTrees instance is not fitted yet; call fit() first")
@@ -266,28 +271,150 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
             else:
                 items.append(item)
     items.extend(new_blocks[s] for s in states if s in new_blocks and s not in placed)
+    reads = flags_read(library, hfa, [hfa.columns[j] for j in keep_columns], conditions)
+    pairs: tuple[tuple[str, str], ...] = ()
+    if substitute:
+        problems = check_substitute(library, hfa, substitute, states=states, reads=reads)
+        if problems:
+            raise HitabError(problems)
+        pairs = tuple(substitute.items())
+        items = [_rebound(i, dict(pairs)) if isinstance(i, ast.StateDecl) else i for i in items]
     new_name = name or hfa.name
     new_decl = ast.HfaDecl(ast.Name(new_name), decl.params, tuple(items), decl.span)
     return TrainedHfa(
         new_name, new_decl, states, tuple(hfa.columns[j].key for j in keep_columns),
         tuple(s for s in hfa.states if s not in kept),
         tuple(c.key for c in hfa.columns if c.index not in keep_columns),
-        tuple(s for s in states if s in new_blocks))
+        tuple(s for s in states if s in new_blocks), reads_flags=reads, substitute=pairs)
+
+
+# ---- substituting sub-behaviors -----------------------------------------------------------
+# A trained HFA's transitions read only its own features, so they stay valid whichever
+# implementation of a sub-behavior its states run: `Goto` or the trained `GotoTrained`. A
+# substitution rebinds those states, if the substitute can stand in for the original: it is an
+# HFA of the library, takes the same kinds of parameters, and raises every flag the original
+# raises that the parent reads.
+
+
+def flags_read(library: m.Library, hfa: m.HfaDef, columns: Iterable[m.Column],
+               conditions: Iterable[ast.Expr] = ()) -> tuple[str, ...]:
+    """The flags ``hfa`` reads from its sub-behaviors: through its flag feature ``columns``
+    (``Done = raised(done)``) and ``raised(flag)`` in ``conditions``; sorted."""
+    flags: set[str] = set()
+    for column in columns:
+        feature = library.features.get(column.feature)
+        if feature is not None and feature.source == "flag" and feature.flag:
+            flags.add(feature.flag)
+    for condition in conditions:
+        for node in ast.walk_expr(condition):
+            if isinstance(node, ast.Raised):
+                flags.add(node.flag.text)
+    return tuple(sorted(flags))
+
+
+def check_substitute(library: m.Library, hfa: m.HfaDef | str, substitute: Mapping[str, str], *,
+                     states: Iterable[str] | None = None,
+                     reads: Iterable[str] | None = None) -> list[Diagnostic]:
+    """What is wrong with rebinding ``hfa``'s ``states`` (default: all) by ``substitute``
+    (original HFA name -> substitute HFA name), when the HFA reads the flags ``reads``
+    (default: every flag its columns and rules read). Codes L113-L116 (docs/training.md)."""
+    if isinstance(hfa, str):
+        hfa = library.hfa(hfa)
+    kept = list(hfa.states) if states is None else list(states)
+    if reads is None:
+        conditions = [r.condition for r in hfa.any_rules]
+        conditions += [r.condition for rules in hfa.rules.values() for r in rules]
+        reads = flags_read(library, hfa, hfa.columns, conditions)
+    reads = set(reads)
+    every = library.all_hfas()
+    runs: dict[str, list[m.StateDef]] = {}  # sub-HFA name as written -> kept states running it
+    for state_name in kept:
+        state = hfa.states[state_name]
+        if state.behavior_kind == "hfa":
+            runs.setdefault(state.behavior.split(".")[-1], []).append(state)
+    out: list[Diagnostic] = []
+    for original, new in substitute.items():
+        if original not in runs:
+            hint = did_you_mean(original, runs)
+            out.append(Diagnostic(
+                "L113", f"no state of `{hfa.qualified}` runs an HFA `{original}`; only what its "
+                "states run can be substituted", hfa.path, hfa.span,
+                hint=hint or ("its states run " + ", ".join(f"`{n}`" for n in sorted(runs))
+                              if runs else "its states run basic behaviors only")))
+            continue
+        first = runs[original][0]
+        original_def = every[first.behavior]
+        try:
+            replacement = library.hfa(new)
+        except KeyError as error:
+            message = str(error.args[0]) if error.args else new
+            hint = message.split("; ", 1)[1] if "; " in message else None
+            out.append(Diagnostic("L114", f"the substitute for `{original}` does not exist: "
+                                  f"{message.split('; ', 1)[0]}", hfa.path, first.span,
+                                  hint=hint or "train and save it first (it must be in the "
+                                  "library)"))
+            continue
+        if replacement.qualified == hfa.qualified or replacement.qualified == original_def.qualified:
+            out.append(Diagnostic("L114", f"`{new}` cannot stand in for `{original}` in "
+                                  f"`{hfa.qualified}`: it is the same HFA or the HFA itself",
+                                  hfa.path, first.span, hint="name another HFA"))
+            continue
+        mine = [p.kind for p in original_def.params]
+        theirs = [p.kind for p in replacement.params]
+        if mine != theirs:
+            out.append(Diagnostic(
+                "L115", f"`{replacement.qualified}` takes ({_signature(replacement)}) but "
+                f"`{original_def.qualified}` takes ({_signature(original_def)}): the states "
+                f"running `{original}` bind parameters of those kinds", hfa.path, first.span,
+                hint="substitute an HFA with the same kinds of parameters, in the same order"))
+            continue
+        missing = sorted((set(original_def.flags) & reads) - set(replacement.flags))
+        if missing:
+            out.append(Diagnostic(
+                "L116", f"`{replacement.qualified}` never raises "
+                + ", ".join(f"`{f}`" for f in missing) + f", which `{original_def.qualified}` "
+                f"raises and `{hfa.qualified}` reads", hfa.path, first.span,
+                hint="train the substitute with the states that raise "
+                + ("it" if len(missing) == 1 else "them") + " (keep them from being trimmed)"))
+    return out
+
+
+def _signature(hfa: m.HfaDef) -> str:
+    return ", ".join(p.signature() for p in hfa.params) or "no parameters"
+
+
+def _rebound(item: ast.StateDecl, substitute: Mapping[str, str]) -> ast.StateDecl:
+    call = item.binding.call
+    if item.binding.direct or call.name.text not in substitute:
+        return item
+    new_call = ast.Call(ast.Name(substitute[call.name.text], call.name.span), call.arguments,
+                        call.has_parentheses, call.span)
+    return ast.StateDecl(item.name, ast.Binding(new_call, item.binding.direct, item.binding.span),
+                         item.start, item.raises, item.span)
 
 
 def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
                      out_path: str | Path | None = None, *, new_name: str | None = None,
-                     trim: bool = True, replace: bool = False,
-                     traces: Sequence[str] = ()) -> TrainedHfa:
+                     trim: bool = True, replace: bool = False, traces: Sequence[str] = (),
+                     substitute: Mapping[str, str] | None = None) -> TrainedHfa:
     """Write the trained HFA (see the module docstring) and return what was written.
 
-    ``traces`` are the content hashes written as each tree's ``traces`` provenance. Raises
-    HitabError (with diagnostics) and writes nothing when the name is taken or the text would
-    not load cleanly; ValueError for arguments that contradict each other.
+    Three ways: ``out_path`` given: a new file that imports the original and declares
+    ``new_name`` (default ``<Name>Trained``); ``replace=True``: the HFA rewritten in its own
+    file under its own name; an HFA of a controller with neither: the trained HFA saved
+    *beside* the original inside the same controller block (``new_name``, default
+    ``<Name>Trained``), replacing an earlier declaration of that name there.
+
+    ``traces`` are the content hashes written as each tree's ``traces`` provenance.
+    ``substitute`` rebinds states to other HFAs (``{"Goto": "GotoTrained"}``; see
+    :func:`check_substitute`), importing their files where needed. Raises HitabError (with
+    diagnostics) and writes nothing when the name is taken, a substitution is refused, or the
+    text would not load cleanly; ValueError for arguments that contradict each other.
     """
     hfa = library.hfa(hfa_name)
     if not library.ok:
         raise HitabError(library.errors)
+    substitute = dict(substitute or {})
     if replace:
         if new_name is not None and new_name != hfa.name:
             raise ValueError("replace=True keeps the HFA's name; do not give new_name")
@@ -296,33 +423,148 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
             raise ValueError(f"replace=True rewrites {hfa.path} in place; out_path must be "
                              "that file or None")
         built = trained_hfa(library, hfa.qualified, trees, name=hfa.name, trim=trim,
-                            traces=traces)
+                            traces=traces, substitute=substitute)
         original = _original(library, hfa)
-        text = format_ast(_replace_decl(original, hfa, built.decl))
+        text = format_ast(_with_imports(_replace_decl(original, hfa, built.decl), library,
+                                        built, target))
+    elif out_path is None:
+        if hfa.scope is None:
+            raise ValueError("out_path is required unless replace=True (or the HFA belongs to a "
+                             "controller: then it is saved beside the original)")
+        target = Path(hfa.path)
+        name = new_name or f"{hfa.name}Trained"
+        _check_beside_name(library, hfa, name)
+        built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces,
+                            substitute=substitute)
+        original = _original(library, hfa)
+        text = format_ast(_with_imports(_beside_decl(original, hfa, built.decl), library, built,
+                                        target))
     else:
-        if out_path is None:
-            raise ValueError("out_path is required unless replace=True")
         if hfa.scope is not None:
             raise HitabError([Diagnostic(
                 "L110", f"`{hfa.qualified}` belongs to controller `{hfa.scope}`, which cannot be "
                 "reopened in another file", hfa.path, hfa.span,
-                hint="save it in place (replace=True, `hitab train --replace`)")])
+                hint="save it beside the original in its controller (no out_path; "
+                "`hitab train` without -o), or in place (replace=True, `--replace`)")])
         target = Path(out_path)
         name = new_name or f"{hfa.name}Trained"
         _check_name(library, name, target)
         _check_not_a_library_file(library, name, target)
-        built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces)
-        source = Path(hfa.path).resolve()
-        relative = Path(os.path.relpath(source, target.resolve().parent)).as_posix()
-        file_ast = ast.FileAst((ast.FormatDecl(SUPPORTED_FORMAT), ast.Import(relative),
-                                built.decl))
+        built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces,
+                            substitute=substitute)
+        imports = [_relative(hfa.path, target)]
+        for path in _substitute_files(library, built):
+            relative = _relative(path, target)
+            if relative not in imports and Path(path).resolve() != target.resolve():
+                imports.append(relative)
+        file_ast = ast.FileAst((ast.FormatDecl(SUPPORTED_FORMAT),
+                                *(ast.Import(i) for i in imports), built.decl))
+        rebound = "".join(f"// States running `{old}` run `{new}` (substituted when saved).\n"
+                          for old, new in built.substitute)
         text = (f"// {name}: `{hfa.qualified}` with transitions learned from demonstration.\n"
-                "// Written by hitab_dsl training; edit with care (provenance records what "
-                "it came from).\n\n" + format_ast(file_ast))
+                + rebound + "// Written by hitab_dsl training; edit with care (provenance "
+                "records what it came from).\n\n" + format_ast(file_ast))
     diagnostics = _check_loads(text, target)
     atomic_write(target, text)
     return TrainedHfa(built.name, built.decl, built.states, built.columns, built.dropped_states,
-                      built.dropped_columns, built.learned, target, text, tuple(diagnostics))
+                      built.dropped_columns, built.learned, target, text, tuple(diagnostics),
+                      built.reads_flags, built.substitute)
+
+
+def _relative(path: str, target: Path) -> str:
+    return Path(os.path.relpath(Path(path).resolve(), target.resolve().parent)).as_posix()
+
+
+def _substitute_files(library: m.Library, built: TrainedHfa) -> list[str]:
+    """The files defining the substitutes the trained HFA's states now run, in order."""
+    out: list[str] = []
+    for _, new in built.substitute:
+        path = library.hfa(new).path
+        if path not in out:
+            out.append(path)
+    return out
+
+
+def _with_imports(file_ast: ast.FileAst, library: m.Library, built: TrainedHfa,
+                  target: Path) -> ast.FileAst:
+    """``file_ast`` (rewritten in place at ``target``) importing the substitutes' files it
+    does not import yet, after its last import."""
+    have = {(target.resolve().parent / i.path).resolve()
+            for i in file_ast.items if isinstance(i, ast.Import)}
+    extra = [ast.Import(_relative(path, target)) for path in _substitute_files(library, built)
+             if Path(path).resolve() not in have and Path(path).resolve() != target.resolve()]
+    if not extra:
+        return file_ast
+    items = list(file_ast.items)
+    last = max((k for k, i in enumerate(items) if isinstance(i, (ast.Import, ast.FormatDecl))),
+               default=-1)
+    items[last + 1:last + 1] = extra
+    return ast.FileAst(tuple(items), file_ast.comments)
+
+
+def _beside_decl(file_ast: ast.FileAst, hfa: m.HfaDef, decl: ast.HfaDecl) -> ast.FileAst:
+    """The controller block of ``hfa`` with ``decl`` right after the original, or in place of
+    an earlier declaration of the same name in that block."""
+    original = find_decl(file_ast, hfa)
+    name = decl.name.text
+    items: list[ast.Item] = []
+    for item in file_ast.items:
+        if isinstance(item, ast.ControllerDecl) and item.name.text == hfa.scope:
+            earlier = [i for i in item.items if isinstance(i, ast.HfaDecl) and i.name.text == name]
+            inner: list[ast.ControllerItem] = []
+            for i in item.items:
+                if earlier and i is earlier[0]:
+                    inner.append(decl)
+                elif i in earlier:
+                    continue
+                else:
+                    inner.append(i)
+                    if i is original and not earlier:
+                        inner.append(decl)
+            items.append(ast.ControllerDecl(item.name, item.subordinates, tuple(inner), item.span))
+        else:
+            items.append(item)
+    return ast.FileAst(tuple(items), file_ast.comments)
+
+
+def _check_beside_name(library: m.Library, hfa: m.HfaDef, name: str) -> None:
+    """A trained controller HFA saved beside the original needs a name nothing else has,
+    except an earlier declaration of that name in the same controller (it is replaced)."""
+    if not _NAME.match(name) or name in RESERVED_WORDS:
+        raise HitabError([Diagnostic("L111", f"`{name}` cannot name an HFA", hfa.path, hfa.span,
+                                     hint="a name is letters, digits and _, not starting with a "
+                                     "digit, and not a reserved word")])
+    controller = library.controllers[hfa.scope or ""]
+    mine = controller.hfas.get(name)
+    if mine is not None and mine.name == hfa.name:
+        raise HitabError([Diagnostic(
+            "L117", f"`{name}` is the HFA being trained; the trained HFA saved beside it needs "
+            "a name of its own", hfa.path, hfa.span,
+            hint=f"give another name (`--name {hfa.name}Trained`), or --replace")])
+    earlier = controller.hfas.get(name)
+    # An earlier training of this HFA (a subset of its states, and learned) is replaced;
+    # anything else of that name in the block is not ours to overwrite.
+    ours = (earlier is not None and bool(earlier.learned)
+            and set(earlier.states) <= set(hfa.states))
+    spaces: list[tuple[str, dict]] = [
+        (f"controller `{controller.name}`'s HFA", {k: v for k, v in controller.hfas.items()
+                                                  if not (k == name and ours)}),
+        (f"controller `{controller.name}`'s feature", controller.features),
+        (f"controller `{controller.name}`'s target", controller.targets),
+        ("HFA", library.hfas), ("behavior", library.behaviors), ("feature", library.features),
+        ("target", library.targets), ("controller", library.controllers),
+        ("agent kind", library.agents), ("layout", library.layouts), ("flag", library.flags)]
+    for what, space in spaces:
+        for other, definition in space.items():
+            plain = other.split(".")[-1]
+            if plain.lower() != name.lower():
+                continue
+            raise HitabError([Diagnostic(
+                "L117", f"`{name}` would clash with the {what} `{plain}`: the trained HFA saved "
+                f"beside `{hfa.qualified}` needs a name nothing else in the library has",
+                getattr(definition, "path", hfa.path) or hfa.path,
+                getattr(definition, "span", hfa.span),
+                hint="give another name (`--name`)")])
 
 
 def _replace_decl(file_ast: ast.FileAst, hfa: m.HfaDef, decl: ast.HfaDecl) -> ast.FileAst:
@@ -405,5 +647,6 @@ def trace_hash(data: bytes) -> str:
 
 
 
-__all__ = ["TrainedHfa", "column_calls", "find_decl", "hfa_decl", "learned_block", "number",
-           "save_trained_hfa", "trace_hash", "trained_hfa", "tree_to_ast"]
+__all__ = ["TrainedHfa", "check_substitute", "column_calls", "find_decl", "flags_read", "hfa_decl",
+           "learned_block", "number", "save_trained_hfa", "trace_hash", "trained_hfa",
+           "tree_to_ast"]

@@ -41,7 +41,7 @@ import json
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from hitab_dsl.diagnostics import Diagnostic, did_you_mean
+from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.learning import export, traces
 from hitab_dsl.learning.examples import Example
 from hitab_dsl.learning.fit import StateTrees
@@ -76,7 +76,7 @@ class TrainingSession:
                  arguments: Mapping[str, str | float | bool] | None = None, agent: int = 0,
                  seed: int = 0, random_state: int = 0, leaves: str = ARGMAX,
                  criterion: str = "gini", min_samples_leaf: int = 1,
-                 max_depth: int | None = None):
+                 max_depth: int | None = None, substitute: Mapping[str, str] | None = None):
         self.library = library
         self.hfa = library.hfa(hfa)
         self.world = world
@@ -93,6 +93,13 @@ class TrainingSession:
         self._keys = tuple(c.key for c in self.hfa.columns)
         self._recorder = Recorder(self.hfa.qualified, agent, self.arguments)
         self._compiled = self.program.compiled(self.hfa.qualified)
+        # ``substitute`` (``{"Goto": "GotoTrained"}``): the states running an HFA run another
+        # while demonstrating; examples and traces stay those of this HFA, and save() rebinds
+        # the trained HFA's states the same way (export.check_substitute, L113-L116).
+        self.substitute = dict(substitute or {})
+        if self.substitute:
+            self._compiled.hfa = self._substituted(library)
+        self._running = self._compiled.hfa
         self._library_trees = dict(self._compiled.trees)  # learned blocks already in the file
         self._columns = export.column_calls(self.hfa, export.hfa_decl(library, self.hfa))
         self._arrays: dict[str, tuple[object, TreeArrays]] = {}
@@ -255,7 +262,25 @@ class TrainingSession:
         # A learned tree replaces the state's hand-written rules, as in the saved file (S3 tries
         # rules first): the interpreter runs a copy of the HFA without them.
         self._compiled.hfa = dataclasses.replace(
-            self.hfa, rules={s: r for s, r in self.hfa.rules.items() if s not in arrays})
+            self._running, rules={s: r for s, r in self.hfa.rules.items() if s not in arrays})
+
+    def _substituted(self, library: m.Library) -> m.HfaDef:
+        """The HFA as the session runs it: its states rebound by ``self.substitute``. Checked
+        against the flags its feature columns and ``any`` rules read (its states' rules are what
+        training replaces); errors raise HitabError."""
+        reads = export.flags_read(library, self.hfa, self.hfa.columns,
+                                  [r.condition for r in self.hfa.any_rules])
+        problems = export.check_substitute(library, self.hfa, self.substitute, reads=reads)
+        if problems:
+            raise HitabError(problems)
+        states = {}
+        for name, state in self.hfa.states.items():
+            plain = state.behavior.split(".")[-1]
+            if state.behavior_kind == "hfa" and plain in self.substitute:
+                state = dataclasses.replace(
+                    state, behavior=library.hfa(self.substitute[plain]).qualified)
+            states[name] = state
+        return dataclasses.replace(self.hfa, states=states)
 
     # ---- saving --------------------------------------------------------------------------
 
@@ -266,10 +291,15 @@ class TrainingSession:
         :meth:`write_trace` when the examples have not changed since, else the session."""
         self._bring_up_to_date()
         kwargs.setdefault("traces", [self.trace_id()])
+        if self.substitute:
+            kwargs.setdefault("substitute", self.substitute)
         return export.save_trained_hfa(self.library, self.hfa.qualified, self.estimator, path,
                                        **kwargs)
 
     def trace_header(self, notes: str | None = None) -> traces.TraceHeader:
+        if notes is None and self.substitute:
+            notes = "demonstrated running " + ", ".join(
+                f"{old}={new}" for old, new in self.substitute.items())
         return traces.make_header(self.library, self.hfa, seed=self.seed,
                                   world=getattr(self.world, "name", None), notes=notes)
 
