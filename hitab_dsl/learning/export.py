@@ -17,8 +17,10 @@ of every primitive and sub-HFA: a copy would redeclare them, and two definitions
 a library are an error (``E407``) — the trained file could not sit next to the original. With
 ``replace=True`` the original file is rewritten instead: its declaration of the HFA is replaced
 by the trained one (same name) through the AST and the formatter, which keep the rest of the
-file and its comments. HFAs of a controller can only be saved that way (a controller cannot be
-reopened in another file).
+file and its comments. HFAs of a controller are saved in their own file (a controller cannot be
+reopened in another file): in place, or beside the original under a new name in the same
+controller block. ``substitute`` rebinds the trained HFA's states to other HFAs (trained
+sub-behaviors), checked by :func:`check_substitute`.
 
 Saving trims, as the paper says: states never reached from the start state by any learned or
 hand-written transition and never a training target are dropped, and so are the feature
