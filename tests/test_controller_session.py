@@ -224,3 +224,18 @@ def test_controller_sessions_refuse_what_they_cannot_train(team) -> None:
         ControllerTrainingSession(team, "Squad.Drill", "Team", _world(), level=0)
     with pytest.raises(ValueError, match="'controller' parameter"):
         ControllerTrainingSession(team, "Squad.Drill", "Team", _world(), controller=3)
+
+
+def test_upcoming_tells_the_next_decision_without_making_it(team) -> None:
+    world = _world()
+    session = ControllerTrainingSession(team, "Squad.Drill", "Team", world, seed=0)
+    _demonstrate(session, world, 40, SCRIPT)
+    session.testing()
+    world.boxes[0] = (32.0, 14.0)
+    for _ in range(8):
+        told = [session.upcoming() for _ in range(3)]  # asking twice changes nothing
+        assert len(set(told)) == 1
+        session.step()
+        assert session.state == told[0]
+    hierarchy = HierarchyInterpreter(team, "Team", _world(), seed=0)
+    assert hierarchy.upcoming(1, 0) == "Spread"

@@ -90,6 +90,9 @@ class ControllerTrainingSession(TrainingSession):
     def observe(self) -> dict[str, float]:
         return self.interpreter.observe(self.level, self.agent)
 
+    def upcoming(self) -> str:
+        return self.interpreter.upcoming(self.level, self.agent)
+
     def _tick(self, chosen: str | None) -> HierarchyStep:
         choices = {(self.level, self.agent): chosen} if chosen is not None else None
         return self.interpreter.step(choices)

@@ -38,6 +38,7 @@ from hitab_dsl.language import ast
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.interpreter import (
     _COMPARE,
+    ARGMAX,
     SAMPLE,
     Program,
     ReferenceInterpreter,
@@ -150,6 +151,15 @@ class HierarchyInterpreter:
                                        f"controller {index}")
                 return units[index]
         raise RuntimeFault(f"layout `{self.layout.name}` has no controller level {level}")
+
+    def upcoming(self, level: int, index: int) -> str:
+        """The state a controller's top HFA would choose on the next tick (the most likely one
+        where a learned leaf is a distribution). Changes nothing."""
+        unit = self.unit(level, index)
+        assert unit.instance is not None
+        features = self.observe(level, index)
+        x = np.array([features[c.key] for c in unit.instance.code.hfa.columns])
+        return self.agents._decide(unit.instance, x, leaves=ARGMAX)
 
     def observe(self, level: int, index: int) -> dict[str, float]:
         """The top HFA's feature vector of a controller as the next tick will see it (H1), by

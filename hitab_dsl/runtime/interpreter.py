@@ -313,8 +313,9 @@ class ReferenceInterpreter:
             values[column.index] = float(result[0])
         return values
 
-    def _decide(self, instance: _Instance, x: np.ndarray) -> str:
-        """S3: any-state rules, then the state's rules, then its learned tree; else stay."""
+    def _decide(self, instance: _Instance, x: np.ndarray, leaves: str | None = None) -> str:
+        """S3: any-state rules, then the state's rules, then its learned tree; else stay.
+        ``leaves`` overrides how a tree's leaf chooses (``argmax`` draws nothing)."""
         code = instance.code
         hfa = code.hfa
         for rule in hfa.any_rules:
@@ -327,7 +328,7 @@ class ReferenceInterpreter:
         if tree is None:
             return instance.state
         distribution = tree.value[tree.leaf_of(x)]
-        if self.leaves == ARGMAX:  # S9: ties go to the first state in declaration order
+        if (leaves or self.leaves) == ARGMAX:  # S9: ties go to the first state in order
             return code.order[int(np.argmax(distribution))]
         u = self.rng.random()  # S9: one draw per consulted tree, in agent order, top down
         cumulative = np.cumsum(distribution)
@@ -345,6 +346,12 @@ class ReferenceInterpreter:
         root = self.agents[agent]
         values = self._features(agent, root)
         return {c.key: float(values[c.index]) for c in root.code.hfa.columns}
+
+    def upcoming(self, agent: int) -> str:
+        """The state the top HFA of ``agent`` would choose on the next tick, its most likely one
+        where a learned leaf is a distribution. Changes nothing (draws no random number)."""
+        root = self.agents[agent]
+        return self._decide(root, self._features(agent, root), leaves=ARGMAX)
 
     def stack(self, agent: int) -> tuple[str, ...]:
         out = []

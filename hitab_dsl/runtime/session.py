@@ -178,6 +178,12 @@ class TrainingSession:
         """The trained HFA's feature vector as the next tick will see it, by column key."""
         return self.interpreter.observe(self.agent)
 
+    def upcoming(self) -> str:
+        """What the trained HFA is about to do: the state its transitions (rules, or the learned
+        trees in testing mode) would choose on the next tick. A demonstrator who sees a wrong
+        choice coming corrects it with ``step(right_state)``."""
+        return self.interpreter.upcoming(self.agent)
+
     # What the controller session (runtime/controller_session.py) replaces: how one tick runs
     # with the demonstrator's choice, and where the trained HFA's features are in its record.
     def _tick(self, chosen: str | None) -> Any:
