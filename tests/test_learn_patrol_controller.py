@@ -116,6 +116,8 @@ def test_trained_collective_patrol_captures_and_brings_everyone_home(trained) ->
 def test_learned_defer_runs_away_from_the_boss_and_resumes(trained) -> None:
     _, _, library = trained
     hfa = library.hfa("PatrolController.CollectivePatrolAndDeferTrained")
+    # Trained bottom-up: its Patrolling state runs the trained CollectivePatrol.
+    assert hfa.states["Patrolling"].behavior == "PatrolController.CollectivePatrolTrained"
     for state, seen in itertools.product(hfa.states, (0.0, 1.0)):
         assert _decide(hfa, state, np.array([seen])) == \
             collective_patrol_and_defer_teacher(state, seen > 0.5)

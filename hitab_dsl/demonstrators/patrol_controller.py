@@ -108,7 +108,7 @@ def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0
     substitute = {}
     try:
         library.hfa("PatrolController.CollectivePatrolTrained")
-        substitute["PatrolController.CollectivePatrol"] = "PatrolController.CollectivePatrolTrained"
+        substitute["CollectivePatrol"] = "CollectivePatrolTrained"  # trained bottom-up
     except KeyError:
         pass
     world = boss_world(seed)

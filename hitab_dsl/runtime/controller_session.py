@@ -19,10 +19,11 @@ Everything else is :class:`~hitab_dsl.runtime.session.TrainingSession`: modes, c
 ``unlearn``, traces (the example's ``agent`` is the controller's index within its level) and
 saving. The layout runs in a :class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`; the
 demonstrated controller is unit ``controller`` of layout level ``level``, whose units all run
-the HFA being trained (the layout's ``runs`` for that level is overridden). ``substitute`` lets
-already trained behaviors run where the layout's HFAs would start — trained Level 1
-controllers under the Level N controller being demonstrated (see
-:class:`~hitab_dsl.runtime.interpreter.Program`).
+the HFA being trained (the layout's ``runs`` for that level is overridden). ``stand_ins`` lets
+already trained behaviors run wherever their originals would start, below the demonstrated
+controller too — trained agents under a Level 1 controller, trained Level 1 controllers under
+the Level N one (:class:`~hitab_dsl.runtime.interpreter.Program`); it is not saved.
+``substitute`` (of :class:`TrainingSession`) rebinds the trained HFA's own states, and is.
 """
 
 from __future__ import annotations
@@ -43,11 +44,14 @@ class ControllerTrainingSession(TrainingSession):
 
     def __init__(self, library: m.Library, hfa: str, layout: str, world: World, *,
                  level: int | None = None, controller: int = 0,
-                 substitute: Mapping[str, str] | None = None, **options: Any):
+                 stand_ins: Mapping[str, str] | None = None, **options: Any):
         self.layout_name = layout
         self.level = level
-        self._substitute = dict(substitute or {})
+        self.stand_ins = dict(stand_ins or {})
         super().__init__(library, hfa, world, agent=controller, **options)
+
+    def _make_program(self) -> Program:
+        return Program(self.library, substitute=self.stand_ins)
 
     def _make_interpreter(self, leaves: str) -> HierarchyInterpreter:
         hfa, lib = self.hfa, self.library
@@ -70,7 +74,6 @@ class ControllerTrainingSession(TrainingSession):
         elif self.level not in levels:
             raise ValueError(f"level {self.level} of layout `{layout.name}` is not a "
                              f"`{hfa.scope}` level (those are {', '.join(map(str, levels))})")
-        self.program = Program(lib, substitute=self._substitute)
         interpreter = HierarchyInterpreter(self.program, layout.name, self.world, seed=self.seed,
                                            leaves=leaves, runs={self.level: hfa.qualified})
         try:

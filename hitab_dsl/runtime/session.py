@@ -83,7 +83,16 @@ class TrainingSession:
         self.arguments = dict(arguments or {})
         self.agent = agent
         self.seed = seed
-        self.program = Program(library)
+        self.program = self._make_program()
+        self._compiled = self.program.compiled(self.hfa.qualified)
+        # ``substitute`` (``{"Goto": "GotoTrained"}``): the states running an HFA run another
+        # while demonstrating; examples and traces stay those of this HFA, and save() rebinds
+        # the trained HFA's states the same way (export.check_substitute, L113-L116). Rebound
+        # before the interpreter starts, so the start state already runs the substitute.
+        self.substitute = dict(substitute or {})
+        if self.substitute:
+            self._compiled.hfa = self._substituted(library)
+        self._running = self._compiled.hfa
         self.interpreter = self._make_interpreter(leaves)
         self.estimator = StateTrees(random_state=random_state, criterion=criterion,
                                     min_samples_leaf=min_samples_leaf, max_depth=max_depth)
@@ -92,19 +101,14 @@ class TrainingSession:
         self.last_record: StepRecord | None = None
         self._keys = tuple(c.key for c in self.hfa.columns)
         self._recorder = Recorder(self.hfa.qualified, agent, self.arguments)
-        self._compiled = self.program.compiled(self.hfa.qualified)
-        # ``substitute`` (``{"Goto": "GotoTrained"}``): the states running an HFA run another
-        # while demonstrating; examples and traces stay those of this HFA, and save() rebinds
-        # the trained HFA's states the same way (export.check_substitute, L113-L116).
-        self.substitute = dict(substitute or {})
-        if self.substitute:
-            self._compiled.hfa = self._substituted(library)
-        self._running = self._compiled.hfa
         self._library_trees = dict(self._compiled.trees)  # learned blocks already in the file
         self._columns = export.column_calls(self.hfa, export.hfa_decl(library, self.hfa))
         self._arrays: dict[str, tuple[object, TreeArrays]] = {}
         self._dirty: set[str] = set()  # states whose examples changed since the last (re)fit
         self._written: tuple[tuple[int, ...], str] | None = None  # (example ids, file hash)
+
+    def _make_program(self) -> Program:
+        return Program(self.library)
 
     def _make_interpreter(self, leaves: str) -> Any:
         if not 0 <= self.agent < self.world.agent_count:
