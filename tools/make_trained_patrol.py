@@ -1,0 +1,51 @@
+"""Regenerate the patrol library's trained robot HFAs from scripted demonstrations.
+
+Runs the demonstrators of :mod:`hitab_dsl.demonstrators.patrol` with fixed seeds in small
+patrol-world scenes, bottom-up (Servo, Scatter, RunAway; then Attack running ServoTrained and
+Disperse running ScatterTrained; then Patrol running DisperseTrained and AttackTrained),
+writes each session's trace to ``library/patrol/traces/<stem>.jsonl``, then trains
+``library/patrol/<stem>_trained.hfa`` from it with the ``hitab train`` command line
+(``--name <Hfa>Trained``, ``--use`` for the trained sub-behaviors). The command lines are
+those of tools/make_trained_library.py (the forage library's). Deterministic: running it
+again gives the same files.
+
+    .venv/bin/python tools/make_trained_patrol.py
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from make_trained_library import _run, train_args  # this folder, on sys.path as a script
+
+from hitab_dsl.demonstrators.patrol import DEMONSTRATIONS
+from hitab_dsl.learning.examples import ExampleKind
+from hitab_dsl.model import load_library
+
+ROOT = Path(__file__).resolve().parents[1]
+LIBRARY = ROOT / "library" / "patrol"
+
+
+def main() -> int:
+    # The trained files are outputs: remove the old ones so the library loads without them.
+    for _, stem, _, _, _ in DEMONSTRATIONS:
+        (LIBRARY / f"{stem}_trained.hfa").unlink(missing_ok=True)
+    (LIBRARY / "traces").mkdir(exist_ok=True)
+    for hfa, stem, demonstrate, seed, substitute in DEMONSTRATIONS:
+        library = load_library(LIBRARY)  # with the trained HFAs saved so far
+        if not library.ok:
+            raise SystemExit(f"{LIBRARY}: the library has errors (hitab validate)")
+        demo = demonstrate(library, seed=seed, substitute=substitute)
+        trace = LIBRARY / "traces" / f"{stem}.jsonl"
+        demo.session.write_trace(trace)
+        kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
+        print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
+              + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
+              + f", {demo.mistakes} mistake(s) unlearned -> {trace.relative_to(ROOT)}")
+        _run(train_args(hfa, stem, substitute, LIBRARY))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
