@@ -60,7 +60,7 @@ def test_few_examples_one_slip_taken_back(trained) -> None:
     for example in patrol.session.examples:
         if example.kind is ExampleKind.SWITCH and example.target == "GoHome":
             assert example.features["AnyoneDone"] == 1.0
-    assert patrol.captured >= 4  # two intruders in training mode, two with the trees in charge
+    assert patrol.session.world.captured >= 4  # two in training mode, two with the trees in charge
 
 
 def _decide(hfa, state: str, x: np.ndarray) -> str:

@@ -15,7 +15,8 @@ from hitab_dsl.demonstrators.forage import take_back
 from hitab_dsl.runtime.session import TrainingSession
 
 @dataclass(frozen=True)
-class Driven:
+class Demonstrated:
+    session: TrainingSession  # its world holds what the demonstration achieved
     switches: int  # switch examples given in training mode (taken-back slips not counted)
     mistakes: int  # slips made, noticed and unlearned
     corrections: int  # corrections given in testing mode
@@ -24,7 +25,7 @@ class Driven:
 def drive(session: TrainingSession, wanted: Callable[[str], str], *,
           slip_now: Callable[[], bool], slip: tuple[str, str],
           training_done: Callable[[], bool], testing_done: Callable[[], bool],
-          max_ticks: int) -> Driven:
+          max_ticks: int) -> Demonstrated:
     """Training mode until ``training_done()`` (one slip, ``slip = (wrong, back)``, the first
     time ``slip_now()``), then testing mode, correcting, until ``testing_done()``; neither
     phase runs past ``max_ticks``. ``wanted(state)`` is the state the teacher wants next, from
@@ -53,4 +54,4 @@ def drive(session: TrainingSession, wanted: Callable[[str], str], *,
             corrections += 1
         else:
             session.step()
-    return Driven(switches, mistakes, corrections)
+    return Demonstrated(session, switches, mistakes, corrections)

@@ -14,9 +14,9 @@ The teachers are plain functions, so tests can compare them with what was learne
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
-from hitab_dsl.demonstrators.drive import drive
+from hitab_dsl.demonstrators.drive import Demonstrated, drive
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.worlds.config import BossConfig, IntruderConfig, PatrolConfig
@@ -45,15 +45,6 @@ def collective_patrol_and_defer_teacher(state: str, boss_seen_recently: bool) ->
     raise ValueError(f"PatrolController.CollectivePatrolAndDefer has no state `{state}`")
 
 
-@dataclass(frozen=True)
-class PatrolDemonstration:
-    session: ControllerTrainingSession
-    switches: int  # switch examples given in training mode (taken-back slips not counted)
-    mistakes: int  # slips made, noticed and unlearned
-    corrections: int  # corrections given in testing mode
-    captured: int  # intruders captured during the demonstration
-
-
 def intruder_world(seed: int, intruders: int = 4) -> PatrolWorld:
     """The default room with ``intruders`` coming one after another and no boss."""
     config = PatrolConfig(name="train-collective-patrol", seed=seed,
@@ -72,7 +63,7 @@ def boss_world(seed: int) -> PatrolWorld:
 
 def demonstrate_collective_patrol(library: m.Library, *, seed: int = 0, captures: int = 2,
                                   tested_captures: int = 2,
-                                  max_ticks: int = 12_000) -> PatrolDemonstration:
+                                  max_ticks: int = 12_000) -> Demonstrated:
     """Teach CollectivePatrol: two intruders shown in training mode (with one slip: going home
     before the capture, taken back), two more with the learned controller in charge."""
     world = intruder_world(seed, captures + tested_captures)
@@ -93,15 +84,13 @@ def demonstrate_collective_patrol(library: m.Library, *, seed: int = 0, captures
     def done_testing() -> bool:
         return world.captured >= captures + tested_captures and session.state == "Roam"
 
-    driven = drive(session, wanted, slip_now=slip_now, slip=("GoHome", "Pursue"),
-                   training_done=done_training, testing_done=done_testing, max_ticks=max_ticks)
-    return PatrolDemonstration(session, driven.switches, driven.mistakes, driven.corrections,
-                               world.captured)
+    return drive(session, wanted, slip_now=slip_now, slip=("GoHome", "Pursue"),
+                 training_done=done_training, testing_done=done_testing, max_ticks=max_ticks)
 
 
 def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0,
                                             tested_ticks: int = 600,
-                                            max_ticks: int = 3_000) -> PatrolDemonstration:
+                                            max_ticks: int = 3_000) -> Demonstrated:
     """Teach CollectivePatrolAndDefer over the boss's visit in training mode (one slip:
     resuming the patrol while the boss was still seen lately, taken back), then let the
     learned controller patrol for ``tested_ticks`` more (it must not defer to nobody)."""
@@ -135,12 +124,10 @@ def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0
     def done_testing() -> bool:
         return session.tick >= visits["until"]
 
-    driven = drive(session, wanted, slip_now=slip_now, slip=("Patrolling", "Defer"),
-                   training_done=done_training, testing_done=done_testing, max_ticks=max_ticks)
-    return PatrolDemonstration(session, driven.switches, driven.mistakes, driven.corrections,
-                               world.captured)
+    return drive(session, wanted, slip_now=slip_now, slip=("Patrolling", "Defer"),
+                 training_done=done_training, testing_done=done_testing, max_ticks=max_ticks)
 
 
-__all__ = ["PatrolDemonstration", "collective_patrol_and_defer_teacher",
+__all__ = ["collective_patrol_and_defer_teacher",
            "collective_patrol_teacher", "demonstrate_collective_patrol",
            "demonstrate_collective_patrol_and_defer"]
