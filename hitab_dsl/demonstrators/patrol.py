@@ -312,11 +312,26 @@ def demonstrate_servo(library: m.Library, *, seed: int = 0, scenes: int = 7,
         walk = rng.choice([-1.0, 1.0]) * rng.uniform(0.004, 0.012)  # m per tick, sideways
         held = [place]
 
+        def hide_again(h: list) -> bool:
+            h.append(None)
+            return len(h) > 18  # searched for 15 ticks: the scene is over
+
+        snatch = scene % 2 == 0  # this time the target is whisked away while the robot turns
+
         def close() -> bool:
             if held[0] is place:
                 world.place_intruder(place)
                 sideways = np.array([-math.sin(world.heading[0]), math.cos(world.heading[0])])
                 held.append(sideways)
+            if snatch and demo.session.state.startswith("Turn") and len(held) == 2:
+                gone = _ahead(world, 0, 1.5, math.pi)
+                held[0] = gone if _inside(world, gone, 0.3) else np.array([0.4, 0.4])
+                held.append(None)  # snatched once; held still from now on
+                world.place_intruder(held[0])
+                return False
+            if len(held) > 2:
+                return bool(world.blob("Intruder")[1][0] > 0.4) or \
+                    demo.session.state.startswith("Lost") and hide_again(held)
             nxt = held[0] + walk * held[1]
             if _inside(world, nxt):
                 held[0] = nxt
@@ -332,7 +347,7 @@ def demonstrate_servo(library: m.Library, *, seed: int = 0, scenes: int = 7,
 # ---- Scatter(C) ----------------------------------------------------------------------------
 
 
-def demonstrate_scatter(library: m.Library, *, seed: int = 0, scenes: int = 10,
+def demonstrate_scatter(library: m.Library, *, seed: int = 0, scenes: int = 14,
                         watched: int = 4,
         substitute: Mapping[str, str] | None = None) -> Demonstration:
     """Teach Scatter(Teammate) with two robots: robot 1 is a parked teammate (the
@@ -359,8 +374,8 @@ def demonstrate_scatter(library: m.Library, *, seed: int = 0, scenes: int = 10,
             me = np.array([0.25 + 0.25 + rng.uniform(0.05, 0.25), rng.uniform(1.5, 4.5)])
         else:
             me = rng.uniform(2.0, 4.0, 2)
-        distance = rng.uniform(0.65, 1.5)
-        bearing = rng.uniform(-0.3, 0.3)
+        distance = rng.uniform(0.6, 0.85) if scene % 2 else rng.uniform(0.9, 1.5)
+        bearing = (1 if scene // 2 % 2 else -1) * rng.uniform(0.03, 0.3)  # both sides shown
         angle = heading + bearing
         mate = me + distance * np.array([math.cos(angle), math.sin(angle)])
         mate = np.clip(mate, 0.4, world.config.width - 0.4)
@@ -410,13 +425,19 @@ def demonstrate_runaway(library: m.Library, *, seed: int = 0, scenes: int = 6,
         toward = math.atan2(*(world.boss_position - me)[::-1])
         world.place_robots([0], [me], [toward + rng.uniform(-2.0, 2.0)])
         ticks = [0]
-        nudge = rng.choice([-1.0, 1.0]) * 0.12  # rad per tick, by hand
-        nudge_from = 70 + int(rng.integers(0, 30))
+        nudge = [rng.choice([-1.0, 1.0]) * 0.12]  # rad per tick, by hand
+        nudge_from = [70 + int(rng.integers(0, 30))]
+        facing = scene % 2 == 0  # this time the robot is turned while it turns to the boss
 
         def hand() -> bool:
             ticks[0] += 1
-            if nudge_from <= ticks[0] < nudge_from + 8:
-                world.place_robots([0], [world.position[0]], [world.heading[0] + nudge])
+            state = demo.session.state
+            if facing and state.startswith("Face") and ticks[0] < nudge_from[0]:
+                # turned by hand the other way, so the boss leaves on the side he is on
+                nudge[0] = -0.2 if state == "FaceLeft" else 0.2
+                nudge_from[0] = ticks[0]
+            if nudge_from[0] <= ticks[0] < nudge_from[0] + 6:
+                world.place_robots([0], [world.position[0]], [world.heading[0] + nudge[0]])
             return False
 
         if scene < scenes:
@@ -493,7 +514,7 @@ def demonstrate_attack(library: m.Library, *, seed: int = 0, shown: int = 3,
 
 
 def demonstrate_disperse(library: m.Library, *, seed: int = 0, ticks: int = 800,
-                         watched: int = 600,
+                         watched: int = 1200,
         substitute: Mapping[str, str] | None = None) -> Demonstration:
     """Teach Disperse in the furnished room with two other robots (they run Disperse as it
     stands). The robot cruises; the demonstrator veers it from walls and boxes, reverses it
