@@ -104,6 +104,30 @@ def test_needs_help_is_a_box_bigger_than_the_group():
     assert w.controller_feature("NeedsHelp", (), np.arange(4)) == 1.0  # 5 > 4
 
 
+def test_share_at_held_box_counts_the_group_gathered_at_one_held_box():
+    w = world("exp1")
+    group = np.arange(5)
+    assert w.controller_feature("ShareAtHeldBox", (), group) == 0.0  # nobody holds anything
+    grab_box(w, agent=0, box=0, where=0.25)
+    far = np.array([w.config.arena * 0.9, w.config.arena * 0.9])
+    w.place_agents([1, 2, 3, 4], [far] * 4)
+    assert w.controller_feature("ShareAtHeldBox", (), group) == pytest.approx(0.2)  # the holder
+    # Two more within sight of the held box (10 units from its edge), one just beyond.
+    edge = w.box_position[0] + np.array([0.0, w.box_radius[0]])
+    w.place_agents([1, 2, 3], [edge + (0, 9.5), edge + (0, 5.0), edge + (0, 10.5)])
+    assert w.controller_feature("ShareAtHeldBox", (), group) == pytest.approx(0.6)
+    # Seeing *another* box does not count: agent 4 next to box 1, which nobody holds.
+    w.place_box(1, far)
+    w.place_agents([4], [far + (0, w.box_radius[1] + 1.0)])
+    assert w.feature("ICanSeeABox", (), np.array([4]))[0] == 1.0
+    assert w.controller_feature("ShareAtHeldBox", (), group) == pytest.approx(0.6)
+    # Once agent 4 holds box 1 too, the best-gathered held box still decides.
+    w.act("GrabBox", (), np.array([4]))
+    assert w.attached[4] == 1
+    assert w.controller_feature("ShareAtHeldBox", (), group) == pytest.approx(0.6)
+    assert w.controller_feature("ShareAtHeldBox", (), np.arange(5, 10)) == 0.0  # not mine
+
+
 def test_an_unknown_controller_feature_is_an_unknown_primitive():
     with pytest.raises(UnknownPrimitive, match="controller feature `NeedHelp`.*`NeedsHelp`"):
         world("exp1").controller_feature("NeedHelp", (), np.arange(5))

@@ -134,7 +134,7 @@ def controller_trees(library, n: int = 60, seed: int = 0) -> StateTrees:
             target = "Release" if finished else "Haul"
         examples.append(Example(i, i, 0, CONTROL, {}, source, target,
                                 {"SomeoneIsAttachedToABox": attached,
-                                 "SomeoneIsFinished": finished, "ShareSeeingABox": share}))
+                                 "SomeoneIsFinished": finished, "ShareAtHeldBox": share}))
     return StateTrees(random_state=0).fit(examples, library.hfa(CONTROL))
 
 
@@ -168,7 +168,7 @@ def test_a_controller_hfa_is_saved_beside_the_original(forage: Path) -> None:
     ("ControlForage", "the HFA being trained"),
     ("ReturnWithBox", "controller `ForageL1`'s HFA `ReturnWithBox`"),
     ("Wander", "the HFA `Wander`"),
-    ("ShareSeeingABox", "feature `ShareSeeingABox`"),
+    ("ShareAtHeldBox", "feature `ShareAtHeldBox`"),
     ("forward", "the behavior `Forward`"),
     ("Groups10x5", "layout `Groups10x5`"),
 ])

@@ -248,12 +248,21 @@ class ForageWorld:
         """A world-provided controller feature over ``agents``, all the agents below the
         controller (hitab_dsl/runtime/hierarchy.py, H1). ``NeedsHelp``: some agent of
         ``agents`` holds a box whose size exceeds ``len(agents)`` (the group cannot pull it
-        alone)."""
+        alone). ``ShareAtHeldBox``: the largest share of ``agents`` that can see one box held
+        by one of them (0 when none holds a box) — how far the group has gathered at it."""
         agents = np.asarray(agents, dtype=np.int64)
         if name == "NeedsHelp":
             held = self.attached[agents]
             held = held[held >= 0]
             return float(bool(len(held)) and bool((self.box_size[held] > len(agents)).any()))
+        if name == "ShareAtHeldBox":
+            held = np.unique(self.attached[agents])
+            held = held[held >= 0]
+            if not len(held) or not len(agents):
+                return 0.0
+            gap = np.linalg.norm(self.position[agents][:, None, :] - self.box_position[held][None],
+                                 axis=2) - self.box_radius[held][None]
+            return float((gap <= self.config.sight).sum(axis=0).max() / len(agents))
         raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
 
     # ---- behaviors ----------------------------------------------------------------------------

@@ -36,7 +36,7 @@ FORAGE = WorldSpec(
     behaviors={"Forward": (), "RotateLeft": (), "RotateRight": (), "GrabBox": (),
                "ReleaseBox": (), "ReleaseBoxAndFinish": (), "Done": ()},
     targets=("Deposit", "NearestVisibleBox"),
-    controller_features={"NeedsHelp": "boolean"},
+    controller_features={"NeedsHelp": "boolean", "ShareAtHeldBox": "continuous"},
     implementations=("hitab_dsl.worlds.forage.ForageWorld", "hitab_dsl.worlds.tiny.TinyWorld"),
 )
 

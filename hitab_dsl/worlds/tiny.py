@@ -35,6 +35,8 @@ class TinyConfig:
     deposit_radius: float = 3.0
     boxes: int = 3
     seed: int = 0
+    keep_out: float = 0.0  # boxes are put down at least this far from the deposit (as in the
+    # pymunk world, where nobody can grab a box standing in the deposit); 0: anywhere
 
 
 class TinyWorld:
@@ -52,7 +54,7 @@ class TinyWorld:
         self.position = self.rng.uniform(0, c.size, size=(c.agents, 2))
         self.heading = self.rng.uniform(-math.pi, math.pi, size=c.agents)
         self.points = {"Deposit": (c.size / 2, c.size / 2), **(points or {})}
-        self.boxes = self.rng.uniform(0, c.size, size=(c.boxes, 2))
+        self.boxes = np.array([self._free_point() for _ in range(c.boxes)]).reshape(-1, 2)
         self.holder = np.full(c.boxes, -1, dtype=np.int64)  # agent holding each box, or -1
         self.collected = 0
         self._draw = self.rng.random(c.agents)
@@ -108,6 +110,23 @@ class TinyWorld:
             return self._draw[agents].copy()
         raise UnknownPrimitive("feature", name, self.FEATURES)
 
+    CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
+
+    def controller_feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> float:
+        """The forage world's controller features (docs/worlds.md), for tiny boxes: each needs
+        one agent, so nobody ever ``NeedsHelp``; ``ShareAtHeldBox`` is the largest share of
+        ``agents`` within sight of one box one of them holds."""
+        agents = np.asarray(agents, dtype=np.int64)
+        if name == "NeedsHelp":
+            return 0.0
+        if name == "ShareAtHeldBox":
+            held = np.flatnonzero(np.isin(self.holder, agents))
+            if not len(held) or not len(agents):
+                return 0.0
+            gap = np.linalg.norm(self.position[agents][:, None, :] - self.boxes[held][None], axis=2)
+            return float((gap <= self.config.sight).sum(axis=0).max() / len(agents))
+        raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+
     # ---- behaviors ----------------------------------------------------------------------------
 
     def act(self, behavior: str, arguments: Arguments, agents: np.ndarray) -> None:
@@ -131,11 +150,29 @@ class TinyWorld:
                     deposit = np.array(self.points["Deposit"])
                     if np.linalg.norm(self.boxes[box] - deposit) <= c.deposit_radius:
                         self.collected += 1
-                        self.boxes[box] = self.rng.uniform(0, c.size, size=2)
+                        self.boxes[box] = self._free_point()
         elif behavior == "Done":
             pass
         else:
             raise UnknownPrimitive("behavior", behavior, self.BEHAVIORS)
+
+    def take_box(self, box: int, point: tuple[float, float] | None = None) -> None:
+        """Someone else takes box ``box``: whoever holds it lets go, and it is put down at
+        ``point`` (default: a fresh random point from the world's generator). What a
+        demonstrator does to show an agent losing its box: another agent carried it off, or it
+        went out of sight. Counts as no delivery."""
+        self.holder[box] = -1
+        self.boxes[box] = (self._free_point() if point is None
+                           else np.clip(np.asarray(point, dtype=float), 0.0, self.config.size))
+
+    def _free_point(self) -> np.ndarray:
+        """A random point of the plane at least ``keep_out`` from the deposit."""
+        c = self.config
+        deposit = np.array(self.points["Deposit"])
+        while True:
+            point = self.rng.uniform(0, c.size, size=2)
+            if c.keep_out <= 0 or np.linalg.norm(point - deposit) >= c.keep_out:
+                return point
 
     def advance(self) -> None:
         c = self.config
