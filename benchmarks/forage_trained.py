@@ -1,8 +1,9 @@
 """Trained Forage against hand-coded Forage in the 50-agent pymunk world (exp1).
 
 Every agent runs the HFA (layout Swarm50-like); both HFAs get the same seeds. Prints the boxes
-collected per seed, the medians and the ratio trained / hand-coded (the acceptance test of
-tests/test_trained_library.py asks for at least 0.8 on one seed).
+collected per seed, the medians and their ratio trained / hand-coded, and the totals' ratio
+(the acceptance test, tests/test_forage_acceptance.py, asks for at least 0.8 of the total over
+seeds 0 and 1, 6000 ticks).
 
     .venv/bin/python benchmarks/forage_trained.py                 # seeds 0-4, 6000 ticks
     .venv/bin/python benchmarks/forage_trained.py --seeds 0 1 --steps 3000
@@ -58,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     trained = statistics.median(results["ForageTrained"])
     print(f"median over {len(args.seeds)} seeds, {args.steps} ticks: hand-coded {hand}, "
           f"trained {trained}, ratio {trained / hand if hand else float('nan'):.2f}")
+    total_hand, total_trained = sum(results["Forage"]), sum(results["ForageTrained"])
+    print(f"total: hand-coded {total_hand}, trained {total_trained}, ratio "
+          f"{total_trained / total_hand if total_hand else float('nan'):.2f}")
     return 0
 
 

@@ -3,6 +3,7 @@ from a scripted demonstrator with at most 30 switch examples each."""
 
 from __future__ import annotations
 
+import itertools
 import shutil
 from pathlib import Path
 
@@ -99,10 +100,32 @@ def test_learned_wander_wanders(trained) -> None:
         path += float(np.linalg.norm(world.position[0] - last))
         last = world.position[0].copy()
     spinning = sum(s != "Cruise" for s in states) / len(states)
-    # Turns are rare and short (the demonstration only ever showed the moments it switched),
-    # but they happen, both ways, and over a run the agent heads every which way.
-    assert 0.0 < spinning < 0.6, spinning
+    # Runs are long and turns not too short (corrections taught both lengths: a run ends on
+    # about 1 tick in 500, a turn on about 1 in 20); they happen both ways, and over a run the
+    # agent heads every which way.
+    assert 0.0 < spinning < 0.2, spinning
+    turns = [len(list(g)) for s, g in itertools.groupby(states) if s != "Cruise"]
+    assert len(turns) >= 2 and np.mean(turns) >= 8, turns
     assert {"SpinLeft", "SpinRight"} <= set(states)
     quadrants = {int((h + np.pi) // (np.pi / 2)) % 4 for h in headings}
     assert len(quadrants) >= 3, quadrants
     assert path > 300.0
+
+
+def test_tiny_world_take_box_and_keep_out() -> None:
+    world = TinyWorld(TinyConfig(agents=1, seed=4, boxes=5, size=30.0, keep_out=7.0))
+    deposit = np.array(world.points["Deposit"])
+    assert np.all(np.linalg.norm(world.boxes - deposit, axis=1) >= 7.0)
+    world.boxes[0] = world.position[0]
+    world.act("GrabBox", (), np.array([0]))
+    assert world.holder[0] == 0
+    world.take_box(0, (3.0, 4.0))  # someone else takes it: the agent lets go
+    assert world.holder[0] == -1 and tuple(world.boxes[0]) == (3.0, 4.0)
+    assert world.feature("IAmAttachedToABox", (), np.array([0]))[0] == 0.0
+    world.take_box(1)  # a fresh random point, clear of the deposit
+    assert np.linalg.norm(world.boxes[1] - deposit) >= 7.0 and world.collected == 0
+    # keep_out 0 (the default) draws the same boxes as before it existed
+    rng = np.random.default_rng(np.random.SeedSequence(4))
+    rng.uniform(0, 50.0, size=(1, 2)), rng.uniform(-np.pi, np.pi, size=1)  # agent, heading
+    assert np.array_equal(TinyWorld(TinyConfig(seed=4, boxes=5)).boxes,
+                          rng.uniform(0, 50.0, size=(5, 2)))

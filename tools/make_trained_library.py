@@ -30,14 +30,15 @@ LIBRARY = ROOT / "library" / "forage"
 
 # (HFA, file stem, demonstrator, seed, substitutes), in dependency order: an HFA is
 # demonstrated, and its trained version saved, running the trained sub-behaviors made before it.
-DEMONSTRATIONS = (
+# Append new demonstrations at the end (or after what they run).
+DEMONSTRATIONS = [
     ("Goto", "goto", demonstrate_goto, 3, {}),
     ("Wander", "wander", demonstrate_wander, 5, {}),
     ("ReturnWithBox", "return_with_box", demonstrate_return_with_box, 7,
      {"Goto": "GotoTrained"}),
     ("Forage", "forage", demonstrate_forage, 11,
      {"Wander": "WanderTrained", "ReturnWithBox": "ReturnWithBoxTrained"}),
-)
+]
 
 
 def _run(args: list[str]) -> None:

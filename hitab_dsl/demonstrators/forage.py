@@ -56,6 +56,7 @@ class Demonstration:
     session: TrainingSession
     switches: int  # switch examples given (corrections and taken-back mistakes not counted)
     mistakes: int  # mistakes made, noticed and unlearned
+    corrections: int = 0  # corrections given in testing mode
 
 
 def demonstrate_goto(library: m.Library, *, seed: int = 0, target: str = "Deposit",
@@ -81,31 +82,67 @@ def demonstrate_goto(library: m.Library, *, seed: int = 0, target: str = "Deposi
     return Demonstration(session, switches, mistakes)
 
 
-def wander_teacher(state: str, draw: float, rng: np.random.Generator) -> str:
-    """What the demonstrator wants Wander to do: long runs, short turns of a random side.
-    ``draw`` is the world's per-tick random number (the die the demonstrator watches)."""
+# The demonstrator's idea of Wander, read off the world's per-tick die (RandomDraw): a straight
+# run ends when the die shows under RUN_ENDS (a turn left under half of it, right above), so a
+# run lasts 1 / RUN_ENDS = 500 ticks on average; a turn ends when the die shows TURN_ENDS or
+# more, so it lasts 1 / (1 - TURN_ENDS) = 20 ticks on average, long enough to head somewhere
+# new (2 rad at the pymunk world's 0.1 rad per tick).
+RUN_ENDS = 0.002
+TURN_ENDS = 0.95
+
+
+def wander_teacher(state: str, draw: float) -> str:
+    """What the demonstrator wants Wander to do next, from ``state``, when the die shows
+    ``draw``: long runs, turns of a random side and a random, not too short, length."""
     if state == "Cruise":
-        if draw < 0.01:
-            return "SpinLeft" if rng.random() < 0.5 else "SpinRight"
-        return "Cruise"
-    return "Cruise" if draw < 0.15 else state
+        if draw < RUN_ENDS / 2:
+            return "SpinLeft"
+        return "SpinRight" if draw < RUN_ENDS else "Cruise"
+    if state in ("SpinLeft", "SpinRight"):
+        return "Cruise" if draw >= TURN_ENDS else state
+    raise ValueError(f"Wander has no state `{state}`")
 
 
-def demonstrate_wander(library: m.Library, *, seed: int = 0, max_switches: int = 30,
-                       max_ticks: int = 20_000) -> Demonstration:
+def demonstrate_wander(library: m.Library, *, seed: int = 0, shown: int = 8,
+                       watched: int = 12, max_ticks: int = 60_000) -> Demonstration:
+    """Teach Wander: ``shown`` turns in training mode, then testing mode, correcting, until
+    ``watched`` turns in a row go without a correction.
+
+    The recording rule only records a switch and the default the new state takes, so training
+    mode alone teaches a turn to stop on the first die that is not small (the turns' defaults
+    all come from the small dice that started them) and a run to end on any die that is not
+    large: short turns and short runs. The length of a turn and of a run is taught by
+    corrections: watching the learned Wander, the demonstrator sees it about to stop a turn
+    (or a run) the die did not call for and says "keep turning" (or "keep going"), a correction
+    that names the state it is in."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=0, size=60.0))
     session = TrainingSession(library, "Wander", world, seed=seed)
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-    switches = 0
-    while switches < max_switches and session.tick < max_ticks:
-        draw = session.interpreter.observe(0)["RandomDraw"]
-        wanted = wander_teacher(session.state, draw, rng)
-        if wanted != session.state:
+
+    def wanted(state: str) -> str:
+        return wander_teacher(state, session.observe()["RandomDraw"])
+
+    switches = corrections = turns = 0
+    while turns < shown and session.tick < max_ticks:
+        choice = wanted(session.state)
+        if choice != session.state:
             switches += 1
-            session.step(wanted)
+            turns += choice != "Cruise"
+            session.step(choice)
         else:
             session.step()
-    return Demonstration(session, switches, 0)
+    session.testing()
+    clean = 0  # turns started since the last correction
+    while clean < watched and session.tick < max_ticks:
+        state, choice = session.state, wanted(session.state)
+        if session.upcoming() != choice:
+            session.step(choice)  # a correction: back to training mode
+            session.testing()
+            corrections += 1
+            clean = 0
+        else:
+            clean += state == "Cruise" and choice != "Cruise"
+            session.step()
+    return Demonstration(session, switches, 0, corrections)
 
 
 def bearing_grid(count: int, seed: int = 1) -> np.ndarray:
@@ -120,7 +157,14 @@ def bearing_grid(count: int, seed: int = 1) -> np.ndarray:
 # paper: trained behaviors join the library and become states of the next HFA.
 
 GRAB_AT = 4.0  # the demonstrator grabs once the box is this close (grab range is 5)
-HOME_AT = 3.0  # ... and lets go this close to the deposit
+HOME_AT = 2.9  # ... and lets go this close to the deposit: just inside its radius 3 (a release
+# outside it delivers nothing in the tiny world and leaves the box a puller short in the pymunk
+# world, where the box stays held one tick after it arrives within 3)
+# Boxes are put down this far from the deposit at least (deposit radius 3 + GRAB_AT), so no box
+# is grabbed at home (the pymunk world keeps them 9 away).
+KEEP_OUT = 7.0
+# An agent that has seen no box for this many ticks is helped: a box is put down in its sight.
+LONG_UNSEEN = 100
 
 
 def return_with_box_teacher(state: str, can_see: bool, attached: bool, to_box: float,
@@ -148,45 +192,141 @@ def return_with_box_tolerates(state: str, wanted: str, chosen: str, to_box: floa
                               home: float) -> bool:
     """Whether the demonstrator, watching the learned HFA choose ``chosen`` in ``state`` where
     it would itself have chosen ``wanted``, lets it pass: a grab a little early or late, a
-    release a little late, are not worth a correction (a grab within the grab range 5 works, a
-    release within the deposit radius 3 delivers)."""
+    release a little late, are not worth a correction (a grab within 4.5 of the box works in
+    both worlds, whose grab range is 5; a release within the deposit radius 3 delivers)."""
     if chosen == wanted:
         return True
     if state == "Approach" and {chosen, wanted} == {"Approach", "Grab"}:
-        return 2.0 <= to_box < 4.8
+        return 3.0 <= to_box < 4.5
     if state == "Haul" and (wanted, chosen) == ("Release", "Haul"):
         return home >= 1.5
     return False
 
 
+# ---- the demonstrator's hand in the tiny world -------------------------------------------
+# In the tiny world nobody else takes a box, and with boxes close together one is always in
+# sight; the situations that matter in a swarm (another agent grabs the box or hauls it away,
+# the box goes out of sight) the demonstrator makes happen with TinyWorld.take_box.
+
+def visible_boxes(world: TinyWorld, agent: int = 0) -> np.ndarray:
+    """The boxes ``agent`` sees (within sight of it), as the demonstrator sees them."""
+    d = np.linalg.norm(world.boxes - world.position[agent], axis=1)
+    return np.flatnonzero(d <= world.config.sight)
+
+
+def out_of_sight_ahead(world: TinyWorld, agent: int = 0,
+                       margin: float = 0.25) -> tuple[float, float] | None:
+    """Where to put a box so that ``agent`` loses sight of it but finds it again by going on
+    straight ahead: ``margin`` beyond sight along its heading (None if that is off the plane)."""
+    c = world.config
+    h = world.heading[agent]
+    point = world.position[agent] + (c.sight + margin) * np.array([math.cos(h), math.sin(h)])
+    if np.all((point >= 1.0) & (point <= c.size - 1.0)):
+        return float(point[0]), float(point[1])
+    return None
+
+
+def lose_the_box(world: TinyWorld, state: str, rng: np.random.Generator,
+                 agent: int = 0) -> bool:
+    """The demonstrator's hand: make ``agent`` lose its box in ``state``, if now is a moment
+    for it; True if it did. Approach: the only box in sight, still 5-9 away, is moved out of
+    sight straight ahead (the agent gives up, goes on and sees it again). Grab, Haul: the box
+    held is taken by someone else and put down out of reach (:func:`in_sight`; back to
+    Approach)."""
+    if state == "Approach":
+        seen = visible_boxes(world, agent)
+        if len(seen) != 1 or np.any(world.holder == agent):
+            return False
+        d = float(np.linalg.norm(world.boxes[seen[0]] - world.position[agent]))
+        point = out_of_sight_ahead(world, agent)
+        if not 5.0 <= d <= 9.0 or point is None:
+            return False
+        world.take_box(int(seen[0]), point)
+        return True
+    held = np.flatnonzero(world.holder == agent)
+    if state in ("Grab", "Haul") and len(held):
+        world.take_box(int(held[0]), in_sight(world, rng, agent))
+        return True
+    return False
+
+
+def in_sight(world: TinyWorld, rng: np.random.Generator,
+             agent: int = 0) -> tuple[float, float]:
+    """Where someone who takes ``agent``'s box puts it down: a random point 6-9 units away,
+    still in sight but out of reach (drawn from the demonstrator's own generator ``rng``)."""
+    c = world.config
+    for _ in range(100):
+        angle, distance = rng.uniform(-math.pi, math.pi), rng.uniform(6.0, 9.0)
+        point = world.position[agent] + distance * np.array([math.cos(angle), math.sin(angle)])
+        if np.all((point >= 0.0) & (point <= c.size)):
+            return float(point[0]), float(point[1])
+    return toward_the_middle(world, agent)
+
+
+def toward_the_middle(world: TinyWorld, agent: int = 0,
+                      distance: float = 8.0) -> tuple[float, float]:
+    """A point ``distance`` from ``agent`` toward the middle of the plane (in sight of it)."""
+    c = world.config
+    way = np.array([c.size / 2, c.size / 2]) - world.position[agent]
+    norm = float(np.linalg.norm(way))
+    way = way / norm if norm > 1e-9 else np.array([1.0, 0.0])
+    point = np.clip(world.position[agent] + distance * way, 0.0, c.size)
+    return float(point[0]), float(point[1])
+
+
+def bring_a_box(world: TinyWorld, agent: int = 0) -> None:
+    """The demonstrator's hand for an agent that has seen no box for long (stuck at a wall,
+    going on straight ahead): the nearest free box is put down in sight of it."""
+    free = np.flatnonzero(world.holder == -1)
+    if len(free):
+        d = np.linalg.norm(world.boxes[free] - world.position[agent], axis=1)
+        world.take_box(int(free[np.argmin(d)]), toward_the_middle(world, agent))
+
+
 def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int = 2,
                                 watched: int = 3, mistake_at: int | None = 4,
-                                max_switches: int = 30, max_ticks: int = 20_000,
+                                lessons: tuple[str, ...] = ("Approach", "Grab", "Haul"),
+                                max_ticks: int = 40_000,
                                 substitute: Mapping[str, str] | None = None) -> Demonstration:
     """Teach ReturnWithBox in a small world where a box is nearly always in sight.
 
-    Training mode first: the demonstrator fetches ``shown`` boxes; its ``mistake_at``-th switch,
-    if it is a grab, is first made as a haul (heading home empty-handed), noticed one tick
-    later, taken back and done right. Then testing mode: the learned HFA fetches boxes while the
-    demonstrator watches; whenever it does what the demonstrator would not have done, the
-    demonstrator corrects it on the next tick (the correction's examples count as switches
-    here) and lets it learn again, until ``watched`` boxes in a row are delivered without a
-    correction. The demonstrator sees a wrong choice coming (the learned tree's choice for the
-    features the next tick will see) and corrects it before it happens: a release far from home
-    cannot be undone in the world. Training mode never shows Approach being kept (no switch
-    leads into it), so only corrections teach it when not to grab yet. Some box is always in
-    sight in this world, so GiveUp is never shown."""
-    world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=4, size=20.0))
+    Training mode first: the demonstrator fetches ``shown`` boxes and, once each, makes the
+    agent lose its box in each state of ``lessons`` (:func:`lose_the_box`): the box goes out of
+    sight during an approach (GiveUp, until it is in sight again), it is taken just after the
+    grab and while hauling (back to Approach). Its ``mistake_at``-th switch, if it is a grab, is
+    first made as a haul (heading home empty-handed), noticed one tick later, taken back and
+    done right. Then testing mode: the learned HFA fetches boxes, with the same losses, while
+    the demonstrator watches what it is about to do (``upcoming``) and corrects it before it
+    happens whenever that is not what the demonstrator wants (a release far from home cannot be
+    undone in the world); it learns again after each correction, until ``watched`` boxes in a
+    row are delivered without one, with every lesson passed again. Training mode never shows
+    Approach being kept (no switch leads into it but a lost box), so corrections teach it when
+    not to grab yet."""
+    world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=4, size=20.0, speed=0.1, turn=0.1,
+                                 keep_out=KEEP_OUT))
     session = TrainingSession(library, "ReturnWithBox", world, seed=seed, substitute=substitute)
     flag_states = {s for s, d in session.hfa.states.items() if d.is_flag_state}
 
     def wanted_now() -> str:
-        f = session.interpreter.observe(0)
+        f = session.observe()
         return return_with_box_teacher(session.state, f["ICanSeeABox"] > 0.5,
                                        f["IAmAttachedToABox"] > 0.5, f["toBox"], f["home"])
 
-    switches = mistakes = 0
-    while world.collected < shown and session.tick < max_ticks:
+    hand = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+
+    unseen = [0]  # ticks since the agent last saw a box
+
+    def lesson_now(pending: list[str]) -> None:
+        if pending and session.state == pending[0] and lose_the_box(world, pending[0], hand):
+            pending.pop(0)
+        unseen[0] = 0 if len(visible_boxes(world)) else unseen[0] + 1
+        if unseen[0] > LONG_UNSEEN:
+            bring_a_box(world)
+
+    switches = mistakes = corrections = 0
+    pending = list(lessons)
+    while (world.collected < shown or pending) and session.tick < max_ticks:
+        lesson_now(pending)
         wanted = wanted_now()
         if wanted == session.state:
             session.step()
@@ -199,28 +339,25 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
         session.step(wanted)
 
     clean_from = world.collected  # deliveries since the last correction start here
+    pending = list(lessons)
     session.testing()
-    keys = [c.key for c in session.hfa.columns]
-    while (world.collected - clean_from < watched and switches < max_switches
+    while ((world.collected - clean_from < watched or pending)
            and session.tick < max_ticks):
+        lesson_now(pending)
         state = session.state
-        if state in flag_states or state not in session.trees_:
+        if state in flag_states:
             session.step()
             continue
-        f = session.interpreter.observe(0)
-        wanted = wanted_now()
-        # What the learned tree is about to choose (the demonstrator sees it coming).
-        x = np.array([[f[k] for k in keys]], dtype=np.float32)
-        proba = session.trees_[state].predict_proba(x)[0]
-        chosen = session.estimator.classes_of(state)[int(np.argmax(proba))]
+        f = session.observe()
+        wanted, chosen = wanted_now(), session.upcoming()
         if return_with_box_tolerates(state, wanted, chosen, f["toBox"], f["home"]):
             session.step()
             continue
-        switches += 1
+        corrections += 1
         session.step(wanted)  # a correction: back to training mode
         session.testing()
         clean_from = world.collected
-    return Demonstration(session, switches, mistakes)
+    return Demonstration(session, switches, mistakes, corrections)
 
 
 def forage_teacher(state: str, can_see: bool, done: bool, failed: bool) -> str:
@@ -234,22 +371,58 @@ def forage_teacher(state: str, can_see: bool, done: bool, failed: bool) -> str:
     raise ValueError(f"Forage has no state `{state}`")
 
 
-def demonstrate_forage(library: m.Library, *, seed: int = 0, max_switches: int = 16,
-                       max_ticks: int = 30_000,
+def demonstrate_forage(library: m.Library, *, seed: int = 0, shown: int = 3, lost: int = 2,
+                       watched: int = 3, max_ticks: int = 60_000,
                        substitute: Mapping[str, str] | None = None) -> Demonstration:
-    """Teach Forage in a world large enough that boxes must be searched for. The demonstrator
-    sees ReturnWithBox's flags as they reach Forage (``failed`` is not one of Forage's feature
-    columns, so the learned HFA has to tell the same from ICanSeeABox and Done)."""
-    world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=3, size=40.0))
+    """Teach Forage in a world large enough that boxes must be searched for.
+
+    Training mode: the demonstrator delivers ``shown`` boxes and, ``lost`` times, moves the box
+    being fetched out of sight during the approach (:func:`lose_the_box`): then it goes back to
+    searching. Its first switch is first made too early (fetching with no box in sight), seen
+    on the next tick and taken back. The demonstrator sees ReturnWithBox's flags as they reach
+    Forage (``failed`` is not one of Forage's feature columns, so the learned HFA has to tell
+    the same from ICanSeeABox and Done). Then testing mode, with a box lost again, correcting
+    what the learned HFA is about to do when the demonstrator would not, until ``watched``
+    boxes in a row are delivered without a correction."""
+    world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=3, size=40.0, keep_out=KEEP_OUT))
     session = TrainingSession(library, "Forage", world, seed=seed, substitute=substitute)
-    switches = 0
-    while switches < max_switches and session.tick < max_ticks:
-        f = session.interpreter.observe(0)
+
+    def wanted_now() -> str:
+        f = session.observe()
         failed = "failed" in session.interpreter.agents[0].child_flags
-        wanted = forage_teacher(session.state, f["ICanSeeABox"] > 0.5, f["Done"] > 0.5, failed)
+        return forage_teacher(session.state, f["ICanSeeABox"] > 0.5, f["Done"] > 0.5, failed)
+
+    hand = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+
+    def in_approach() -> bool:
+        return session.interpreter.stack(0)[:2] == ("Fetch", "Approach")
+
+    switches = mistakes = corrections = losses = 0
+    while (world.collected < shown or losses < lost) and session.tick < max_ticks:
+        if losses < lost and in_approach() and lose_the_box(world, "Approach", hand):
+            losses += 1
+        wanted = wanted_now()
+        if not mistakes and session.state == wanted == "Search" and session.tick >= 5:
+            take_back(session, "Fetch", "Search")  # wrong: no box in sight yet
+            mistakes += 1
+            continue
         if wanted != session.state:
             switches += 1
             session.step(wanted)
         else:
             session.step()
-    return Demonstration(session, switches, 0)
+
+    clean_from, losses = world.collected, 0
+    session.testing()
+    while (world.collected - clean_from < watched or losses < 1) and session.tick < max_ticks:
+        if losses < 1 and in_approach() and lose_the_box(world, "Approach", hand):
+            losses += 1
+        wanted = wanted_now()
+        if session.upcoming() != wanted:
+            corrections += 1
+            session.step(wanted)  # a correction: back to training mode
+            session.testing()
+            clean_from = world.collected
+        else:
+            session.step()
+    return Demonstration(session, switches, mistakes, corrections)
