@@ -216,14 +216,19 @@ def test_robots_do_not_drive_through_walls_or_each_other():
 # ---- intruders and the boss ---------------------------------------------------------------
 
 
-def test_an_intruder_filling_the_image_is_captured_and_removed():
+def test_an_intruder_filling_the_image_is_captured_by_a_robot_declaring_it_done():
     world = bare_world()
-    world.place_intruder((7.5, 6.0))  # 1.5 m: Size well under 0.6
+    world.place_intruder((7.5, 6.0))  # 1.5 m: Size well under 0.5
+    world.act("Done", (), np.array([0]))
     world.advance()
-    assert world.intruder_present and world.captured == 0
+    assert world.intruder_present and world.captured == 0  # Done, but too far: no capture
     world.place_robots([0], [(7.5 - 0.75, 6.0)], [EAST])  # bumper gap 0.25 m
     assert one(world, "Size", "Intruder") > 0.6
+    world.act("Stop", (), np.array([0]))
+    world.advance()
+    assert world.intruder_present and world.captured == 0  # close, but not declared: none
     tick = world.tick
+    world.act("Done", (), np.array([0]))
     world.advance()
     assert not world.intruder_present and world.captured == 1
     [capture] = world.captures
@@ -240,6 +245,7 @@ def test_intruders_appear_on_schedule_one_at_a_time():
     place = np.array(world.captures[0].place)
     assert np.all(np.linalg.norm(world.position - place, axis=1) > 2 * R)
     world.place_robots([0], [place - (0.7, 0.0)], [EAST])
+    world.act("Done", (), np.array([0]))
     world.advance()  # captured at the end of tick 5
     assert not world.intruder_present
     drive(world, "Stop", 2)

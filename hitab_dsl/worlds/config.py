@@ -318,7 +318,7 @@ class IntruderConfig:
     first: tuple[int, int] = (50, 150)  # the first appears at a tick drawn from this range
     gap: tuple[int, int] = (200, 400)  # each next one this many ticks after a capture
     radius: float = 0.25  # metres; dressed all over in the intruder colour
-    capture_size: float = 0.6  # captured once it fills more than this share of a robot's image
+    capture_size: float = 0.5  # a robot performing Done with it this big in view captures it
     at: tuple[float, float] | None = None  # a fixed place instead of a random free one
 
 

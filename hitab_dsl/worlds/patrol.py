@@ -132,6 +132,7 @@ class PatrolWorld:
         self.history: list[int] = []  # intruders captured by the end of each tick
 
         self._speed = np.zeros(n)  # m/s along the heading this tick (negative: reversing)
+        self._declaring = np.zeros(n, dtype=bool)  # performing Done this tick: "got it"
         self._turn = np.zeros(n)  # rad/s this tick
         self._sensed_tick = -1
         self._build_space()
@@ -272,6 +273,7 @@ class PatrolWorld:
             raise UnknownPrimitive("behavior", behavior, self.BEHAVIORS)
         self._speed[agents] = speed
         self._turn[agents] = turn
+        self._declaring[agents] = behavior == "Done"
 
     # ---- sensing, once per tick --------------------------------------------------------------
 
@@ -382,12 +384,14 @@ class PatrolWorld:
 
     def advance(self) -> None:
         c = self.config
-        # Capture is judged on the picture the robots saw at the start of this tick (the one
-        # their Attack read): an intruder filling more than capture_size of a robot's image.
+        # A capture is the robot's act: it performs Done (Attack's Captured state) with the
+        # intruder filling at least capture_size of its image, judged on the picture it saw at
+        # the start of this tick. Proximity alone does not capture, so an Attack whose learned
+        # threshold is a little above the world's does not lose the intruder before it is done.
         captured_by = None
-        if self.intruder_present:
-            size = self.blob("Intruder")[1]
-            if size.max() > c.intruder.capture_size:
+        if self.intruder_present and self._declaring.any():
+            size = np.where(self._declaring, self.blob("Intruder")[1], 0.0)
+            if size.max() >= c.intruder.capture_size:
                 captured_by = int(np.argmax(size))
 
         self.heading = wrap_angle(self.heading + self._turn * c.dt)
@@ -413,6 +417,7 @@ class PatrolWorld:
         self.history.append(sum(1 for k in self.captures if k.captured is not None))
         self._speed[:] = 0.0  # a robot given no behavior next tick stands still
         self._turn[:] = 0.0
+        self._declaring[:] = False
         self.tick += 1
         self._arrivals()
 
