@@ -7,6 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hitab_dsl.cli.main import main
@@ -74,3 +75,45 @@ def test_trained_hfas_run_trained_sub_behaviors() -> None:
             for name in ("ReturnWithBoxTrained", "ForageTrained")}
     assert runs == {"ReturnWithBoxTrained": {"GotoTrained"},
                     "ForageTrained": {"WanderTrained", "ReturnWithBoxTrained"}}
+
+
+# ---- what the demonstrations had to show (a swarm takes boxes and hides them) --------------
+
+
+def _tiny_run(hfa: str, seed: int, **config):
+    from hitab_dsl.runtime.interpreter import ARGMAX, ReferenceInterpreter
+    from hitab_dsl.worlds.tiny import TinyConfig, TinyWorld
+
+    world = TinyWorld(TinyConfig(agents=1, seed=seed, **config))
+    return world, ReferenceInterpreter(load_library(LIBRARY), hfa, world, seed=seed,
+                                       leaves=ARGMAX)
+
+
+def test_trained_return_with_box_gives_up_and_recovers_a_lost_box() -> None:
+    world, run = _tiny_run("ReturnWithBoxTrained", 3, boxes=1, size=40.0, speed=0.1, turn=0.1)
+    world.boxes[0] = world.position[0] + 20.0 * (world.position[0] < 20) - 10.0  # out of sight
+    assert "failed" in run.step().agents[0].flags  # no box in sight: GiveUp
+    world.boxes[0] = world.position[0] + 6.0 * np.array([np.cos(world.heading[0]),
+                                                         np.sin(world.heading[0])])
+    for _ in range(200):  # a box in sight: approach it and grab it
+        run.step()
+        if world.holder[0] == 0:
+            break
+    run.step()
+    assert world.holder[0] == 0 and run.stack(0)[0] == "Haul"
+    world.take_box(0, tuple(world.position[0] + 7.0))  # someone else takes it, still in sight
+    run.step()
+    assert run.stack(0)[0] == "Approach"
+
+
+def test_trained_forage_leaves_fetch_when_the_box_is_gone() -> None:
+    world, run = _tiny_run("ForageTrained", 5, boxes=1, size=60.0)
+    world.boxes[0] = world.position[0]
+    run.step()
+    run.step()
+    assert run.stack(0)[0] == "Fetch"
+    world.take_box(0, (59.0, 59.0) if world.position[0].sum() < 60 else (1.0, 1.0))
+    run.step()
+    run.step()
+    assert run.stack(0)[0] == "Search"  # and it stays searching while it sees no box
+    assert all(run.step().agents[0].states[0] == "Search" for _ in range(50))

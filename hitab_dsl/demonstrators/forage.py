@@ -3,9 +3,15 @@
 Each drives a :class:`~hitab_dsl.runtime.session.TrainingSession` the way a person at the
 demonstrator panel would: it watches the live feature values, picks a behavior at switch
 points, gives few examples, makes an occasional mistake, notices it on the next tick and takes
-it back (``unlearn`` by tick), then corrects. The teacher's intention is written down as a
-plain function (``goto_teacher``), so tests can measure how well the learned HFA agrees with
-what the demonstrator meant, on feature vectors it never showed.
+it back (``unlearn`` by tick), then lets the learned HFA run and corrects what it is about to
+do wrong. The teacher's intention is written down as a plain function (``goto_teacher``,
+``wander_teacher``, ...), so tests can measure how well the learned HFA agrees with what the
+demonstrator meant, on feature vectors it never showed.
+
+A lone agent among nearby boxes never meets what a swarm does to it (its box taken by others,
+hauled away, gone out of sight); the demonstrator's hand makes it happen
+(:func:`lose_the_box`, :meth:`~hitab_dsl.worlds.tiny.TinyWorld.take_box`), so the learned
+behaviors give up, close in again and search again as the hand-coded ones do.
 """
 
 from __future__ import annotations
@@ -288,7 +294,8 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
                                 lessons: tuple[str, ...] = ("Approach", "Grab", "Haul"),
                                 max_ticks: int = 40_000,
                                 substitute: Mapping[str, str] | None = None) -> Demonstration:
-    """Teach ReturnWithBox in a small world where a box is nearly always in sight.
+    """Teach ReturnWithBox in a small world where a box is nearly always in sight, moving and
+    turning 0.1 per tick as in the pymunk world (so the release distance is learned finely).
 
     Training mode first: the demonstrator fetches ``shown`` boxes and, once each, makes the
     agent lose its box in each state of ``lessons`` (:func:`lose_the_box`): the box goes out of
