@@ -40,7 +40,8 @@ def trained(tmp_path_factory: pytest.TempPathFactory):
     patrol.session.save(new_name="CollectivePatrolTrained")
     library = load_library(folder)
     assert library.ok, [f"{d.location()} {d.message}" for d in library.errors]
-    defer = demonstrate_collective_patrol_and_defer(library, seed=1)
+    defer = demonstrate_collective_patrol_and_defer(
+        library, seed=1, substitute={"CollectivePatrol": "CollectivePatrolTrained"})
     defer.session.save(new_name="CollectivePatrolAndDeferTrained")
     reloaded = load_library(folder)
     assert reloaded.ok, [f"{d.location()} {d.message}" for d in reloaded.errors]

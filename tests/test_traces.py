@@ -489,13 +489,34 @@ def test_only_a_cut_header(lib: Library, tmp_path: Path) -> None:
 
 
 def _edit_meaning(folder: Path) -> Path:
-    """Change what a feature means (its range), not just the text around it."""
+    """Change what a behavior Goto runs means (it now runs once), not just the text round it."""
     world = (folder / "world.hfa").read_text()
-    edited = world.replace("feature RandomDraw: continuous [0, 1];",
-                           "feature RandomDraw: continuous [0, 2];")
+    edited = world.replace("behavior RotateLeft;", "behavior RotateLeft once;")
     assert edited != world
     (folder / "world.hfa").write_text(edited)
     return folder
+
+
+def test_the_hash_covers_what_the_hfa_names_only(lib: Library, tmp_path: Path) -> None:
+    copy = tmp_path / "forage"
+    shutil.copytree(FORAGE, copy)
+    before = {h: tr.library_hash(lib, h) for h in ("Goto", "Wander", "ForageL1.ControlForage")}
+    world = (copy / "world.hfa").read_text()
+    # A primitive nobody names, and a range Goto does not read (RandomDraw is Wander's).
+    (copy / "world.hfa").write_text(world.replace(
+        "feature RandomDraw: continuous [0, 1];",
+        "feature RandomDraw: continuous [0, 2];\nfeature Extra: boolean;"))
+    after = load_library(copy)
+    assert after.ok, [d.message for d in after.errors]
+    assert tr.library_hash(after, "Goto") == before["Goto"]
+    assert tr.library_hash(after, "Wander") != before["Wander"]
+    # A controller's HFA means what its controller's features say.
+    controllers = (copy / "controllers.hfa").read_text()
+    (copy / "controllers.hfa").write_text(controllers.replace(
+        "feature SomeoneIsAttachedToABox = any(IAmAttachedToABox);",
+        "feature SomeoneIsAttachedToABox = all(IAmAttachedToABox);"))
+    assert tr.library_hash(load_library(copy), "ForageL1.ControlForage") != \
+        before["ForageL1.ControlForage"]
 
 
 def test_stale_library_hash(lib: Library, tmp_path: Path) -> None:

@@ -45,7 +45,27 @@ def test_retraining_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
     assert out.read_bytes() == (LIBRARY / f"{stem}_trained.hfa").read_bytes()
 
 
-@pytest.mark.parametrize("stem", sorted(TRAINED))
+CONTROLLERS = {"control_forage_l1": "ForageL1.ControlForage",
+               "control_forage_ln": "ForageLN.ControlForage"}
+
+
+@pytest.mark.parametrize("stem", sorted(CONTROLLERS))
+def test_retraining_a_controller_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
+    # Saved beside the original in its controller block: retraining on a copy replaces the
+    # earlier trained declaration of that name, and the file comes out byte for byte the same.
+    folder = tmp_path / "forage"
+    shutil.copytree(LIBRARY, folder)
+    hfa = CONTROLLERS[stem]
+    code = main(["train", str(folder), "--hfa", hfa,
+                 "--traces", str(folder / "traces" / f"{stem}.jsonl"),
+                 "--name", f"{hfa.split('.')[-1]}Trained"])
+    assert code == 0
+    assert (folder / "controllers.hfa").read_bytes() == (LIBRARY / "controllers.hfa").read_bytes()
+    trained = load_library(folder).hfa(f"{hfa}Trained")
+    assert trained.learned, "no learned transitions"
+
+
+@pytest.mark.parametrize("stem", sorted({**TRAINED, **CONTROLLERS}))
 def test_committed_traces_check_and_are_not_stale(stem: str) -> None:
     # The trained files sit beside forager.hfa; the trace header hashes only the HFA's
     # dependency closure, so they do not make the traces stale.

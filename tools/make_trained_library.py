@@ -1,11 +1,17 @@
 """Regenerate the forage library's trained HFAs from scripted demonstrations.
 
+First the agents' HFAs, then the controllers', one level at a time (paper section 3).
+
 Runs the four demonstrators of :mod:`hitab_dsl.demonstrators.forage` with fixed seeds in the
 tiny world, in dependency order (Goto and Wander; then ReturnWithBox running GotoTrained; then
 Forage running WanderTrained and ReturnWithBoxTrained), writes each session's trace to
 ``library/forage/traces/<hfa>.jsonl``, then trains ``library/forage/<hfa>_trained.hfa`` from
 that trace with the ``hitab train`` command line (``--name <Hfa>Trained``, and ``--use`` for
-the trained sub-behaviors it runs). Deterministic: running it again gives the same files.
+the trained sub-behaviors it runs). Then the controllers of
+:mod:`hitab_dsl.demonstrators.forage_controllers`, in the pymunk world: the Level 1
+ControlForage over agents running their trained HFAs, the Level N one over trained Level 1
+controllers; each is saved beside the original in its controller block of controllers.hfa
+(``hitab train`` without ``-o``). Deterministic: running it again gives the same files.
 
     .venv/bin/python tools/make_trained_library.py
 """
@@ -21,6 +27,10 @@ from hitab_dsl.demonstrators.forage import (
     demonstrate_goto,
     demonstrate_return_with_box,
     demonstrate_wander,
+)
+from hitab_dsl.demonstrators.forage_controllers import (
+    demonstrate_control_forage_l1,
+    demonstrate_control_forage_ln,
 )
 from hitab_dsl.learning.examples import ExampleKind
 from hitab_dsl.model import load_library
@@ -38,6 +48,13 @@ DEMONSTRATIONS = [
      {"Goto": "GotoTrained"}),
     ("Forage", "forage", demonstrate_forage, 11,
      {"Wander": "WanderTrained", "ReturnWithBox": "ReturnWithBoxTrained"}),
+]
+
+# (controller HFA, trace stem, demonstrator, seed, substitutes), after the agents, lower levels
+# first. The trained HFA is saved as `<Name>Trained` beside the original in its controller.
+CONTROLLER_DEMONSTRATIONS = [
+    ("ForageL1.ControlForage", "control_forage_l1", demonstrate_control_forage_l1, 2, {}),
+    ("ForageLN.ControlForage", "control_forage_ln", demonstrate_control_forage_ln, 2, {}),
 ]
 
 
@@ -69,7 +86,27 @@ def main() -> int:
               + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
               + f", {demo.mistakes} mistake(s) unlearned -> {trace.relative_to(ROOT)}")
         _run(train_args(hfa, stem, substitute, LIBRARY))
+    demonstrate_controllers(LIBRARY, CONTROLLER_DEMONSTRATIONS)
     return 0
+
+
+def demonstrate_controllers(folder: Path, demonstrations: list) -> None:
+    """Run controller demonstrations in order, each on the library as trained so far; write
+    each trace and save each trained controller HFA beside its original."""
+    for hfa, stem, demonstrate, seed, substitute in demonstrations:
+        library = load_library(folder)
+        if not library.ok:
+            raise SystemExit(f"{folder}: the library has errors (hitab validate)")
+        kwargs = {"substitute": substitute} if substitute else {}
+        demo = demonstrate(library, seed=seed, **kwargs)
+        trace = folder / "traces" / f"{stem}.jsonl"
+        demo.session.write_trace(trace)
+        kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
+        print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
+              + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
+              + f", {demo.mistakes} mistake(s) unlearned, {demo.corrections} correction(s) "
+              f"given -> {trace.relative_to(ROOT)}")
+        _run(controller_train_args(hfa, stem, substitute, folder))
 
 
 def train_args(hfa: str, stem: str, substitute: dict[str, str], library: Path) -> list[str]:
@@ -77,6 +114,16 @@ def train_args(hfa: str, stem: str, substitute: dict[str, str], library: Path) -
     return (["train", str(library), "--hfa", hfa,
              "--traces", str(library / "traces" / f"{stem}.jsonl"),
              "-o", str(library / f"{stem}_trained.hfa"), "--name", f"{hfa}Trained"]
+            + [a for old, new in substitute.items() for a in ("--use", f"{old}={new}")])
+
+
+def controller_train_args(hfa: str, stem: str, substitute: dict[str, str],
+                          library: Path) -> list[str]:
+    """The `hitab train` command line that saves ``<Name>Trained`` beside controller HFA
+    ``hfa`` (``Controller.Name``) in its controller block, from its trace."""
+    return (["train", str(library), "--hfa", hfa,
+             "--traces", str(library / "traces" / f"{stem}.jsonl"),
+             "--name", f"{hfa.split('.')[-1]}Trained"]
             + [a for old, new in substitute.items() for a in ("--use", f"{old}={new}")])
 
 

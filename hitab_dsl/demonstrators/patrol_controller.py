@@ -15,6 +15,7 @@ The teachers are plain functions, so tests can compare them with what was learne
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Mapping
 
 from hitab_dsl.demonstrators.drive import Demonstrated, drive
 from hitab_dsl.model import model as m
@@ -68,7 +69,7 @@ def demonstrate_collective_patrol(library: m.Library, *, seed: int = 0, captures
     before the capture, taken back), two more with the learned controller in charge."""
     world = intruder_world(seed, captures + tested_captures)
     session = ControllerTrainingSession(library, "PatrolController.CollectivePatrol", LAYOUT,
-                                        world, seed=seed)
+                                        world, seed=seed, stand_ins=trained_robots(library))
 
     def wanted(state: str) -> str:
         f = session.observe()
@@ -89,20 +90,18 @@ def demonstrate_collective_patrol(library: m.Library, *, seed: int = 0, captures
 
 
 def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0,
-                                            tested_ticks: int = 600,
-                                            max_ticks: int = 3_000) -> Demonstrated:
+                                            tested_ticks: int = 600, max_ticks: int = 3_000,
+                                            substitute: Mapping[str, str] | None = None
+                                            ) -> Demonstrated:
     """Teach CollectivePatrolAndDefer over the boss's visit in training mode (one slip:
     resuming the patrol while the boss was still seen lately, taken back), then let the
-    learned controller patrol for ``tested_ticks`` more (it must not defer to nobody)."""
-    substitute = {}
-    try:
-        library.hfa("PatrolController.CollectivePatrolTrained")
-        substitute["CollectivePatrol"] = "CollectivePatrolTrained"  # trained bottom-up
-    except KeyError:
-        pass
+    learned controller patrol for ``tested_ticks`` more (it must not defer to nobody).
+    ``substitute`` (``{"CollectivePatrol": "CollectivePatrolTrained"}``, trained bottom-up)
+    rebinds its Patrolling state, and is saved with it."""
     world = boss_world(seed)
     session = ControllerTrainingSession(library, "PatrolController.CollectivePatrolAndDefer",
-                                        LAYOUT, world, seed=seed, substitute=substitute)
+                                        LAYOUT, world, seed=seed, substitute=substitute,
+                                        stand_ins=trained_robots(library))
     visits = {"left": False, "until": max_ticks}
 
     def wanted(state: str) -> str:
@@ -128,6 +127,19 @@ def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0
                  training_done=done_training, testing_done=done_testing, max_ticks=max_ticks)
 
 
-__all__ = ["collective_patrol_and_defer_teacher",
+def trained_robots(library: m.Library) -> dict[str, str]:
+    """The robots run their trained behaviors where the library has them (trained bottom-up):
+    what the controller directs (Disperse, Attack, RunAway) and, through those, the rest."""
+    out = {}
+    for name in ("Disperse", "Attack", "RunAway"):
+        try:
+            library.hfa(f"{name}Trained")
+        except KeyError:
+            continue
+        out[name] = f"{name}Trained"
+    return out
+
+
+__all__ = ["collective_patrol_and_defer_teacher", "trained_robots",
            "collective_patrol_teacher", "demonstrate_collective_patrol",
            "demonstrate_collective_patrol_and_defer"]

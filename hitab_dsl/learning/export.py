@@ -211,8 +211,24 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
     trees_by_state: dict[str, ast.TreeNode] = {s: t.root for s, t in hfa.learned.items()}
     trees_by_state.update({s: b.tree for s, b in new_blocks.items()})
     rules = {s: r for s, r in hfa.rules.items() if s not in new_blocks}
+    # A trained state's transitions are its tree alone: the `any` block, which S3 tries first
+    # from every state, would otherwise overrule what was learned. Its rules move into the own
+    # rule blocks of the states not trained (first, as S3 tries them), and the block goes.
+    any_block = next((i for i in decl.items if isinstance(i, ast.AnyBlock)), None)
+    moving = any_block is not None and bool(new_blocks)
+    if moving:
+        stuck = [st for st in hfa.learned if st not in new_blocks]
+        if stuck:
+            raise HitabError([Diagnostic(
+                "L118", f"`{hfa.qualified}` has an `any` block and state `{stuck[0]}` keeps an "
+                "earlier learned tree: the block's rules cannot move into that state",
+                hfa.path, any_block.span,
+                hint=f"train `{stuck[0]}` too (give it examples), or remove the `any` block")])
+        for st in hfa.states:
+            if st not in new_blocks:
+                rules[st] = [*hfa.any_rules, *rules.get(st, [])]
     successors: dict[str, set[str]] = {}
-    any_targets = {r.target for r in hfa.any_rules}
+    any_targets = set() if moving else {r.target for r in hfa.any_rules}
     for state in hfa.states.values():
         out = set(any_targets)
         out |= {r.target for r in rules.get(state.name, [])}
@@ -236,7 +252,7 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
     states = tuple(s for s in hfa.states if s in kept)
     # Columns some kept rule or tree tests.
     used: set[int] = set()
-    conditions = [r.condition for r in hfa.any_rules]
+    conditions = [] if moving else [r.condition for r in hfa.any_rules]
     conditions += [r.condition for s in states for r in rules.get(s, [])]
     for condition in conditions:
         for node in ast.walk_expr(condition):
@@ -262,16 +278,22 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
             if item.name.text in kept:
                 items.append(item)
         elif isinstance(item, ast.AnyBlock):
-            items.append(item)
+            if not moving:
+                items.append(item)
         elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock)):
             state = item.state.text
             if state not in kept:
                 continue
             if state in new_blocks:
                 items.append(new_blocks[state])
-                placed.add(state)
+            elif moving and isinstance(item, ast.RulesBlock):
+                items.append(ast.RulesBlock(item.state, any_block.rules + item.rules, item.span))
             else:
                 items.append(item)
+            placed.add(state)
+    if moving:  # untrained states with no rules of their own get the any block's
+        items.extend(ast.RulesBlock(ast.Name(st), any_block.rules) for st in states
+                     if st not in new_blocks and st not in placed)
     items.extend(new_blocks[s] for s in states if s in new_blocks and s not in placed)
     reads = flags_read(library, hfa, [hfa.columns[j] for j in keep_columns], conditions)
     pairs: tuple[tuple[str, str], ...] = ()

@@ -142,11 +142,13 @@ def _sha256_json(value: object) -> str:
 def library_hash(library: m.Library, hfa: str | m.HfaDef | None = None) -> str:
     """SHA-256 (hex) of a library.
 
-    With ``hfa`` (what trace headers record): the hash of what that HFA's examples mean — the
-    world's primitives (flags, targets, behaviors, features) and every HFA it runs or directs,
-    recursively, as resolved data without source positions, but not the HFA's own rules and
-    learned trees, which training rewrites. Comments, formatting and unrelated HFAs (a trained
-    copy saved beside the original, say) leave it unchanged.
+    With ``hfa`` (what trace headers record): the hash of what that HFA's examples mean — every
+    HFA it runs or directs, recursively, the world primitives (flags, targets, behaviors,
+    features) those name, and for a controller's HFA the controller's features and targets, as
+    resolved data without source positions, but not the HFA's own rules and learned trees,
+    which training rewrites. Comments, formatting, unrelated HFAs (a trained copy saved beside
+    the original, say) and primitives it never names (one added for another HFA) leave it
+    unchanged.
 
     Without ``hfa``: the library's whole text — the sorted (path, text) pairs of its files,
     paths relative to the folder that holds them all, so the hash depends on neither the
@@ -173,9 +175,35 @@ def _hfa_closure_hash(library: m.Library, hfa: m.HfaDef) -> str:
     for key in ("rules", "any_rules", "learned"):
         own.pop(key, None)
     hfas[hfa.qualified] = own
-    return _sha256_json({"closure": SIGNATURE_VERSION, "hfa": hfa.qualified, "hfas": hfas,
-                         **{k: document[k] for k in ("world", "flags", "targets", "behaviors",
-                                                      "features")}})
+    meaning: dict[str, object] = {"hfas": hfas}
+    if hfa.scope is not None:
+        scope = dict(document["controllers"][hfa.scope])
+        scope.pop("hfas", None)
+        meaning["controller"] = scope
+    # The primitives named by what is in so far: features first (a flag feature names its
+    # flag), then behaviors (they name the flags they raise), then targets and flags.
+    for kind in ("features", "behaviors", "targets"):
+        named = _strings(meaning)
+        meaning[kind] = {k: v for k, v in document[kind].items() if k in named}
+    named = _strings(meaning)
+    meaning["flags"] = [f for f in document["flags"] if f in named]
+    return _sha256_json({"closure": SIGNATURE_VERSION, "hfa": hfa.qualified,
+                         "world": document["world"], **meaning})
+
+
+def _strings(value: object) -> set[str]:
+    """Every string value in a JSON-like structure (what it names)."""
+    found: set[str] = set()
+    stack = [value]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, str):
+            found.add(item)
+        elif isinstance(item, dict):
+            stack.extend(item.values())
+        elif isinstance(item, (list, tuple)):
+            stack.extend(item)
+    return found
 
 
 def nx_descendants(graph: "object", node: str) -> set[str]:

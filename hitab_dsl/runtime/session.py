@@ -270,9 +270,14 @@ class TrainingSession:
                 del self._arrays[state]
         self._compiled.trees = {**self._library_trees, **arrays}
         # A learned tree replaces the state's hand-written rules, as in the saved file (S3 tries
-        # rules first): the interpreter runs a copy of the HFA without them.
+        # rules first): the interpreter runs a copy of the HFA without them. The `any` block's
+        # rules apply to the states not trained only (export.trained_hfa moves them there).
+        any_rules = self.hfa.any_rules if arrays else []
+        rules = {s: [*any_rules, *self.hfa.rules.get(s, [])] for s in self.hfa.states
+                 if s not in arrays}
         self._compiled.hfa = dataclasses.replace(
-            self._running, rules={s: r for s, r in self.hfa.rules.items() if s not in arrays})
+            self._running, any_rules=[] if arrays else list(self.hfa.any_rules),
+            rules={s: r for s, r in rules.items() if r})
 
     def _substituted(self, library: m.Library) -> m.HfaDef:
         """The HFA as the session runs it: its states rebound by ``self.substitute``. Checked

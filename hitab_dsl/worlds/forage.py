@@ -233,6 +233,12 @@ class ForageWorld:
             return self.target_points("NearestVisibleBox", agents)[1].astype(float)
         if name == "IAmAttachedToABox":
             return (self.attached[agents] >= 0).astype(float)
+        if name == "HoldingTheBoxOf":  # the box I hold is the one agent X holds
+            target = str(arguments[0])
+            if not target.startswith("agent:"):
+                return np.zeros(len(agents))
+            theirs = self.attached[int(target.split(":", 1)[1])]
+            return ((theirs >= 0) & (self.attached[agents] == theirs)).astype(float)
         if name == "AttachedBoxSize":
             held = self.attached[agents]
             sizes = self.box_size[np.maximum(held, 0)] if len(self.box_size) else np.zeros(len(held))

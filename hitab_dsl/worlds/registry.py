@@ -31,6 +31,7 @@ FORAGE = WorldSpec(
         "ICanSeeABox": ((), "boolean"),
         "IAmAttachedToABox": ((), "boolean"),
         "AttachedBoxSize": ((), "continuous"),
+        "HoldingTheBoxOf": (("target",), "boolean"),
         "RandomDraw": ((), "continuous"),
     },
     behaviors={"Forward": (), "RotateLeft": (), "RotateRight": (), "GrabBox": (),

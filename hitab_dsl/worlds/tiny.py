@@ -106,6 +106,12 @@ class TinyWorld:
             return np.isin(agents, self.holder).astype(float)
         if name == "AttachedBoxSize":
             return np.isin(agents, self.holder).astype(float)  # every tiny box needs one agent
+        if name == "HoldingTheBoxOf":  # a tiny box has one holder: only X itself holds X's
+            target = str(arguments[0])
+            if not target.startswith("agent:"):
+                return np.zeros(len(agents))
+            other = int(target.split(":", 1)[1])
+            return ((agents == other) & np.isin(agents, self.holder)).astype(float)
         if name == "RandomDraw":
             return self._draw[agents].copy()
         raise UnknownPrimitive("feature", name, self.FEATURES)

@@ -1,0 +1,157 @@
+"""Scripted demonstrators for the forage library's controllers, in the pymunk foraging world.
+
+The paper trains a swarm one level at a time (section 3): first the agents' behaviors, then a
+Level 1 controller heading five agents, then a Level N controller heading five Level 1
+controllers that already run their trained HFA. Each demonstrator here drives a
+:class:`~hitab_dsl.runtime.controller_session.ControllerTrainingSession` in a small hierarchy
+of ``library/forage/training.hfa`` the way a person at the panel would: it watches the
+controller's features (statistics over its subordinates), picks a behavior at switch points,
+makes one slip early on and takes it back, then lets the learned controller run and corrects it
+when it goes wrong. The teacher's intention is a plain function, so tests can measure how well
+the learned controller agrees with it on feature vectors it never showed.
+"""
+
+from __future__ import annotations
+
+from hitab_dsl.demonstrators.drive import Demonstrated, drive
+from hitab_dsl.model import model as m
+from hitab_dsl.runtime.controller_session import ControllerTrainingSession
+from hitab_dsl.worlds.config import BoxKind, ForageConfig
+from hitab_dsl.worlds.forage import ForageWorld
+
+# The demonstrator sends the group to haul once every agent sees the held box (a box needs
+# as many agents as its size; the demonstration boxes need the whole group).
+HAUL_AT = 1.0
+# A slip: the first time the gathering is under way (this share sees a box) the demonstrator
+# sends the group to haul too early, sees it on the next tick and takes it back.
+SLIP_AT = 0.4
+
+
+def control_forage_l1_teacher(state: str, attached: bool, finished: bool, share: float) -> str:
+    """What the demonstrator wants ForageL1.ControlForage to do next: forage until an agent
+    holds a box, gather everybody at it, haul it home once all see it, release when one agent
+    finished (or the box is gone), then forage again."""
+    if state == "Foraging":
+        return "Gather" if attached else "Foraging"
+    if state == "Gather":
+        if not attached:
+            return "Foraging"
+        return "Haul" if share >= HAUL_AT else "Gather"
+    if state == "Haul":
+        return "Release" if finished or not attached else "Haul"
+    if state == "Release":
+        return "Foraging"
+    raise ValueError(f"ForageL1.ControlForage has no state `{state}`")
+
+
+def control_forage_ln_teacher(state: str, needs_help: bool, finished: bool, share: float) -> str:
+    """What the demonstrator wants ForageLN.ControlForage to do next: let every group forage on
+    its own until one needs help with a box too big for it, send all groups to the biggest
+    attached agent, haul once all agents see a box, and go back to independent foraging when
+    the box is delivered or let go."""
+    if state == "Independent":
+        return "Converge" if needs_help else "Independent"
+    if state == "Converge":
+        if not needs_help:
+            return "Independent"
+        return "Haul" if share >= HAUL_AT else "Converge"
+    if state == "Haul":
+        return "Independent" if finished or not needs_help else "Haul"
+    raise ValueError(f"ForageLN.ControlForage has no state `{state}`")
+
+
+def l1_world(seed: int) -> ForageWorld:
+    """Five agents and two size-5 boxes in an 80 x 80 arena: as sparse as the experiments, so a
+    group rarely holds two boxes at once, and small enough that boxes are found quickly."""
+    return ForageWorld(ForageConfig(name="train-l1", arena=80.0, agents=5,
+                                    boxes=(BoxKind(5, 2),), seed=seed))
+
+
+def ln_world(seed: int) -> ForageWorld:
+    """25 agents in five groups, one size-25 box (needs all groups) and two size-5 boxes
+    (one group each) in a 100 x 100 arena: boxes as far apart as in the experiments."""
+    return ForageWorld(ForageConfig(name="train-ln", arena=100.0, agents=25,
+                                    boxes=(BoxKind(25, 1), BoxKind(5, 2)), seed=seed))
+
+
+def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: int = 3,
+                                  tested_hauls: int = 2,
+                                  max_ticks: int = 20_000) -> Demonstrated:
+    """Teach ForageL1.ControlForage with five agents running the trained Forage."""
+    world = l1_world(seed)
+    session = ControllerTrainingSession(library, "ForageL1.ControlForage", "TrainL1", world,
+                                        seed=seed, stand_ins=_trained_agents(library))
+
+    def wanted(state: str) -> str:
+        f = session.observe()
+        return control_forage_l1_teacher(state, f["SomeoneIsAttachedToABox"] > 0.5,
+                                         f["SomeoneIsFinished"] > 0.5, f["ShareAtHeldBox"])
+
+    def slip_now() -> bool:
+        return (session.state == "Gather"
+                and SLIP_AT <= session.observe()["ShareAtHeldBox"] < HAUL_AT)
+
+    return _drive(session, world, wanted, slip_now, ("Haul", "Gather"), hauls, tested_hauls,
+                  max_ticks)
+
+
+def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: int = 2,
+                                  tested_hauls: int = 2,
+                                  max_ticks: int = 30_000) -> Demonstrated:
+    """Teach ForageLN.ControlForage over five Level 1 controllers that run their trained
+    ControlForage (ControlForageTrained, when the library has it)."""
+    world = ln_world(seed)
+    stand_ins = _trained_agents(library)
+    if _has(library, "ForageL1.ControlForageTrained"):
+        stand_ins["ForageL1.ControlForage"] = "ForageL1.ControlForageTrained"
+    session = ControllerTrainingSession(library, "ForageLN.ControlForage", "TrainLN", world,
+                                        seed=seed, stand_ins=stand_ins)
+
+    def wanted(state: str) -> str:
+        f = session.observe()
+        return control_forage_ln_teacher(state, f["SomeoneNeedsHelp"] > 0.5,
+                                         f["SomeoneIsFinished"] > 0.5, f["ShareAtHeldBox"])
+
+    def slip_now() -> bool:
+        return (session.state == "Converge"
+                and SLIP_AT <= session.observe()["ShareAtHeldBox"] < HAUL_AT)
+
+    return _drive(session, world, wanted, slip_now, ("Haul", "Converge"), hauls, tested_hauls,
+                  max_ticks)
+
+
+def _drive(session: ControllerTrainingSession, world: ForageWorld, wanted, slip_now,
+           slip: tuple[str, str], hauls: int, tested_hauls: int,
+           max_ticks: int) -> Demonstrated:
+    """Training mode until the demonstrated controller has hauled ``hauls`` times (left its
+    Haul state: the box delivered, or gone), then testing mode for ``tested_hauls`` more."""
+    seen = {"state": session.state, "hauls": 0}
+
+    def hauled(goal: int) -> bool:
+        if seen["state"] == "Haul" and session.state != "Haul":
+            seen["hauls"] += 1
+        seen["state"] = session.state
+        return seen["hauls"] >= goal
+
+    return drive(session, wanted, slip_now=slip_now, slip=slip,
+                 training_done=lambda: hauled(hauls),
+                 testing_done=lambda: hauled(hauls + tested_hauls), max_ticks=max_ticks)
+
+
+def _has(library: m.Library, name: str) -> bool:
+    try:
+        library.hfa(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _trained_agents(library: m.Library) -> dict[str, str]:
+    """The agents run their trained behaviors where the library has them (trained bottom-up):
+    Forage when foraging, and Goto and ReturnWithBox when the controller directs them."""
+    return {name: f"{name}Trained" for name in ("Forage", "Goto", "ReturnWithBox")
+            if _has(library, f"{name}Trained")}
+
+
+__all__ = ["control_forage_l1_teacher", "control_forage_ln_teacher",
+           "demonstrate_control_forage_l1", "demonstrate_control_forage_ln"]
