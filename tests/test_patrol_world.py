@@ -205,6 +205,17 @@ def test_forwards_moves_backwards_slower_left_turns_ccw_right_cw():
     assert world.position[0] == pytest.approx(here)
 
 
+def test_a_robot_pressed_against_a_wall_reads_it():
+    # Its rim lies on the wall's line; a ray that starts there must still see the wall.
+    world = bare_world()
+    # A hair into the wall (contacts resolve over a tick), its 30-degree sonar straight at it.
+    world.place_robots([0], [(R - 0.0005, 6.0)], [WEST - math.radians(30)])
+    start, direction, reading = world.sonar_rays()
+    ends = start[0] + direction[0] * reading[0][:, None]
+    assert ends[:, 0].min() >= -1e-3  # no ray passes through the wall
+    assert one(world, "FrontLeft") < 0.01
+
+
 def test_robots_do_not_drive_through_walls_or_each_other():
     world = bare_world()
     world.place_robots([0, 1], [(1.0, 6.0), (6.0, 6.0)], [WEST, WEST])

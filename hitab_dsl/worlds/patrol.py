@@ -293,15 +293,21 @@ class PatrolWorld:
             angle = self.heading[:, None] + _SONAR_ANGLES[None, :]
             direction = np.stack((np.cos(angle), np.sin(angle)), axis=-1)
             start = self.position[:, None, :] + c.robot_radius * direction
-            end = start + c.sonar_range * direction
+            # Queried from the robot's centre (its own disc is filtered out), not from the rim:
+            # a robot pressed against a wall has its rim on the wall's line, and a query starting
+            # there misses the wall and reads clear.
+            length = c.robot_radius + c.sonar_range
+            centre = np.broadcast_to(self.position[:, None, :], start.shape)
+            end = centre + length * direction
             readings = np.full(angle.shape, c.sonar_range)
             query = self.space.segment_query_first
             for robot in range(c.robots):
                 where = self._sonar_filters[robot]
-                for ray, (s, e) in enumerate(zip(start[robot].tolist(), end[robot].tolist())):
+                for ray, (s, e) in enumerate(zip(centre[robot].tolist(), end[robot].tolist())):
                     hit = query(s, e, 0.0, where)
                     if hit is not None:
-                        readings[robot, ray] = hit.alpha * c.sonar_range
+                        readings[robot, ray] = min(max(hit.alpha * length - c.robot_radius, 0.0),
+                                                   c.sonar_range)
             self._rays = (start, direction, readings)
             self._sonar = np.stack([readings[:, _SONAR_GROUP == g].min(axis=1)
                                     for g in range(len(SONAR_GROUPS))], axis=1)
