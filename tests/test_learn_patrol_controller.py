@@ -33,8 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory):
     folder = tmp_path_factory.mktemp("lib") / "patrol"
-    shutil.copytree(ROOT / "library" / "patrol", folder, ignore=shutil.ignore_patterns(
-        "traces", "*_trained.hfa"))
+    # With the trained robots (the demonstrators run them); the committed trained controllers
+    # in controller.hfa are replaced by the ones saved here.
+    shutil.copytree(ROOT / "library" / "patrol", folder, ignore=shutil.ignore_patterns("traces"))
     library = load_library(folder)
     patrol = demonstrate_collective_patrol(library, seed=1)
     patrol.session.save(new_name="CollectivePatrolTrained")

@@ -25,11 +25,19 @@ LIBRARY = ROOT / "library" / "patrol"
 ORDER = [stem for _, stem, _, _, _ in DEMONSTRATIONS]
 HFA = {stem: hfa for hfa, stem, _, _, _ in DEMONSTRATIONS}
 USES = {stem: uses for _, stem, _, _, uses in DEMONSTRATIONS}
-#: The least agreement with the teacher each trained HFA must keep (measured, library/README.md:
-#: Scatter's and Disperse's trees approximate two-feature conditions with few examples).
-AGREEMENT = {"Servo": 0.95, "RunAway": 0.95, "Attack": 0.95, "Patrol": 0.95,
-             "Scatter": 0.88, "Disperse": 0.88}
-
+#: The least agreement with the teacher each trained HFA must keep, its trees alone (measured,
+#: library/README.md: 0.971, 0.954, 0.947, 0.999, 0.968, 0.995).
+AGREEMENT = {"Servo": 0.97, "Scatter": 0.95, "RunAway": 0.94, "Attack": 0.99,
+             "Disperse": 0.96, "Patrol": 0.99}
+#: At most this many switches and examples in all. RunAway is over a person's worth (45, 100):
+#: its seven trees each need all six choices (X, Size and Rear), and with fewer marks and
+#: no scenes (41 switches, 100 examples, agreement 0.938) the trained robot lost the boss.
+LIMITS = {"RunAway": (55, 170)}
+#: The controller traces (tools/make_trained_patrol.py) -> the HFA each trains; both are saved
+#: as `<Name>Trained` beside the originals in controller.hfa.
+CONTROLLERS = {"control_patrol": "PatrolController.CollectivePatrol",
+               "control_patrol_and_defer": "PatrolController.CollectivePatrolAndDefer"}
+CONTROLLER_USES = {"control_patrol_and_defer": {"CollectivePatrol": "CollectivePatrolTrained"}}
 
 def _examples(stem: str) -> list[dict]:
     lines = (LIBRARY / "traces" / f"{stem}.jsonl").read_text(encoding="utf-8").splitlines()
@@ -60,11 +68,35 @@ def test_retraining_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
     assert out.read_bytes() == (LIBRARY / f"{stem}_trained.hfa").read_bytes()
 
 
+@pytest.mark.parametrize("stem", sorted(CONTROLLERS))
+def test_retraining_a_controller_gives_the_committed_file(stem: str, tmp_path: Path) -> None:
+    # Saved beside the original in its controller block (no -o): retraining on a copy replaces
+    # the earlier trained declaration of that name, byte for byte.
+    folder = tmp_path / "patrol"
+    shutil.copytree(LIBRARY, folder)
+    hfa = CONTROLLERS[stem]
+    uses = [a for old, new in CONTROLLER_USES.get(stem, {}).items()
+            for a in ("--use", f"{old}={new}")]
+    code = main(["train", str(folder), "--hfa", hfa,
+                 "--traces", str(folder / "traces" / f"{stem}.jsonl"),
+                 "--name", f"{hfa.split('.')[-1]}Trained", *uses])
+    assert code == 0
+    assert (folder / "controller.hfa").read_bytes() == (LIBRARY / "controller.hfa").read_bytes()
+    assert load_library(folder).hfa(f"{hfa}Trained").learned, "no learned transitions"
+
+
+@pytest.mark.parametrize("stem", [*ORDER, *sorted(CONTROLLERS)])
+def test_committed_traces_check_and_are_not_stale(stem: str) -> None:
+    assert main(["traces", "check", "--library", str(LIBRARY),
+                 str(LIBRARY / "traces" / f"{stem}.jsonl")]) == 0
+
+
 @pytest.mark.parametrize("stem", ORDER)
 def test_few_examples_and_one_slip_taken_back(stem: str) -> None:
     examples = _examples(stem)
     switches = sum(e["kind"] == "switch" for e in examples)
-    assert 0 < switches <= 45 and len(examples) <= 100, (switches, len(examples))
+    most_switches, most = LIMITS.get(HFA[stem], (45, 100))
+    assert 0 < switches <= most_switches and len(examples) <= most, (switches, len(examples))
     # The taken-back slip left nothing behind: every switch is what the teacher wanted.
     teacher = TEACHERS[HFA[stem]]
     for e in examples:
@@ -102,7 +134,8 @@ def _held_out(hfa: str, state: str, rng: np.random.Generator) -> dict[str, float
 
 
 def _decide(hfa, state: str, f: dict[str, float]) -> str:
-    """What the trained HFA chooses: its rules first (the kept `any` block), then the tree."""
+    """What the trained HFA chooses: its rules first (a trained state has none: saving moves an
+    `any` block's rules into the untrained states), then the tree."""
     x = np.zeros(len(hfa.columns))
     for column in hfa.columns:
         x[column.index] = f[column.key]
