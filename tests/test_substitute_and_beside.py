@@ -149,7 +149,8 @@ def test_a_controller_hfa_is_saved_beside_the_original(forage: Path) -> None:
     l1 = text[text.index("controller ForageL1"):text.index("controller ForageLN")]
     assert l1.index("hfa ControlForage {") < l1.index("hfa ControlForageTrained {") \
         < l1.index("hfa ReturnWithBox {")
-    assert "ControlForageTrained" not in text[text.index("controller ForageLN"):]
+    ln = before[before.index("controller ForageLN"):]
+    assert text[text.index("controller ForageLN"):] == ln  # ForageLN untouched
     for line in before.splitlines():
         if line.strip().startswith("//"):
             assert line.strip() in text, line
@@ -161,7 +162,7 @@ def test_a_controller_hfa_is_saved_beside_the_original(forage: Path) -> None:
                              new_name="ControlForageTrained")
     assert again.text == text
     assert (forage / "controllers.hfa").read_text(encoding="utf-8") == text
-    assert text.count("hfa ControlForageTrained {") == 1
+    assert l1.count("hfa ControlForageTrained {") == 1  # replaced, not added again
 
 
 @pytest.mark.parametrize("name, words", [

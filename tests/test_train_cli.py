@@ -203,7 +203,13 @@ def test_drop_truncated_and_allow_stale(lib_dir: Path, tmp_path: Path, capsys) -
                             "-o", str(tmp_path / "o.hfa"), "--drop-truncated")
     assert status == 0 and "warning[WT124]" in stderr
     t = trace(lib_dir, tmp_path / "a.jsonl")
+    # A primitive Seek does not name leaves its traces valid; one it runs, changed, does not.
     (lib_dir / "lib.hfa").write_text(LIB + "\nbehavior Extra;\n", encoding="utf-8")
+    status, _, stderr = run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(t),
+                            "-o", str(tmp_path / "q.hfa"))
+    assert status == 0 and "T110" not in stderr
+    (lib_dir / "lib.hfa").write_text(LIB.replace("behavior RotateLeft;",
+                                                 "behavior RotateLeft once;"), encoding="utf-8")
     status, _, stderr = run(capsys, "train", str(lib_dir), "--hfa", "Seek", "--traces", str(t),
                             "-o", str(tmp_path / "p.hfa"))
     assert status == 1 and "error[T110]" in stderr and not (tmp_path / "p.hfa").exists()
