@@ -169,6 +169,21 @@ demo() {
         summary+=("out/$lib.bundle.json, and $count diagram(s) in out/$lib/")
     done
 
+    # Both worlds of the paper, briefly: ten Level 1 groups foraging (section 5) and the robot
+    # team under its controller (section 4), each printing its metric and drawing a GIF.
+    if [ -f library/forage/worlds/exp1.toml ]; then
+        say "hitab run library/forage/worlds/exp1.toml --layout Groups10x5 -> out/forage.gif"
+        "$hitab" run library/forage/worlds/exp1.toml --library library/forage \
+            --layout Groups10x5 --steps 1000 --render "$out/forage.gif"
+        summary+=("out/forage.gif: 50 agents under ten Level 1 controllers, 1,000 steps")
+    fi
+    if [ -f library/patrol/worlds/patrol.toml ]; then
+        say "hitab run library/patrol/worlds/patrol.toml --layout FourRobotsUnderController -> out/patrol.gif"
+        "$hitab" run library/patrol/worlds/patrol.toml --library library/patrol \
+            --layout FourRobotsUnderController --steps 1000 --render "$out/patrol.gif"
+        summary+=("out/patrol.gif: four robots under the patrol controller, 1,000 steps")
+    fi
+
     local svg dots
     svg="$(find "$out" -name '*.svg' -type f | wc -l)"
     dots="$(find "$out" -name '*.dot' -type f | wc -l)"
