@@ -68,45 +68,40 @@ def _run(args: list[str]) -> None:
 
 
 def main() -> int:
-    # The trained files are outputs: remove the old ones so the library loads without them
-    # (their names would clash with the new ones). The traces do not depend on them.
-    for _, stem, _, _, _ in DEMONSTRATIONS:
-        (LIBRARY / f"{stem}_trained.hfa").unlink(missing_ok=True)
-    (LIBRARY / "traces").mkdir(exist_ok=True)
-    for hfa, stem, demonstrate, seed, substitute in DEMONSTRATIONS:
-        library = load_library(LIBRARY)  # with the trained HFAs saved so far
-        if not library.ok:
-            raise SystemExit(f"{LIBRARY}: the library has errors (hitab validate)")
-        kwargs = {"substitute": substitute} if substitute else {}
-        demo = demonstrate(library, seed=seed, **kwargs)
-        trace = LIBRARY / "traces" / f"{stem}.jsonl"
-        demo.session.write_trace(trace)
-        kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
-        print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
-              + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
-              + f", {demo.mistakes} mistake(s) unlearned -> {trace.relative_to(ROOT)}")
-        _run(train_args(hfa, stem, substitute, LIBRARY))
-    demonstrate_controllers(LIBRARY, CONTROLLER_DEMONSTRATIONS)
+    return regenerate(LIBRARY, DEMONSTRATIONS, CONTROLLER_DEMONSTRATIONS)
+
+
+def regenerate(folder: Path, agents: list, controllers: list) -> int:
+    """Demonstrate and train, in order, each agent HFA (saved as ``<stem>_trained.hfa``) and
+    then each controller HFA (saved beside its original), every one on the library as trained
+    so far; each entry is (HFA, trace stem, demonstrator, seed, substitutes)."""
+    # The trained agent files are outputs: remove the old ones so the library loads without
+    # them (their names would clash with the new ones). The traces do not depend on them.
+    # Trained controller HFAs are replaced in place by the save beside the original.
+    for _, stem, _, _, _ in agents:
+        (folder / f"{stem}_trained.hfa").unlink(missing_ok=True)
+    (folder / "traces").mkdir(exist_ok=True)
+    for entry in agents:
+        _demonstrate_and_train(folder, *entry, train_args)
+    for entry in controllers:
+        _demonstrate_and_train(folder, *entry, controller_train_args)
     return 0
 
 
-def demonstrate_controllers(folder: Path, demonstrations: list) -> None:
-    """Run controller demonstrations in order, each on the library as trained so far; write
-    each trace and save each trained controller HFA beside its original."""
-    for hfa, stem, demonstrate, seed, substitute in demonstrations:
-        library = load_library(folder)
-        if not library.ok:
-            raise SystemExit(f"{folder}: the library has errors (hitab validate)")
-        kwargs = {"substitute": substitute} if substitute else {}
-        demo = demonstrate(library, seed=seed, **kwargs)
-        trace = folder / "traces" / f"{stem}.jsonl"
-        demo.session.write_trace(trace)
-        kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
-        print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
-              + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
-              + f", {demo.mistakes} mistake(s) unlearned, {demo.corrections} correction(s) "
-              f"given -> {trace.relative_to(ROOT)}")
-        _run(controller_train_args(hfa, stem, substitute, folder))
+def _demonstrate_and_train(folder: Path, hfa: str, stem: str, demonstrate, seed: int,
+                           substitute: dict[str, str], command) -> None:
+    library = load_library(folder)  # with the trained HFAs saved so far
+    if not library.ok:
+        raise SystemExit(f"{folder}: the library has errors (hitab validate)")
+    kwargs = {"substitute": substitute} if substitute else {}
+    demo = demonstrate(library, seed=seed, **kwargs)
+    trace = folder / "traces" / f"{stem}.jsonl"
+    demo.session.write_trace(trace)
+    kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
+    print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
+          + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
+          + f", {demo.mistakes} mistake(s) unlearned -> {trace.relative_to(ROOT)}")
+    _run(command(hfa, stem, substitute, folder))
 
 
 def train_args(hfa: str, stem: str, substitute: dict[str, str], library: Path) -> list[str]:

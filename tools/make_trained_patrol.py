@@ -20,19 +20,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from make_trained_library import (  # this folder, on sys.path as a script
-    _run,
-    demonstrate_controllers,
-    train_args,
-)
+from make_trained_library import regenerate  # this folder, on sys.path as a script
 
 from hitab_dsl.demonstrators.patrol import DEMONSTRATIONS
 from hitab_dsl.demonstrators.patrol_controller import (
     demonstrate_collective_patrol,
     demonstrate_collective_patrol_and_defer,
 )
-from hitab_dsl.learning.examples import ExampleKind
-from hitab_dsl.model import load_library
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "library" / "patrol"
@@ -48,24 +42,7 @@ CONTROLLERS = [
 
 
 def main() -> int:
-    # The trained files are outputs: remove the old ones so the library loads without them.
-    for _, stem, _, _, _ in DEMONSTRATIONS:
-        (LIBRARY / f"{stem}_trained.hfa").unlink(missing_ok=True)
-    (LIBRARY / "traces").mkdir(exist_ok=True)
-    for hfa, stem, demonstrate, seed, substitute in DEMONSTRATIONS:
-        library = load_library(LIBRARY)  # with the trained HFAs saved so far
-        if not library.ok:
-            raise SystemExit(f"{LIBRARY}: the library has errors (hitab validate)")
-        demo = demonstrate(library, seed=seed, substitute=substitute)
-        trace = LIBRARY / "traces" / f"{stem}.jsonl"
-        demo.session.write_trace(trace)
-        kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
-        print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
-              + ", ".join(f"{n} {k.value}" for k, n in kinds.items())
-              + f", {demo.mistakes} mistake(s) unlearned -> {trace.relative_to(ROOT)}")
-        _run(train_args(hfa, stem, substitute, LIBRARY))
-    demonstrate_controllers(LIBRARY, CONTROLLERS)
-    return 0
+    return regenerate(LIBRARY, DEMONSTRATIONS, CONTROLLERS)
 
 
 if __name__ == "__main__":
