@@ -274,15 +274,7 @@ def _check_forage(data: dict[str, Any],
 
 def load_config(path: str | Path) -> ForageConfig:
     """Read a world config file; raises HitabError carrying every diagnostic found."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise HitabError([Diagnostic("C100", f"cannot read the config: {error}", str(path))])
-    config, diagnostics = check_config(text, str(path))
-    if config is None:
-        raise HitabError(diagnostics)
-    return config
+    return _read(Path(path), check_config)
 
 
 # ---- the patrol world (paper section 4) ---------------------------------------------------------

@@ -26,7 +26,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as batch
 
-from hitab_dsl.worlds.geometry import relative_bearing, wrap_angle
+from hitab_dsl.worlds.geometry import largest_share_near, relative_bearing, wrap_angle
 from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 from hitab_dsl.worlds.config import ForageConfig
@@ -264,11 +264,8 @@ class ForageWorld:
         if name == "ShareAtHeldBox":
             held = np.unique(self.attached[agents])
             held = held[held >= 0]
-            if not len(held) or not len(agents):
-                return 0.0
-            gap = np.linalg.norm(self.position[agents][:, None, :] - self.box_position[held][None],
-                                 axis=2) - self.box_radius[held][None]
-            return float((gap <= self.config.sight).sum(axis=0).max() / len(agents))
+            return largest_share_near(self.position[agents], self.box_position[held],
+                                      self.box_radius[held], self.config.sight)
         raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
 
     # ---- behaviors ----------------------------------------------------------------------------

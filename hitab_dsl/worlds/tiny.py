@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hitab_dsl.worlds.geometry import relative_bearing, wrap_angle
+from hitab_dsl.worlds.geometry import largest_share_near, relative_bearing, wrap_angle
 from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
 
@@ -127,10 +127,8 @@ class TinyWorld:
             return 0.0
         if name == "ShareAtHeldBox":
             held = np.flatnonzero(np.isin(self.holder, agents))
-            if not len(held) or not len(agents):
-                return 0.0
-            gap = np.linalg.norm(self.position[agents][:, None, :] - self.boxes[held][None], axis=2)
-            return float((gap <= self.config.sight).sum(axis=0).max() / len(agents))
+            return largest_share_near(self.position[agents], self.boxes[held], 0.0,
+                                      self.config.sight)
         raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
 
     # ---- behaviors ----------------------------------------------------------------------------
