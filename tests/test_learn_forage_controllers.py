@@ -22,10 +22,9 @@ from hitab_dsl.demonstrators.forage_controllers import (
     ln_world,
 )
 from hitab_dsl.learning.examples import ExampleKind
-from hitab_dsl.learning.trees import from_ast
 from hitab_dsl.model import load_library
 from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
-from hitab_dsl.runtime.interpreter import ARGMAX, Program
+from hitab_dsl.runtime.interpreter import ARGMAX, Program, most_likely_next
 
 ROOT = Path(__file__).resolve().parents[1]
 AGENTS = {"Forage": "ForageTrained", "Goto": "GotoTrained", "ReturnWithBox": "ReturnWithBoxTrained"}
@@ -47,14 +46,6 @@ def trained(tmp_path_factory: pytest.TempPathFactory):
     reloaded = load_library(folder)
     assert reloaded.ok, [f"{d.location()} {d.message}" for d in reloaded.errors]
     return l1, ln, reloaded
-
-
-def _decide(hfa, state: str, x: np.ndarray) -> str:
-    tree = hfa.learned.get(state)
-    if tree is None:
-        return state
-    arrays = from_ast(tree.root, hfa)
-    return list(hfa.states)[int(np.argmax(arrays.value[arrays.leaf_of(x)]))]
 
 
 def _count(demo, kind: ExampleKind) -> int:
@@ -103,7 +94,7 @@ def test_learned_controller_agrees_with_the_teacher(trained, level, teacher, key
         features = dict(zip(keys, values))
         x = np.array([features[k] for k in columns])
         wanted = teacher(state, values[0] > 0.5, values[1] > 0.5, values[2])
-        agree += _decide(hfa, state, x) == wanted
+        agree += most_likely_next(hfa, state, x) == wanted
         total += 1
     assert agree / total >= 0.9, f"agreement {agree}/{total}"
 

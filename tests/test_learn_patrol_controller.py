@@ -22,10 +22,9 @@ from hitab_dsl.demonstrators.patrol_controller import (
     intruder_world,
 )
 from hitab_dsl.learning.examples import ExampleKind
-from hitab_dsl.learning.trees import from_ast
 from hitab_dsl.model import load_library
 from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
-from hitab_dsl.runtime.interpreter import ARGMAX
+from hitab_dsl.runtime.interpreter import ARGMAX, most_likely_next
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,14 +64,6 @@ def test_few_examples_one_slip_taken_back(trained) -> None:
     assert patrol.session.world.captured >= 4  # two in training mode, two with the trees in charge
 
 
-def _decide(hfa, state: str, x: np.ndarray) -> str:
-    tree = hfa.learned.get(state)
-    if tree is None:
-        return state
-    arrays = from_ast(tree.root, hfa)
-    return list(hfa.states)[int(np.argmax(arrays.value[arrays.leaf_of(x)]))]
-
-
 def test_learned_collective_patrol_agrees_with_the_teacher(trained) -> None:
     """On every situation a hand-coded run shows (a new seed), the learned transitions pick
     what the teacher would."""
@@ -92,7 +83,7 @@ def test_learned_collective_patrol_agrees_with_the_teacher(trained) -> None:
     for state, (sees, anyone, everyone) in itertools.product(hfa.states, seen):
         values = {"AnyoneSeesIntruder": sees, "AnyoneDone": anyone, "AllDone": everyone}
         x = np.array([values[k] for k in keys])
-        agree += _decide(hfa, state, x) == collective_patrol_teacher(state, sees > 0.5,
+        agree += most_likely_next(hfa, state, x) == collective_patrol_teacher(state, sees > 0.5,
                                                                      anyone > 0.5, everyone > 0.5)
         total += 1
     assert agree / total >= 0.9, f"agreement {agree}/{total}"
@@ -121,7 +112,7 @@ def test_learned_defer_runs_away_from_the_boss_and_resumes(trained) -> None:
     # Trained bottom-up: its Patrolling state runs the trained CollectivePatrol.
     assert hfa.states["Patrolling"].behavior == "PatrolController.CollectivePatrolTrained"
     for state, seen in itertools.product(hfa.states, (0.0, 1.0)):
-        assert _decide(hfa, state, np.array([seen])) == \
+        assert most_likely_next(hfa, state, np.array([seen])) == \
             collective_patrol_and_defer_teacher(state, seen > 0.5)
     world = boss_world(seed=21)
     run = HierarchyInterpreter(library, LAYOUT, world, seed=21, leaves=ARGMAX,

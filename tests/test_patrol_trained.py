@@ -15,9 +15,8 @@ import pytest
 
 from hitab_dsl.cli.main import main
 from hitab_dsl.demonstrators.patrol import DEMONSTRATIONS, TEACHERS, room
-from hitab_dsl.learning.trees import from_ast
 from hitab_dsl.model import load_library
-from hitab_dsl.runtime.interpreter import ARGMAX, ReferenceInterpreter
+from hitab_dsl.runtime.interpreter import ARGMAX, ReferenceInterpreter, most_likely_next
 from hitab_dsl.worlds.config import BossConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,22 +135,7 @@ def _held_out(hfa: str, state: str, rng: np.random.Generator) -> dict[str, float
 def _decide(hfa, state: str, f: dict[str, float]) -> str:
     """What the trained HFA chooses: its rules first (a trained state has none: saving moves an
     `any` block's rules into the untrained states), then the tree."""
-    x = np.zeros(len(hfa.columns))
-    for column in hfa.columns:
-        x[column.index] = f[column.key]
-    for rule in [*hfa.any_rules, *hfa.rules.get(state, [])]:
-        if _holds(rule.condition, hfa, x):
-            return rule.target
-    tree = hfa.learned.get(state)
-    if tree is None:
-        return state
-    arrays = from_ast(tree.root, hfa)
-    return list(hfa.states)[int(np.argmax(arrays.value[arrays.leaf_of(x)]))]
-
-
-def _holds(condition, hfa, x) -> bool:
-    from hitab_dsl.runtime.interpreter import _holds as holds  # the interpreter's own test
-    return holds(condition, hfa, x, frozenset())
+    return most_likely_next(hfa, state, np.array([f[c.key] for c in hfa.columns]))
 
 
 @pytest.mark.parametrize("stem", ORDER)

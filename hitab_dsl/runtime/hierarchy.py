@@ -131,10 +131,10 @@ class HierarchyInterpreter:
             raise RuntimeFault(f"layout `{self.layout.name}` has no controller level {number} "
                                f"(it has {', '.join(map(str, sorted(levels))) or 'none'})")
         controller = self.library.controllers[levels[number].kind]
-        hfa = controller.hfas.get(name.split(".")[-1]) if name.startswith(
-            controller.name + ".") or "." not in name else None
+        plain = name.removeprefix(controller.name + ".")
+        hfa = controller.hfas.get(plain) if "." not in plain else None
         if hfa is None:
-            hint = did_you_mean(name.split(".")[-1], controller.hfas)
+            hint = did_you_mean(plain.split(".")[-1], controller.hfas)
             raise RuntimeFault(f"controller `{controller.name}` (level {number}) has no HFA "
                                f"`{name}`" + (f"; {hint}" if hint else ""))
         if hfa.params:

@@ -317,13 +317,9 @@ class ReferenceInterpreter:
         """S3: any-state rules, then the state's rules, then its learned tree; else stay.
         ``leaves`` overrides how a tree's leaf chooses (``argmax`` draws nothing)."""
         code = instance.code
-        hfa = code.hfa
-        for rule in hfa.any_rules:
-            if _holds(rule.condition, hfa, x, instance.child_flags):
-                return rule.target
-        for rule in hfa.rules.get(instance.state, []):
-            if _holds(rule.condition, hfa, x, instance.child_flags):
-                return rule.target
+        by_rule = _rule_target(code.hfa, instance.state, x, instance.child_flags)
+        if by_rule is not None:
+            return by_rule
         tree = code.trees.get(instance.state)
         if tree is None:
             return instance.state
@@ -363,6 +359,30 @@ class ReferenceInterpreter:
 
 
 # ---- conditions -------------------------------------------------------------------------------
+
+
+def _rule_target(hfa: m.HfaDef, state: str, x: np.ndarray, flags: frozenset[str]) -> str | None:
+    """S3's rules: the any block's, then the state's own, in order; the first that holds."""
+    for rule in (*hfa.any_rules, *hfa.rules.get(state, ())):
+        if _holds(rule.condition, hfa, x, flags):
+            return rule.target
+    return None
+
+
+def most_likely_next(hfa: m.HfaDef, state: str, x: np.ndarray,
+                     flags: frozenset[str] = frozenset()) -> str:
+    """S3 for an HFA as loaded, a learned leaf taken at its most likely state (S9's argmax):
+    the state it chooses from ``state`` on feature vector ``x`` (its columns in order) with
+    ``flags`` raised by the current state's behavior. What tests and tools compare learned
+    transitions with."""
+    by_rule = _rule_target(hfa, state, x, flags)
+    if by_rule is not None:
+        return by_rule
+    tree = hfa.learned.get(state)
+    if tree is None:
+        return state
+    arrays = from_ast(tree.root, hfa)
+    return list(hfa.states)[int(np.argmax(arrays.value[arrays.leaf_of(x)]))]
 
 
 def _holds(expr: ast.Expr, hfa: m.HfaDef, x: np.ndarray, flags: frozenset[str]) -> bool:
