@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from hitab_dsl.demonstrators.forage import take_back
+from hitab_dsl.model import model as m
 from hitab_dsl.runtime.session import TrainingSession
 
 @dataclass(frozen=True)
@@ -55,3 +56,16 @@ def drive(session: TrainingSession, wanted: Callable[[str], str], *,
         else:
             session.step()
     return Demonstrated(session, switches, mistakes, corrections)
+
+
+def trained_stand_ins(library: m.Library, names: tuple[str, ...]) -> dict[str, str]:
+    """``{name: name + "Trained"}`` for each of ``names`` (qualified or plain) whose trained
+    version the library has: what runs below a level being demonstrated, trained bottom-up."""
+    out = {}
+    for name in names:
+        try:
+            library.hfa(f"{name}Trained")
+        except KeyError:
+            continue
+        out[name] = f"{name}Trained"
+    return out

@@ -13,7 +13,7 @@ the learned controller agrees with it on feature vectors it never showed.
 
 from __future__ import annotations
 
-from hitab_dsl.demonstrators.drive import Demonstrated, drive
+from hitab_dsl.demonstrators.drive import Demonstrated, drive, trained_stand_ins
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.worlds.config import BoxKind, ForageConfig
@@ -101,9 +101,8 @@ def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: i
     """Teach ForageLN.ControlForage over five Level 1 controllers that run their trained
     ControlForage (ControlForageTrained, when the library has it)."""
     world = ln_world(seed)
-    stand_ins = _trained_agents(library)
-    if _has(library, "ForageL1.ControlForageTrained"):
-        stand_ins["ForageL1.ControlForage"] = "ForageL1.ControlForageTrained"
+    stand_ins = {**_trained_agents(library),
+                 **trained_stand_ins(library, ("ForageL1.ControlForage",))}
     session = ControllerTrainingSession(library, "ForageLN.ControlForage", "TrainLN", world,
                                         seed=seed, stand_ins=stand_ins)
 
@@ -138,19 +137,10 @@ def _drive(session: ControllerTrainingSession, world: ForageWorld, wanted, slip_
                  testing_done=lambda: hauled(hauls + tested_hauls), max_ticks=max_ticks)
 
 
-def _has(library: m.Library, name: str) -> bool:
-    try:
-        library.hfa(name)
-    except KeyError:
-        return False
-    return True
-
-
 def _trained_agents(library: m.Library) -> dict[str, str]:
     """The agents run their trained behaviors where the library has them (trained bottom-up):
     Forage when foraging, and Goto and ReturnWithBox when the controller directs them."""
-    return {name: f"{name}Trained" for name in ("Forage", "Goto", "ReturnWithBox")
-            if _has(library, f"{name}Trained")}
+    return trained_stand_ins(library, ("Forage", "Goto", "ReturnWithBox"))
 
 
 __all__ = ["control_forage_l1_teacher", "control_forage_ln_teacher",

@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Mapping
 
-from hitab_dsl.demonstrators.drive import Demonstrated, drive
+from hitab_dsl.demonstrators.drive import Demonstrated, drive, trained_stand_ins
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.worlds.config import BossConfig, IntruderConfig, PatrolConfig
@@ -130,14 +130,7 @@ def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0
 def trained_robots(library: m.Library) -> dict[str, str]:
     """The robots run their trained behaviors where the library has them (trained bottom-up):
     what the controller directs (Disperse, Attack, RunAway) and, through those, the rest."""
-    out = {}
-    for name in ("Disperse", "Attack", "RunAway"):
-        try:
-            library.hfa(f"{name}Trained")
-        except KeyError:
-            continue
-        out[name] = f"{name}Trained"
-    return out
+    return trained_stand_ins(library, ("Disperse", "Attack", "RunAway"))
 
 
 __all__ = ["collective_patrol_and_defer_teacher", "trained_robots",
