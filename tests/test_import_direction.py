@@ -33,6 +33,7 @@ STAGES: dict[str, int] = {
     "learning": 50,
     "runtime": 60,
     "worlds": 70,
+    "engine": 72,  # the batched engine: runs worlds (their batch interface), never the CLI
     "demonstrators": 75,  # scripted demonstrators: drive training sessions in worlds
     "experiments": 80,
     "viz": 90,

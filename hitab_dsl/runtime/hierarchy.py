@@ -110,7 +110,7 @@ class HierarchyInterpreter:
         # ``runs`` overrides what a controller level runs (H4), e.g. the HFA being trained.
         self.runs = {level.level: level.runs for level in self.layout.levels[:-1]}
         for number, name in (runs or {}).items():
-            self.runs[number] = self._checked_runs(number, name)
+            self.runs[number] = checked_runs(lib, self.layout, number, name)
         for level in self.layout.levels[:-1]:
             controller = lib.controllers[level.kind]
             group = level.group or 1
@@ -122,25 +122,6 @@ class HierarchyInterpreter:
             self.levels.append(units)
             count *= group
         self.tick = 0
-
-    def _checked_runs(self, number: int, name: str) -> str:
-        from hitab_dsl.diagnostics import did_you_mean
-
-        levels = {level.level: level for level in self.layout.levels[:-1]}
-        if number not in levels:
-            raise RuntimeFault(f"layout `{self.layout.name}` has no controller level {number} "
-                               f"(it has {', '.join(map(str, sorted(levels))) or 'none'})")
-        controller = self.library.controllers[levels[number].kind]
-        plain = name.removeprefix(controller.name + ".")
-        hfa = controller.hfas.get(plain) if "." not in plain else None
-        if hfa is None:
-            hint = did_you_mean(plain.split(".")[-1], controller.hfas)
-            raise RuntimeFault(f"controller `{controller.name}` (level {number}) has no HFA "
-                               f"`{name}`" + (f"; {hint}" if hint else ""))
-        if hfa.params:
-            raise RuntimeFault(f"`{hfa.qualified}` takes parameters; a level can only run an "
-                               "HFA without")
-        return hfa.qualified
 
     def unit(self, level: int, index: int) -> _Unit:
         """The controller unit ``index`` (0-based) of layout level ``level``."""
@@ -203,6 +184,13 @@ class HierarchyInterpreter:
         records: list[ControllerRecord] = []
         cache: dict[tuple[int, int, str], float] = {}
         choices = choices or {}
+        # H1: every `within N` window of every controller takes this tick's value, whether or
+        # not anything reads it this tick (the window is the last N ticks, not the last N reads).
+        for depth, units in enumerate(self.levels):
+            for unit in units:
+                for name, feature in unit.controller.features.items():
+                    if feature.window is not None:
+                        self._controller_feature(depth, unit, name, cache)
         for depth, units in enumerate(self.levels):
             for unit in units:
                 records.append(self._step_controller(depth, unit, cache,
@@ -433,6 +421,29 @@ class HierarchyInterpreter:
         child = self.levels[depth + 1][subordinate]
         feature = child.controller.features[name]
         return self._controller_feature(depth + 1, child, name, cache), feature
+
+
+def checked_runs(library: m.Library, layout: m.LayoutDef, number: int, name: str) -> str:
+    """H4's override: the qualified HFA that controller level ``number`` of ``layout`` runs
+    instead of its own (RuntimeFault for a level or HFA that does not exist or takes
+    parameters)."""
+    from hitab_dsl.diagnostics import did_you_mean
+
+    levels = {level.level: level for level in layout.levels[:-1]}
+    if number not in levels:
+        raise RuntimeFault(f"layout `{layout.name}` has no controller level {number} "
+                           f"(it has {', '.join(map(str, sorted(levels))) or 'none'})")
+    controller = library.controllers[levels[number].kind]
+    plain = name.removeprefix(controller.name + ".")
+    hfa = controller.hfas.get(plain) if "." not in plain else None
+    if hfa is None:
+        hint = did_you_mean(plain.split(".")[-1], controller.hfas)
+        raise RuntimeFault(f"controller `{controller.name}` (level {number}) has no HFA "
+                           f"`{name}`" + (f"; {hint}" if hint else ""))
+    if hfa.params:
+        raise RuntimeFault(f"`{hfa.qualified}` takes parameters; a level can only run an "
+                           "HFA without")
+    return hfa.qualified
 
 
 def _argument_value(argument: ast.Argument) -> str | float | bool:

@@ -158,55 +158,12 @@ class ReferenceInterpreter:
         sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.seed_sequence = sequence
         self.rng = np.random.default_rng(sequence)
-        bindings = self._top_bindings(arguments or {})
+        bindings = top_bindings(self.program, self.top, arguments or {})
         self.agents = [self._new_instance(self.top.qualified, bindings)
                        for _ in range(world.agent_count)]
         self.tick = 0
 
     # ---- set-up ------------------------------------------------------------------------------
-
-    def _top_bindings(self, arguments: Mapping[str, str | float | bool]) -> dict[str, m.Bound]:
-        bound: dict[str, m.Bound] = {}
-        names = [p.name for p in self.top.params]
-        for name in arguments:
-            if name not in names:
-                from hitab_dsl.diagnostics import did_you_mean
-
-                hint = did_you_mean(name, names)
-                takes = ", ".join(f"`{n}`" for n in names) if names else "no arguments"
-                raise RuntimeFault(f"`{self.top.qualified}` has no parameter `{name}` (it takes "
-                                   f"{takes})" + (f"; {hint}" if hint else ""))
-        for param in self.top.params:
-            if param.name not in arguments:
-                raise RuntimeFault(f"`{self.top.qualified}` needs an argument for `{param.name}`")
-            value = arguments[param.name]
-            self._check_argument(param, value)
-            bound[param.name] = m.Bound("target" if param.kind == "target" else "literal", value)
-        return bound
-
-    def _check_argument(self, param: m.ParamDef, value: object) -> None:
-        """S8: a top-level argument has the parameter's type and lies in its range."""
-        where = f"argument `{param.name}` of `{self.top.qualified}`"
-        if param.kind == "target":
-            targets = self.program.library.targets
-            if not isinstance(value, str) or value not in targets:
-                from hitab_dsl.diagnostics import did_you_mean
-
-                hint = did_you_mean(str(value), targets)
-                raise RuntimeFault(f"{where} must be a target of the library, got {value!r}"
-                                   + (f"; {hint}" if hint else ""))
-            return
-        if param.kind == "bool":
-            if not isinstance(value, bool):
-                raise RuntimeFault(f"{where} is bool, got {value!r}")
-            return
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise RuntimeFault(f"{where} is {param.kind}, got {value!r}")
-        if param.kind == "int" and not float(value).is_integer():
-            raise RuntimeFault(f"{where} is int, got {value!r}")
-        if param.low is not None and not (param.low <= value <= param.high):  # type: ignore[operator]
-            raise RuntimeFault(f"{where} is {value!r}, outside [{m._num(param.low)}, "
-                               f"{m._num(param.high)}]")
 
     def _new_instance(self, name: str, bindings: dict[str, m.Bound]) -> _Instance:
         instance = _Instance(self.program.compiled(name), bindings)
@@ -356,6 +313,54 @@ class ReferenceInterpreter:
             out.append(instance.state)
             instance = instance.child
         return tuple(out)
+
+
+def top_bindings(program: Program, top: m.HfaDef,
+                 arguments: Mapping[str, str | float | bool]) -> dict[str, m.Bound]:
+    """S8: the top HFA's parameters bound to the run's ``arguments``, each checked: every
+    parameter given, no unknown name, the parameter's type, its range (RuntimeFault otherwise)."""
+    bound: dict[str, m.Bound] = {}
+    names = [p.name for p in top.params]
+    for name in arguments:
+        if name not in names:
+            from hitab_dsl.diagnostics import did_you_mean
+
+            hint = did_you_mean(name, names)
+            takes = ", ".join(f"`{n}`" for n in names) if names else "no arguments"
+            raise RuntimeFault(f"`{top.qualified}` has no parameter `{name}` (it takes "
+                               f"{takes})" + (f"; {hint}" if hint else ""))
+    for param in top.params:
+        if param.name not in arguments:
+            raise RuntimeFault(f"`{top.qualified}` needs an argument for `{param.name}`")
+        value = arguments[param.name]
+        _check_argument(program, top, param, value)
+        bound[param.name] = m.Bound("target" if param.kind == "target" else "literal", value)
+    return bound
+
+
+def _check_argument(program: Program, top: m.HfaDef, param: m.ParamDef, value: object) -> None:
+    """S8: a top-level argument has the parameter's type and lies in its range."""
+    where = f"argument `{param.name}` of `{top.qualified}`"
+    if param.kind == "target":
+        targets = program.library.targets
+        if not isinstance(value, str) or value not in targets:
+            from hitab_dsl.diagnostics import did_you_mean
+
+            hint = did_you_mean(str(value), targets)
+            raise RuntimeFault(f"{where} must be a target of the library, got {value!r}"
+                               + (f"; {hint}" if hint else ""))
+        return
+    if param.kind == "bool":
+        if not isinstance(value, bool):
+            raise RuntimeFault(f"{where} is bool, got {value!r}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RuntimeFault(f"{where} is {param.kind}, got {value!r}")
+    if param.kind == "int" and not float(value).is_integer():
+        raise RuntimeFault(f"{where} is int, got {value!r}")
+    if param.low is not None and not (param.low <= value <= param.high):  # type: ignore[operator]
+        raise RuntimeFault(f"{where} is {value!r}, outside [{m._num(param.low)}, "
+                           f"{m._num(param.high)}]")
 
 
 # ---- conditions -------------------------------------------------------------------------------

@@ -1,0 +1,349 @@
+"""The batched engine: every agent and controller of every run as rows of arrays, one kernel
+pass per tick.
+
+::
+
+    engine = BatchedEngine(library, ForageRuns(config, seeds), layout="Groups10x5",
+                           seeds=run_seeds)
+    engine.run(1000)
+    engine.world.collected  # per run
+
+Same meaning as :class:`~hitab_dsl.runtime.interpreter.ReferenceInterpreter` and
+:class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter` (docs/semantics.md S1-S10, H1-H6),
+tick for tick: a run gives the same states, behaviors and flags whichever engine runs it and
+however many other runs share its engine. What the tick does, in order (docs/engine.md):
+
+1. the world writes every agent's constant-argument features into one table;
+2. controllers: world-provided features, then aggregates and windows bottom level first, then
+   decisions and directives top level first (kernels.controller_features, step_controllers);
+3. the world writes the features whose arguments depend on what each agent was directed;
+4. agents decide, pulse and raise flags (kernels.step_agents);
+5. the world acts and advances.
+
+Random numbers: each run has one generator, made from its seed as the reference makes it; the
+engine reads it in chunks into ``draws[run]`` and consumes them in S9's order, so the numbers
+a run uses are the ones its reference run uses.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from hitab_dsl.engine import kernels
+from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
+from hitab_dsl.model import model as m
+from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
+from hitab_dsl.runtime.interpreter import (
+    AgentRecord,
+    LevelRecord,
+    Program,
+    RuntimeFault,
+    StepRecord,
+)
+from hitab_dsl.runtime.protocol import World
+from hitab_dsl.worlds.batch import ProtocolRuns, WorldBatch, decode
+
+Seed = int | np.random.SeedSequence
+
+
+def as_batch(worlds: WorldBatch | World | Sequence[World]) -> WorldBatch:
+    """A world batch as given, or one made of protocol worlds (one per run)."""
+    if hasattr(worlds, "features_into"):
+        return worlds  # type: ignore[return-value]
+    if isinstance(worlds, (list, tuple)):
+        return ProtocolRuns(worlds)
+    return ProtocolRuns([worlds])  # type: ignore[list-item]
+
+
+class BatchedEngine:
+    """Run one agent HFA (``hfa``, with ``arguments``) or a hierarchy ``layout`` on every run of
+    ``worlds``; ``seeds`` gives each run its generator (S9, S10), ``leaves`` is ``"sample"`` or
+    ``"argmax"``. With ``record=True`` :meth:`step` returns each run's records, the same
+    objects the reference interpreter returns (slow: for tests and tools)."""
+
+    def __init__(self, library: m.Library | Program, worlds: WorldBatch | World | Sequence[World],
+                 *, hfa: str | None = None, arguments: Mapping[str, str | float | bool] | None = None,
+                 layout: str | None = None, runs: Mapping[int, str] | None = None,
+                 seeds: Sequence[Seed] | Seed = 0, leaves: str = "sample",
+                 record: bool = False):
+        if leaves not in ("sample", "argmax"):
+            raise ValueError(f"The 'leaves' parameter of BatchedEngine must be 'sample' or "
+                             f"'argmax'. Got {leaves!r} instead.")
+        self.program = library if isinstance(library, Program) else Program(library)
+        self.world = as_batch(worlds)
+        world = self.world
+        R, N = world.runs, world.agents_per_run
+        if isinstance(seeds, (int, np.integer, np.random.SeedSequence)):
+            seeds = [seeds]
+        seeds = list(seeds)
+        if len(seeds) != R:
+            raise ValueError(f"{R} runs need {R} seeds; got {len(seeds)}")
+        self.plan: Plan = build_plan(self.program, N, hfa=hfa, arguments=arguments,
+                                     layout=layout, runs=runs, leaves=leaves)
+        plan = self.plan
+        world.bind(plan)
+        self.leaves = ARGMAX if leaves == "argmax" else SAMPLE
+        self.record = record
+        self.tick = 0
+        self.seed_sequences = [s if isinstance(s, np.random.SeedSequence)
+                               else np.random.SeedSequence(s) for s in seeds]
+        self.generators = [np.random.default_rng(s) for s in self.seed_sequences]
+        A, D = R * N, plan.agent_depth
+        self.runs, self.agents_per_run = R, N
+        # Agents (S3-S7): per stack level the node, its state, what its behavior raised last
+        # tick, whether a once behavior ran, whether the state was entered this tick, the flags
+        # raised for the parent; per agent the root's parameters.
+        self.node = np.full((A, D), -1, dtype=np.int64)
+        self.state = np.zeros((A, D), dtype=np.int64)
+        self.child_flags = np.zeros((A, D), dtype=np.int64)
+        self.pulsed = np.zeros((A, D), dtype=np.bool_)
+        self.entered = np.zeros((A, D), dtype=np.bool_)
+        self.raised_now = np.zeros((A, D), dtype=np.int64)
+        self.params = np.zeros((A, plan.max_params))
+        self.last_flags = np.zeros(A, dtype=np.int64)
+        self.features = np.zeros((A, max(len(plan.slots), 1)))
+        self.behavior = np.full(A, -1, dtype=np.int64)
+        self.behavior_args = np.zeros((A, plan.max_behavior_args))
+        self.flags = np.zeros(A, dtype=np.int64)
+        # Controllers, all levels, top level first; within a level run by run.
+        U = R * plan.units
+        Dc = plan.controller_depth
+        self.c_node = np.full((max(U, 1), Dc), -1, dtype=np.int64)
+        self.c_state = np.zeros((max(U, 1), Dc), dtype=np.int64)
+        self.c_entered = np.zeros((max(U, 1), Dc), dtype=np.bool_)
+        self.c_params = np.zeros((max(U, 1), plan.controller_max_params))
+        self.unit_raised = np.zeros(max(U, 1), dtype=np.int64)
+        width = max([len(level.features) for level in plan.levels] + [1])
+        self.cfeat = np.zeros((max(U, 1), width))
+        self.history = np.zeros((max(U, 1), plan.window_slots, plan.window_length))
+        self.history_count = np.zeros((max(U, 1), plan.window_slots), dtype=np.int64)
+        self.history_next = np.zeros((max(U, 1), plan.window_slots), dtype=np.int64)
+        # Levels as the kernels index them: units per run, group, span, global first unit.
+        self.levels = np.array([[lv.units, lv.group, lv.span, 0, len(lv.features), lv.root]
+                                for lv in plan.levels], dtype=np.int64).reshape(-1, 6)
+        first = 0
+        for row, level in zip(self.levels, plan.levels):
+            row[3] = first
+            first += R * level.units
+        # Scratch buffers for the kernels.
+        code = plan.tables[5]
+        self._x = np.zeros(max(plan.max_columns, 8, self._refs_width()))
+        self._stack = np.zeros(max(len(code), 1), dtype=np.bool_)
+        self._values = np.zeros(max([lv.group for lv in plan.levels] + [1, plan.window_length]))
+        self._window = np.zeros(plan.window_length)
+        self._scratch = np.zeros(max(plan.max_params, plan.controller_max_params, 1))
+        self._positions = np.zeros((1, 2))
+        self._draw_capacity = 4 * plan.draws_per_tick + 64
+        self._needs_draws = self.leaves == SAMPLE and len(plan.tables[9]) > 0
+        self.draws = np.zeros((R, self._draw_capacity if self._needs_draws else 1))
+        self.cursor = np.zeros(R, dtype=np.int64)
+        self._filled = np.zeros(R, dtype=np.int64)
+        self._constant = plan.constant_slots
+        self._dynamic = plan.dynamic_slots
+        self._allocate_records()
+        self._start()
+
+    def _refs_width(self) -> int:
+        refs = self.plan.controller[3]
+        rows = self.plan.controller[1]
+        width = int(rows[:, 5].max()) if len(rows) else 0
+        chains = self.plan.controller[5]
+        if len(chains):
+            width = max(width, int(chains[:, 3].max()))
+        return max(width, len(refs) and 1)
+
+    def _allocate_records(self) -> None:
+        plan = self.plan
+        A, D = self.node.shape
+        if self.record:
+            self.rec_depth = np.zeros(A, dtype=np.int64)
+            self.rec_node = np.zeros((A, D), dtype=np.int64)
+            self.rec_state = np.zeros((A, D), dtype=np.int64)
+            self.rec_entered = np.zeros((A, D), dtype=np.bool_)
+            self.rec_x = np.zeros((A, D, max(plan.max_columns, 1)))
+            U, Dc = self.c_node.shape
+            self.crec_depth = np.zeros(U, dtype=np.int64)
+            self.crec_node = np.zeros((U, Dc), dtype=np.int64)
+            self.crec_state = np.zeros((U, Dc), dtype=np.int64)
+            self.crec_x = np.zeros((U, max(plan.max_columns, 1)))
+        else:
+            self.rec_depth = np.zeros(1, dtype=np.int64)
+            self.rec_node = np.zeros((1, 1), dtype=np.int64)
+            self.rec_state = np.zeros((1, 1), dtype=np.int64)
+            self.rec_entered = np.zeros((1, 1), dtype=np.bool_)
+            self.rec_x = np.zeros((1, 1, 1))
+            self.crec_depth = np.zeros(1, dtype=np.int64)
+            self.crec_node = np.zeros((1, 1), dtype=np.int64)
+            self.crec_state = np.zeros((1, 1), dtype=np.int64)
+            self.crec_x = np.zeros((1, 1))
+
+    def _start(self) -> None:
+        """Every agent starts its layout level's HFA (or the top HFA); every controller unit
+        its level's (H4), each in its start state, entered on tick 0."""
+        plan = self.plan
+        tables = plan.tables
+        values = plan.agent_params
+        for a in range(self.node.shape[0]):
+            kernels.start_agent(tables, a, plan.agent_root, values, 0, self.node, self.state,
+                                self.child_flags, self.pulsed, self.entered, self.raised_now,
+                                self.params)
+        for row, level in zip(self.levels, plan.levels):
+            for u in range(row[3], row[3] + self.runs * level.units):
+                self.c_node[u, 0] = level.root
+                kernels.enter_controller(tables, u, 0, tables[0][level.root, 2], self.c_node,
+                                         self.c_state, self.c_entered)
+
+    # ---- one tick ----------------------------------------------------------------------------
+
+    def _refill(self) -> None:
+        """Top up each run's draws so that a tick can never run out (S9)."""
+        if not self._needs_draws:
+            return
+        need = self.plan.draws_per_tick
+        capacity = self._draw_capacity
+        for run in np.flatnonzero(self._filled - self.cursor < need):
+            keep = self._filled[run] - self.cursor[run]
+            self.draws[run, :keep] = self.draws[run, self.cursor[run]:self._filled[run]]
+            self.draws[run, keep:] = self.generators[run].random(capacity - keep)
+            self.cursor[run] = 0
+            self._filled[run] = capacity
+
+    def step(self) -> list[HierarchyStep] | list[StepRecord] | None:
+        """One tick of every run (S1, H5). Returns each run's records when recording."""
+        plan, world = self.plan, self.world
+        tables = plan.tables
+        R, N = self.runs, self.agents_per_run
+        self._refill()
+        if len(self._constant):
+            world.features_into(plan.slots, self._constant, self.params, self.features)
+        if plan.levels:
+            for li, fi, name in plan.world_controller_features:
+                row = self.levels[li]
+                values = world.controller_values(name, int(row[2]), int(row[0]))
+                self.cfeat[row[3]:row[3] + R * row[0], fi] = values
+            c = plan.controller
+            kernels.controller_features(tables, self.levels, c[1], c[2], c[3], R, N,
+                                        self.features, self.last_flags, self.unit_raised,
+                                        self.cfeat, self.history, self.history_count,
+                                        self.history_next, self._x, self._stack, self._values,
+                                        self._window)
+            if plan.uses_positions:
+                self._positions = world.positions_all()
+            kernels.step_controllers(tables, self.levels, c[4], c[5], c[3], c[6], c[7], R, N,
+                                     len(plan.targets), self.features, self.last_flags,
+                                     self.cfeat, self._positions, self.c_node, self.c_state,
+                                     self.c_entered, self.c_params, self.unit_raised,
+                                     self.node, self.state, self.child_flags, self.pulsed,
+                                     self.entered, self.raised_now, self.params, self.leaves,
+                                     self.draws, self.cursor, self.record, self.crec_depth,
+                                     self.crec_node, self.crec_state, self.crec_x, self._x,
+                                     self._stack, self._scratch, self._values)
+        if len(self._dynamic):
+            world.features_into(plan.slots, self._dynamic, self.params, self.features)
+        kernels.step_agents(tables, self.node, self.state, self.child_flags, self.pulsed,
+                            self.entered, self.raised_now, self.params, self.features,
+                            self.leaves, self.draws, self.cursor, N, self.behavior,
+                            self.behavior_args, self.flags, self.record, self.rec_depth,
+                            self.rec_node, self.rec_state, self.rec_entered, self.rec_x,
+                            self._x, self._stack)
+        world.act_all(self.behavior, self.behavior_args)
+        world.advance()
+        self.last_flags[:] = self.flags
+        records = self._records() if self.record else None
+        self.tick += 1
+        return records
+
+    def run(self, ticks: int) -> list:
+        """``ticks`` ticks; with recording, the records of every tick (a list per tick)."""
+        out = []
+        for _ in range(ticks):
+            records = self.step()
+            if records is not None:
+                out.append(records)
+        return out
+
+    # ---- records -----------------------------------------------------------------------------
+
+    def _target_name(self, code: float) -> str:
+        return str(decode(code, "target", self.plan.targets))
+
+    def _node_name(self, node: int, row: int) -> str:
+        """LevelRecord.hfa: the HFA's qualified name; a directed behavior's wrapper names its
+        bindings, as the reference interpreter's does (``direct:Move(X=agent:3)``)."""
+        plan = self.plan
+        wrapper = plan.node_wrappers[node]
+        if wrapper is None:
+            return plan.node_names[node]
+        parts = []
+        for name, kind, value, text in plan.node_patterns[node]:
+            if kind == 2:  # a root parameter: what this agent was given
+                text = self._target_name(self.params[row, int(value)])
+            parts.append(f"{name}={text}")
+        return f"direct:{wrapper}(" + ",".join(parts) + ")"
+
+    def _records(self) -> list:
+        plan = self.plan
+        R, N = self.runs, self.agents_per_run
+        out = []
+        flag_names = plan.flags
+        ncols = plan.tables[0][:, 4]
+        for run in range(R):
+            agents = []
+            for local in range(N):
+                a = run * N + local
+                levels = []
+                for d in range(int(self.rec_depth[a])):
+                    node = int(self.rec_node[a, d])
+                    base = plan.tables[0][node, 0]
+                    state = plan.state_names[base + int(self.rec_state[a, d])]
+                    x = tuple(float(v) for v in self.rec_x[a, d, :ncols[node]])
+                    levels.append(LevelRecord(self._node_name(node, a), state, x,
+                                              bool(self.rec_entered[a, d])))
+                code = int(self.behavior[a])
+                if code >= 0:
+                    kinds = plan.behavior_kinds[code]
+                    behavior = plan.behaviors[code]
+                    arguments = tuple(decode(self.behavior_args[a, k], kind, plan.targets)
+                                      for k, kind in enumerate(kinds))
+                else:
+                    behavior, arguments = None, ()
+                flags = tuple(sorted(name for bit, name in enumerate(flag_names)
+                                     if (int(self.flags[a]) >> bit) & 1))
+                agents.append(AgentRecord(local, tuple(levels), behavior, arguments, flags))
+            step = StepRecord(self.tick, tuple(agents))
+            if not plan.levels:
+                out.append(step)
+                continue
+            controllers = []
+            for row, level in zip(self.levels, plan.levels):
+                for i in range(level.units):
+                    u = int(row[3]) + run * level.units + i
+                    states = []
+                    for d in range(int(self.crec_depth[u])):
+                        node = int(self.crec_node[u, d])
+                        base = plan.tables[0][node, 0]
+                        states.append(plan.state_names[base + int(self.crec_state[u, d])])
+                    top = int(self.crec_node[u, 0])
+                    x = tuple(float(v) for v in self.crec_x[u, :ncols[top]])
+                    controllers.append(ControllerRecord(level.number, i, tuple(states), x))
+            out.append(HierarchyStep(self.tick, tuple(controllers), step))
+        return out
+
+    # ---- inspection --------------------------------------------------------------------------
+
+    def stack(self, agent: int, run: int = 0) -> tuple[str, ...]:
+        """Agent ``agent``'s stack in run ``run``, top to leaf (names of the current states)."""
+        plan = self.plan
+        a = run * self.agents_per_run + agent
+        out = []
+        for d in range(self.node.shape[1]):
+            node = int(self.node[a, d])
+            if node < 0:
+                break
+            out.append(plan.state_names[plan.tables[0][node, 0] + int(self.state[a, d])])
+        return tuple(out)
+
+
+__all__ = ["BatchedEngine", "RuntimeFault", "as_batch"]

@@ -1,0 +1,653 @@
+"""The batched engine's compiled kernels: one tick of every agent and every controller of every
+run, over the arrays of a :class:`~hitab_dsl.engine.plan.Plan`.
+
+Each kernel walks its rows in the order docs/semantics.md fixes for random draws (S9, H5):
+controllers level by level from the top, units in index order, each stack top down; then the
+agents in index order, each stack top down. Rows of several runs interleave by run, and each run
+draws from its own stream (``draws[run]``), so a run's draws come in the same order as when it
+runs alone. Floating-point work repeats the reference interpreter's operations exactly: the
+float32 cast of a tree test, numpy's cumulative sum for a leaf, numpy's pairwise summation for
+means.
+
+Compiled with numba (``cache=True``: compiled once per machine, then loaded from
+``__pycache__``). Setting ``NUMBA_DISABLE_JIT=1`` runs the same code as plain Python, which is
+how the tests check that compilation changes nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from hitab_dsl.engine.plan import (
+    ARG_DERIVED,
+    ARG_PARAM,
+    ARGMAX,
+    DERIVE_ARGMAX,
+    DERIVE_CLOSEST,
+    KIND_BASIC,
+    KIND_CHILD,
+    KIND_DIRECT,
+    N_ANY,
+    N_COLS,
+    N_NANY,
+    N_NCOLS,
+    N_NSTATES,
+    N_START,
+    N_STATES,
+    OP_AND,
+    OP_CMP,
+    OP_CONST,
+    OP_MEMBER,
+    OP_NOT,
+    OP_OR,
+    OP_RAISED,
+    OP_TEST,
+    REF_CFEAT,
+    REF_FLAG,
+    REF_LASTFLAG,
+    REF_SLOT,
+    S_ARGS,
+    S_BEHAVIOR,
+    S_BRAISES,
+    S_CHILD,
+    S_FLAG,
+    S_KIND,
+    S_NARGS,
+    S_NRULES,
+    S_ONCE,
+    S_RAISES,
+    S_RULES,
+    S_TREE,
+    SOURCE_WORLD,
+)
+
+# ---- numbers as numpy computes them -----------------------------------------------------------
+
+
+@njit(cache=True)
+def _block_sum(a, lo, n):
+    """numpy's pairwise summation of ``a[lo:lo+n]`` for n <= 128 (no further split)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def pairwise_sum(a, n):
+    """``np.sum(a[:n])`` exactly: numpy splits in halves (multiples of 8) down to blocks of at
+    most 128 and sums those as :func:`_block_sum`; the halves are added back up the tree. Done
+    here with an explicit stack of (start, length, partial sums)."""
+    if n <= 128:
+        return _block_sum(a, 0, n)
+    # Post-order walk of numpy's split tree.
+    starts = np.empty(64, np.int64)
+    lengths = np.empty(64, np.int64)
+    state = np.zeros(64, np.int64)  # 0: not split yet, 1: left done
+    partial = np.zeros(64)
+    top = 0
+    starts[0], lengths[0] = 0, n
+    result = 0.0
+    while top >= 0:
+        lo, length = starts[top], lengths[top]
+        if length <= 128:
+            value = _block_sum(a, lo, length)
+            top -= 1
+            while top >= 0:
+                if state[top] == 1:  # the left half is in partial: this was the right half
+                    value = partial[top] + value
+                    top -= 1
+                else:
+                    break
+            if top < 0:
+                result = value
+                break
+            # The left half of ``top`` finished: keep it, go right.
+            partial[top] = value
+            state[top] = 1
+            half = lengths[top] // 2
+            half -= half % 8
+            top += 1
+            starts[top], lengths[top], state[top] = starts[top - 1] + half, \
+                lengths[top - 1] - half, 0
+            continue
+        half = length // 2
+        half -= half % 8
+        top += 1
+        starts[top], lengths[top], state[top] = lo, half, 0
+    return result
+
+
+# ---- conditions and trees ---------------------------------------------------------------------
+
+
+@njit(cache=True)
+def holds(code_i, code_f, start, length, x, flags, stack):
+    """Evaluate the postfix condition ``code[start:start+length]`` on feature vector ``x`` and
+    flag mask ``flags`` (S2, S3)."""
+    top = 0
+    for q in range(start, start + length):
+        op = code_i[q, 0]
+        a = code_i[q, 1]
+        if op == OP_CONST:
+            stack[top] = a != 0
+            top += 1
+        elif op == OP_RAISED:
+            stack[top] = ((flags >> a) & 1) != 0
+            top += 1
+        elif op == OP_TEST:
+            stack[top] = x[a] != 0.0
+            top += 1
+        elif op == OP_MEMBER:
+            value = int(x[a])
+            stack[top] = 0 <= value < 63 and ((code_i[q, 2] >> value) & 1) != 0
+            top += 1
+        elif op == OP_CMP:
+            v = x[a]
+            w = code_f[q]
+            c = code_i[q, 2]
+            if c == 0:
+                r = v < w
+            elif c == 1:
+                r = v <= w
+            elif c == 2:
+                r = v > w
+            elif c == 3:
+                r = v >= w
+            elif c == 4:
+                r = v == w
+            else:
+                r = v != w
+            stack[top] = r
+            top += 1
+        elif op == OP_NOT:
+            stack[top - 1] = not stack[top - 1]
+        elif op == OP_AND:
+            r = True
+            for j in range(top - a, top):
+                r = r and stack[j]
+            top -= a
+            stack[top] = r
+            top += 1
+        elif op == OP_OR:
+            r = False
+            for j in range(top - a, top):
+                r = r or stack[j]
+            top -= a
+            stack[top] = r
+            top += 1
+    return stack[0]
+
+
+@njit(cache=True)
+def decide(tables, node, s, x, flags, leaves, draws, run, cursor, stack):
+    """S3: the any block's rules, then the state's, then its learned tree (S9); else stay."""
+    nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \
+        leaf_values, leaf_cumulative = tables
+    first = nodes[node, N_ANY]
+    for r in range(first, first + nodes[node, N_NANY]):
+        if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
+            return rules[r, 2]
+    g = nodes[node, N_STATES] + s
+    first = states[g, S_RULES]
+    for r in range(first, first + states[g, S_NRULES]):
+        if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
+            return rules[r, 2]
+    t = states[g, S_TREE]
+    if t < 0:
+        return s
+    at = trees[t, 0]
+    k = trees[t, 1]
+    while tree_nodes[at, 1] != -1:
+        if np.float32(x[tree_nodes[at, 0]]) <= thresholds[at]:
+            at = tree_nodes[at, 1]
+        else:
+            at = tree_nodes[at, 2]
+    leaf = tree_nodes[at, 3]
+    if leaves == ARGMAX:  # ties to the state declared first, as np.argmax
+        best = 0
+        for i in range(1, k):
+            if leaf_values[leaf + i] > leaf_values[leaf + best]:
+                best = i
+        return best
+    u = draws[run, cursor[run]]  # S9: one draw per consulted tree
+    cursor[run] += 1
+    index = k
+    for i in range(k):  # np.searchsorted(cumulative, u, side="right")
+        if leaf_cumulative[leaf + i] > u:
+            index = i
+            break
+    if index > k - 1:
+        index = k - 1
+    while leaf_values[leaf + index] == 0.0 and index > 0:  # u past the last mass (rounding)
+        index -= 1
+    return index
+
+
+# ---- agents -----------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def enter_agent(tables, a, d, s, node_of, state_of, child_flags, pulsed, entered, raised_now):
+    """S4: agent ``a`` enters state ``s`` at stack level ``d``; below it a fresh chain of
+    sub-HFAs starts, each in its start state."""
+    nodes = tables[0]
+    states = tables[1]
+    state_of[a, d] = s
+    child_flags[a, d] = 0
+    pulsed[a, d] = False
+    entered[a, d] = True
+    g = nodes[node_of[a, d], N_STATES] + s
+    level = d
+    while states[g, S_KIND] == KIND_CHILD:
+        level += 1
+        child = states[g, S_CHILD]
+        start = nodes[child, N_START]
+        node_of[a, level] = child
+        state_of[a, level] = start
+        child_flags[a, level] = 0
+        pulsed[a, level] = False
+        entered[a, level] = True
+        raised_now[a, level] = 0
+        g = nodes[child, N_STATES] + start
+    for below in range(level + 1, node_of.shape[1]):
+        node_of[a, below] = -1
+
+
+@njit(cache=True)
+def start_agent(tables, a, root, values, count, node_of, state_of, child_flags, pulsed,
+                entered, raised_now, params):
+    """A fresh instance of ``root`` on agent ``a``, its parameters ``values[:count]`` (H2)."""
+    node_of[a, 0] = root
+    for k in range(count):
+        params[a, k] = values[k]
+    raised_now[a, 0] = 0
+    enter_agent(tables, a, 0, tables[0][root, N_START], node_of, state_of, child_flags, pulsed,
+                entered, raised_now)
+
+
+@njit(cache=True)
+def step_agents(tables, node_of, state_of, child_flags, pulsed, entered, raised_now, params,
+                features, leaves, draws, cursor, agents_per_run, behavior, behavior_args,
+                flags_out, record, rec_depth, rec_node, rec_state, rec_entered, rec_x,
+                x, stack):
+    """S1-S9 for every agent, in index order: decide top down, pulse, raise flags bottom up.
+    Writes each agent's basic behavior (``-1``: none, a once behavior already run) and its
+    arguments, and the flags it raised anywhere in its stack."""
+    nodes, states, args, cols = tables[0], tables[1], tables[2], tables[3]
+    for a in range(node_of.shape[0]):
+        run = a // agents_per_run
+        d = 0
+        g = 0
+        while True:
+            n = node_of[a, d]
+            c0 = nodes[n, N_COLS]
+            nc = nodes[n, N_NCOLS]
+            for j in range(nc):  # S2: the node's feature columns, in order
+                ref = cols[c0 + j, 1]
+                if cols[c0 + j, 0] == REF_SLOT:
+                    x[j] = features[a, ref]
+                else:  # REF_FLAG: raised by the current state's behavior last tick
+                    x[j] = 1.0 if ((child_flags[a, d] >> ref) & 1) != 0 else 0.0
+            if record:
+                for j in range(nc):
+                    rec_x[a, d, j] = x[j]
+            s = state_of[a, d]
+            target = decide(tables, n, s, x, child_flags[a, d], leaves, draws, run, cursor,
+                            stack)
+            if target != s:  # S4; naming the current state means stay (S5)
+                enter_agent(tables, a, d, target, node_of, state_of, child_flags, pulsed,
+                            entered, raised_now)
+                s = target
+            if record:
+                rec_node[a, d] = n
+                rec_state[a, d] = s
+                rec_entered[a, d] = entered[a, d]
+            entered[a, d] = False
+            g = nodes[n, N_STATES] + s
+            if states[g, S_KIND] == KIND_BASIC:
+                if states[g, S_ONCE] != 0 and pulsed[a, d]:  # S7: already ran
+                    behavior[a] = -1
+                else:
+                    behavior[a] = states[g, S_BEHAVIOR]
+                    first = states[g, S_ARGS]
+                    for j in range(states[g, S_NARGS]):
+                        if args[first + j, 0] == ARG_PARAM:
+                            behavior_args[a, j] = params[a, int(args[first + j, 1])]
+                        else:
+                            behavior_args[a, j] = args[first + j, 1]
+                pulsed[a, d] = True
+                break
+            d += 1
+        if record:
+            rec_depth[a] = d + 1
+        # S6, bottom up: what each level's behavior raised; flag states raise for the parent
+        # and return to their start state.
+        raised = states[g, S_BRAISES]
+        flags = 0
+        for level in range(d, -1, -1):
+            n = node_of[a, level]
+            g = nodes[n, N_STATES] + state_of[a, level]
+            if level < d:
+                raised = raised_now[a, level + 1]
+            child_flags[a, level] = raised
+            raised_now[a, level] = states[g, S_RAISES]
+            if states[g, S_FLAG] != 0:
+                flags |= states[g, S_RAISES]
+                enter_agent(tables, a, level, nodes[n, N_START], node_of, state_of,
+                            child_flags, pulsed, entered, raised_now)
+        flags_out[a] = flags
+
+
+# ---- controllers ------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _subordinate_x(refs, r0, nr, sub, is_agent, features, last_flags, cfeat, x):
+    """The values an aggregate's or a derived target's argument reads on one subordinate."""
+    for j in range(nr):
+        kind = refs[r0 + j, 0]
+        ref = refs[r0 + j, 1]
+        if kind == REF_SLOT:
+            x[j] = features[sub, ref]
+        elif kind == REF_LASTFLAG:
+            x[j] = 1.0 if ((last_flags[sub] >> ref) & 1) != 0 else 0.0
+        else:  # REF_CFEAT
+            x[j] = cfeat[sub, ref]
+
+
+@njit(cache=True)
+def controller_features(tables, levels, feature_rows, feature_offsets, refs, runs,
+                        agents_per_run, features, last_flags, unit_raised, cfeat, history,
+                        history_count, history_next, x, stack, values, window):
+    """H1 for every unit of every run, bottom level first: aggregates over the immediate
+    subordinates (agents: this tick's features and last tick's flags; controllers: their
+    features, just computed, and last tick's flags), then each ``within N`` window takes the
+    value. World-provided features are already in ``cfeat``."""
+    code_i, code_f = tables[5], tables[6]
+    depth = levels.shape[0]
+    for li in range(depth - 1, -1, -1):
+        units, group, first = levels[li, 0], levels[li, 1], levels[li, 3]
+        agents_below = li == depth - 1
+        for run in range(runs):
+            for i in range(units):
+                u = first + run * units + i
+                if agents_below:
+                    sub0 = run * agents_per_run + i * group
+                else:
+                    sub0 = levels[li + 1, 3] + run * levels[li + 1, 0] + i * group
+                for f in range(levels[li, 4]):
+                    row = feature_offsets[li] + f
+                    if feature_rows[row, 0] == SOURCE_WORLD:
+                        continue
+                    aggregate = feature_rows[row, 1]
+                    start, length = feature_rows[row, 2], feature_rows[row, 3]
+                    r0, nr = feature_rows[row, 4], feature_rows[row, 5]
+                    condition = feature_rows[row, 8] != 0
+                    for j in range(group):
+                        sub = sub0 + j
+                        _subordinate_x(refs, r0, nr, sub, agents_below, features, last_flags,
+                                       cfeat, x)
+                        if condition:
+                            sub_flags = last_flags[sub] if agents_below else unit_raised[sub]
+                            values[j] = 1.0 if holds(code_i, code_f, start, length, x,
+                                                     sub_flags, stack) else 0.0
+                        else:  # mean/min/max of a feature: the value itself
+                            values[j] = x[code_i[start, 1]]
+                    value = _aggregate(aggregate, values, group)
+                    slot = feature_rows[row, 6]
+                    if slot >= 0:  # within N
+                        size = feature_rows[row, 7]
+                        history[u, slot, history_next[u, slot]] = value
+                        history_next[u, slot] = (history_next[u, slot] + 1) % size
+                        if history_count[u, slot] < size:
+                            history_count[u, slot] += 1
+                        count = history_count[u, slot]
+                        oldest = (history_next[u, slot] - count) % size
+                        for k in range(count):  # oldest first, as the deque holds them
+                            window[k] = history[u, slot, (oldest + k) % size]
+                        value = _aggregate_window(aggregate, window, count)
+                    cfeat[u, f] = value
+
+
+@njit(cache=True)
+def _aggregate(aggregate, values, n):
+    if aggregate == 0:  # any
+        for j in range(n):
+            if values[j] != 0.0:
+                return 1.0
+        return 0.0
+    if aggregate == 1:  # all
+        for j in range(n):
+            if values[j] == 0.0:
+                return 0.0
+        return 1.0
+    if aggregate == 2:  # count
+        return pairwise_sum(values, n)
+    if aggregate == 3 or aggregate == 4:  # fraction, mean
+        return pairwise_sum(values, n) / n if n else 0.0
+    if n == 0:
+        return 0.0
+    best = values[0]
+    for j in range(1, n):
+        if aggregate == 5:
+            if values[j] < best:
+                best = values[j]
+        elif values[j] > best:
+            best = values[j]
+    return best
+
+
+@njit(cache=True)
+def _aggregate_window(aggregate, window, n):
+    if aggregate == 0:
+        for j in range(n):
+            if window[j] != 0.0:
+                return 1.0
+        return 0.0
+    if aggregate == 1:
+        for j in range(n):
+            if window[j] == 0.0:
+                return 0.0
+        return 1.0
+    return pairwise_sum(window, n) / n
+
+
+@njit(cache=True)
+def enter_controller(tables, u, d, s, node_of, state_of, entered):
+    """A controller unit enters state ``s`` at level ``d`` of its own stack (S4, H2)."""
+    nodes = tables[0]
+    states = tables[1]
+    state_of[u, d] = s
+    entered[u, d] = True
+    g = nodes[node_of[u, d], N_STATES] + s
+    level = d
+    while states[g, S_KIND] == KIND_CHILD:
+        level += 1
+        child = states[g, S_CHILD]
+        start = nodes[child, N_START]
+        node_of[u, level] = child
+        state_of[u, level] = start
+        entered[u, level] = True
+        g = nodes[child, N_STATES] + start
+    for below in range(level + 1, node_of.shape[1]):
+        node_of[u, below] = -1
+
+
+@njit(cache=True)
+def _derived(tables, derived, chain, refs, levels, li, run, i, j, agents_per_run, n_targets,
+             features, last_flags, cfeat, unit_raised, positions, x, stack):
+    """H3: the agent (run-local index) a derived target names for subordinate ``j`` of unit
+    ``i`` at level ``li``."""
+    code_i, code_f = tables[5], tables[6]
+    derivation, c0 = derived[0], derived[1]
+    depth = levels.shape[0]
+    group = levels[li, 1]
+    if derivation == DERIVE_CLOSEST:  # over agents only (checked by the plan)
+        start, length, r0, nr = chain[c0, 0], chain[c0, 1], chain[c0, 2], chain[c0, 3]
+        sub0 = run * agents_per_run + i * group
+        me = sub0 + j
+        best = -1
+        best_distance = np.inf
+        for k in range(group):
+            other = sub0 + k
+            if other == me:
+                continue
+            _subordinate_x(refs, r0, nr, other, True, features, last_flags, cfeat, x)
+            if not holds(code_i, code_f, start, length, x, last_flags[other], stack):
+                continue
+            dx = positions[other, 0] - positions[me, 0]
+            dy = positions[other, 1] - positions[me, 1]
+            distance = np.sqrt(dx * dx + dy * dy)
+            if distance < best_distance:  # the first of equals wins, as np.argmin
+                best, best_distance = other, distance
+        if best < 0:
+            best = me  # nobody else qualifies: the subordinate itself (H3)
+        return n_targets + best - run * agents_per_run
+    # argmax / argmin, descending level by level to one agent.
+    level = li
+    unit_index = i
+    step = 0
+    while True:
+        start, length = chain[c0 + step, 0], chain[c0 + step, 1]
+        r0, nr = chain[c0 + step, 2], chain[c0 + step, 3]
+        group = levels[level, 1]
+        below_agents = level == depth - 1
+        if below_agents:
+            sub0 = run * agents_per_run + unit_index * group
+        else:
+            sub0 = levels[level + 1, 3] + run * levels[level + 1, 0] + unit_index * group
+        pick = 0
+        best_value = 0.0
+        for k in range(group):
+            _subordinate_x(refs, r0, nr, sub0 + k, below_agents, features, last_flags, cfeat,
+                           x)
+            value = x[code_i[start, 1]]
+            if k == 0 or (value > best_value if derivation == DERIVE_ARGMAX
+                          else value < best_value):
+                pick, best_value = k, value
+        if below_agents:
+            return n_targets + sub0 + pick - run * agents_per_run
+        unit_index = unit_index * group + pick
+        level += 1
+        step += 1
+
+
+@njit(cache=True)
+def step_controllers(tables, levels, derived_rows, chain, refs, directives, directive_args,
+                     runs, agents_per_run, n_targets, features, last_flags, cfeat, positions,
+                     c_node, c_state, c_entered, c_params, unit_raised, a_node, a_state,
+                     a_child_flags, a_pulsed, a_entered, a_raised_now, a_params, leaves, draws,
+                     cursor, record, crec_depth, crec_node, crec_state, crec_x, x, stack,
+                     scratch, values):
+    """H2-H5: every unit decides top level first, units in index order, its stack top down;
+    entering a direct state starts the directed behavior on every immediate subordinate (an
+    agent or a controller below, which decides later this same tick)."""
+    nodes, states, cols = tables[0], tables[1], tables[3]
+    depth = levels.shape[0]
+    for li in range(depth):
+        units, group, first = levels[li, 0], levels[li, 1], levels[li, 3]
+        for run in range(runs):
+            for i in range(units):
+                u = first + run * units + i
+                d = 0
+                raised = 0
+                while True:
+                    n = c_node[u, d]
+                    c0 = nodes[n, N_COLS]
+                    nc = nodes[n, N_NCOLS]
+                    for j in range(nc):
+                        x[j] = cfeat[u, cols[c0 + j, 1]]
+                    if record and d == 0:
+                        for j in range(nc):
+                            crec_x[u, j] = x[j]
+                    s = c_state[u, d]
+                    # A controller's own instances never hold flags from below (H2).
+                    target = decide(tables, n, s, x, 0, leaves, draws, run, cursor, stack)
+                    if target != s:
+                        enter_controller(tables, u, d, target, c_node, c_state, c_entered)
+                        s = target
+                    if record:
+                        crec_node[u, d] = n
+                        crec_state[u, d] = s
+                    g = nodes[n, N_STATES] + s
+                    if states[g, S_KIND] == KIND_DIRECT and c_entered[u, d]:
+                        _direct(tables, levels, derived_rows, chain, refs, directives,
+                                directive_args, states[g, S_CHILD], li, run, i, u,
+                                agents_per_run, n_targets, features, last_flags, cfeat,
+                                positions, c_node, c_state, c_entered, c_params, unit_raised,
+                                a_node, a_state, a_child_flags, a_pulsed, a_entered,
+                                a_raised_now, a_params, x, stack, scratch, values)
+                    c_entered[u, d] = False
+                    if states[g, S_FLAG] != 0:
+                        raised |= states[g, S_RAISES]
+                        enter_controller(tables, u, d, nodes[n, N_START], c_node, c_state,
+                                         c_entered)
+                        break
+                    if states[g, S_KIND] != KIND_CHILD:
+                        break
+                    d += 1
+                if record:
+                    crec_depth[u] = d + 1
+                unit_raised[u] = raised
+
+
+@njit(cache=True)
+def _direct(tables, levels, derived_rows, chain, refs, directives, directive_args, directive,
+            li, run, i, u, agents_per_run, n_targets, features, last_flags, cfeat, positions,
+            c_node, c_state, c_entered, c_params, unit_raised, a_node, a_state, a_child_flags,
+            a_pulsed, a_entered, a_raised_now, a_params, x, stack, scratch, values):
+    """H2: every immediate subordinate of unit ``u`` starts the directed root."""
+    depth = levels.shape[0]
+    group = levels[li, 1]
+    root = directives[directive, 0]
+    a0, na = directives[directive, 1], directives[directive, 2]
+    agents_below = li == depth - 1
+    for j in range(group):
+        for k in range(na):
+            kind = directive_args[a0 + k, 0]
+            value = directive_args[a0 + k, 1]
+            if kind == ARG_PARAM:
+                scratch[k] = c_params[u, int(value)]
+            elif kind == ARG_DERIVED:
+                scratch[k] = _derived(tables, derived_rows[int(value)], chain, refs, levels, li,
+                                      run, i, j, agents_per_run, n_targets, features,
+                                      last_flags, cfeat, unit_raised, positions, values,
+                                      stack)
+            else:
+                scratch[k] = value
+        if agents_below:
+            a = run * agents_per_run + i * group + j
+            start_agent(tables, a, root, scratch, na, a_node, a_state, a_child_flags, a_pulsed,
+                        a_entered, a_raised_now, a_params)
+        else:
+            v = levels[li + 1, 3] + run * levels[li + 1, 0] + i * group + j
+            c_node[v, 0] = root
+            for k in range(na):
+                c_params[v, k] = scratch[k]
+            enter_controller(tables, v, 0, tables[0][root, N_START], c_node, c_state, c_entered)
+
+
+__all__ = ["controller_features", "decide", "holds", "pairwise_sum", "step_agents",
+           "step_controllers", "KIND_DIRECT", "REF_CFEAT", "REF_FLAG", "REF_LASTFLAG",
+           "ARG_DERIVED", "N_NSTATES", "S_CHILD"]
