@@ -13,16 +13,18 @@ Same meaning as :class:`~hitab_dsl.runtime.interpreter.ReferenceInterpreter` and
 tick for tick: a run gives the same states, behaviors and flags whichever engine runs it and
 however many other runs share its engine. What the tick does, in order (docs/engine.md):
 
-1. the world writes every agent's constant-argument features into one table;
-2. controllers: world-provided features, then aggregates and windows bottom level first, then
-   decisions and directives top level first (kernels.controller_features, step_controllers);
-3. the world writes the features whose arguments depend on what each agent was directed;
-4. agents decide, pulse and raise flags (kernels.step_agents);
-5. the world acts and advances.
+1. controllers: world-provided features, the agent features their aggregates read, then
+   aggregates and windows bottom level first, then decisions and directives top level first
+   (kernels.controller_features, kernels.step_controllers);
+2. agents, one stack level at a time over all of them: the world writes the features that
+   level reads (only those: kernels.agent_demand), then every agent decides at that level
+   (kernels.decide_agents); agents whose level runs a basic behavior are done;
+3. flags bottom up (kernels.finish_agents); the world acts and advances.
 
-Random numbers: each run has one generator, made from its seed as the reference makes it; the
-engine reads it in chunks into ``draws[run]`` and consumes them in S9's order, so the numbers
-a run uses are the ones its reference run uses.
+Random numbers (S9, block rule): each run has one generator, made from its seed as the
+reference makes it; every tick takes one block of numbers from it, one per controller and per
+agent per stack level. The engine reads the generator for many ticks at a time into
+``draws[run]``; the numbers of a tick are the same as the reference's.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ Seed = int | np.random.SeedSequence
 
 def as_batch(worlds: WorldBatch | World | Sequence[World]) -> WorldBatch:
     """A world batch as given, or one made of protocol worlds (one per run)."""
-    if hasattr(worlds, "features_into"):
+    if hasattr(worlds, "feature_pairs"):
         return worlds  # type: ignore[return-value]
     if isinstance(worlds, (list, tuple)):
         return ProtocolRuns(worlds)
@@ -67,10 +69,14 @@ class BatchedEngine:
                  *, hfa: str | None = None, arguments: Mapping[str, str | float | bool] | None = None,
                  layout: str | None = None, runs: Mapping[int, str] | None = None,
                  seeds: Sequence[Seed] | Seed = 0, leaves: str = "sample",
-                 record: bool = False):
+                 draws: str = "block", record: bool = False):
         if leaves not in ("sample", "argmax"):
             raise ValueError(f"The 'leaves' parameter of BatchedEngine must be 'sample' or "
                              f"'argmax'. Got {leaves!r} instead.")
+        if draws != "block":
+            raise RuntimeFault(f"the batched engine draws by S9's block rule; draws={draws!r} "
+                               "(one draw per consulted tree, in turn) is the reference "
+                               "interpreter's only: run it with the reference engine")
         self.program = library if isinstance(library, Program) else Program(library)
         self.world = as_batch(worlds)
         world = self.world
@@ -85,6 +91,7 @@ class BatchedEngine:
         plan = self.plan
         world.bind(plan)
         self.leaves = ARGMAX if leaves == "argmax" else SAMPLE
+        self.layout = layout  # a layout's runs give HierarchyStep records, even with no controller
         self.record = record
         self.tick = 0
         self.seed_sequences = [s if isinstance(s, np.random.SeedSequence)
@@ -95,15 +102,21 @@ class BatchedEngine:
         # Agents (S3-S7): per stack level the node, its state, what its behavior raised last
         # tick, whether a once behavior ran, whether the state was entered this tick, the flags
         # raised for the parent; per agent the root's parameters.
-        self.node = np.full((A, D), -1, dtype=np.int64)
-        self.state = np.zeros((A, D), dtype=np.int64)
-        self.child_flags = np.zeros((A, D), dtype=np.int64)
-        self.pulsed = np.zeros((A, D), dtype=np.bool_)
-        self.entered = np.zeros((A, D), dtype=np.bool_)
-        self.raised_now = np.zeros((A, D), dtype=np.int64)
+        self.node = np.full((A, D + 1), -1, dtype=np.int64)  # one spare level: never a node
+        self.state = np.zeros((A, D + 1), dtype=np.int64)
+        self.child_flags = np.zeros((A, D + 1), dtype=np.int64)
+        self.pulsed = np.zeros((A, D + 1), dtype=np.bool_)
+        self.entered = np.zeros((A, D + 1), dtype=np.bool_)
+        self.raised_now = np.zeros((A, D + 1), dtype=np.int64)
         self.params = np.zeros((A, plan.max_params))
         self.last_flags = np.zeros(A, dtype=np.int64)
+        # World features, by slot; a value is this tick's when its stamp is the tick.
         self.features = np.zeros((A, max(len(plan.slots), 1)))
+        self.stamp = np.full((A, max(len(plan.slots), 1)), -1, dtype=np.int64)
+        self._pair_rows = np.zeros(A * max(plan.max_columns, 1), dtype=np.int64)
+        self._pair_slots = np.zeros(A * max(plan.max_columns, 1), dtype=np.int64)
+        self.active = np.zeros(A, dtype=np.bool_)
+        self.leaf = np.zeros(A, dtype=np.int64)
         self.behavior = np.full(A, -1, dtype=np.int64)
         self.behavior_args = np.zeros((A, plan.max_behavior_args))
         self.flags = np.zeros(A, dtype=np.int64)
@@ -120,13 +133,20 @@ class BatchedEngine:
         self.history = np.zeros((max(U, 1), plan.window_slots, plan.window_length))
         self.history_count = np.zeros((max(U, 1), plan.window_slots), dtype=np.int64)
         self.history_next = np.zeros((max(U, 1), plan.window_slots), dtype=np.int64)
-        # Levels as the kernels index them: units per run, group, span, global first unit.
-        self.levels = np.array([[lv.units, lv.group, lv.span, 0, len(lv.features), lv.root]
-                                for lv in plan.levels], dtype=np.int64).reshape(-1, 6)
-        first = 0
+        # Levels as the kernels index them: units per run, group, span, global first unit,
+        # features, root, and how many units of the run come before the level's (S9).
+        self.levels = np.zeros((len(plan.levels), 7), dtype=np.int64)
+        first = before = 0
         for row, level in zip(self.levels, plan.levels):
-            row[3] = first
+            row[:] = (level.units, level.group, level.span, first, len(level.features),
+                      level.root, before)
             first += R * level.units
+            before += level.units
+        # The agent features controllers read (aggregates, derived targets): every agent's.
+        slots = np.unique([ref for kind, ref in plan.controller[3] if kind == 0]).astype(np.int64)
+        self._controller_slots = slots
+        self._controller_rows = np.repeat(np.arange(A, dtype=np.int64), len(slots))
+        self._controller_pair_slots = np.tile(slots, A)
         # Scratch buffers for the kernels.
         code = plan.tables[5]
         self._x = np.zeros(max(plan.max_columns, 8, self._refs_width()))
@@ -135,13 +155,15 @@ class BatchedEngine:
         self._window = np.zeros(plan.window_length)
         self._scratch = np.zeros(max(plan.max_params, plan.controller_max_params, 1))
         self._positions = np.zeros((1, 2))
-        self._draw_capacity = 4 * plan.draws_per_tick + 64
+        # S9's block: per tick, one number per controller and per agent per stack level, as
+        # deep as the library's deepest stacks (the reference draws the same).
+        self._depths = self.program.stack_depths()
+        self._block = plan.units * self._depths[1] + N * self._depths[0]
         self._needs_draws = self.leaves == SAMPLE and len(plan.tables[9]) > 0
-        self.draws = np.zeros((R, self._draw_capacity if self._needs_draws else 1))
-        self.cursor = np.zeros(R, dtype=np.int64)
-        self._filled = np.zeros(R, dtype=np.int64)
-        self._constant = plan.constant_slots
-        self._dynamic = plan.dynamic_slots
+        self._chunk = max(1, min(256, (1 << 20) // max(R * self._block, 1))) \
+            if self._needs_draws else 1
+        self.draws = np.zeros((R, self._chunk * self._block if self._needs_draws else 1))
+        self._chunk_start = -self._chunk  # the tick the buffered numbers start at
         self._allocate_records()
         self._start()
 
@@ -158,7 +180,6 @@ class BatchedEngine:
         plan = self.plan
         A, D = self.node.shape
         if self.record:
-            self.rec_depth = np.zeros(A, dtype=np.int64)
             self.rec_node = np.zeros((A, D), dtype=np.int64)
             self.rec_state = np.zeros((A, D), dtype=np.int64)
             self.rec_entered = np.zeros((A, D), dtype=np.bool_)
@@ -169,7 +190,6 @@ class BatchedEngine:
             self.crec_state = np.zeros((U, Dc), dtype=np.int64)
             self.crec_x = np.zeros((U, max(plan.max_columns, 1)))
         else:
-            self.rec_depth = np.zeros(1, dtype=np.int64)
             self.rec_node = np.zeros((1, 1), dtype=np.int64)
             self.rec_state = np.zeros((1, 1), dtype=np.int64)
             self.rec_entered = np.zeros((1, 1), dtype=np.bool_)
@@ -192,37 +212,38 @@ class BatchedEngine:
         for row, level in zip(self.levels, plan.levels):
             for u in range(row[3], row[3] + self.runs * level.units):
                 self.c_node[u, 0] = level.root
-                kernels.enter_controller(tables, u, 0, tables[0][level.root, 2], self.c_node,
-                                         self.c_state, self.c_entered)
+                kernels.enter_controller(tables[0], tables[1], u, 0, tables[0][level.root, 2],
+                                         self.c_node, self.c_state, self.c_entered)
 
     # ---- one tick ----------------------------------------------------------------------------
 
-    def _refill(self) -> None:
-        """Top up each run's draws so that a tick can never run out (S9)."""
+    def _draw_offset(self) -> int:
+        """Where this tick's block starts in each run's ``draws`` (refilled every so many
+        ticks: the stream is the generator's, in order, as the reference takes it)."""
         if not self._needs_draws:
-            return
-        need = self.plan.draws_per_tick
-        capacity = self._draw_capacity
-        for run in np.flatnonzero(self._filled - self.cursor < need):
-            keep = self._filled[run] - self.cursor[run]
-            self.draws[run, :keep] = self.draws[run, self.cursor[run]:self._filled[run]]
-            self.draws[run, keep:] = self.generators[run].random(capacity - keep)
-            self.cursor[run] = 0
-            self._filled[run] = capacity
+            return 0
+        if self.tick - self._chunk_start >= self._chunk:
+            for run, generator in enumerate(self.generators):
+                self.draws[run] = generator.random(self.draws.shape[1])
+            self._chunk_start = self.tick
+        return (self.tick - self._chunk_start) * self._block
 
     def step(self) -> list[HierarchyStep] | list[StepRecord] | None:
         """One tick of every run (S1, H5). Returns each run's records when recording."""
         plan, world = self.plan, self.world
         tables = plan.tables
         R, N = self.runs, self.agents_per_run
-        self._refill()
-        if len(self._constant):
-            world.features_into(plan.slots, self._constant, self.params, self.features)
+        tick = self.tick
+        offset = self._draw_offset()
         if plan.levels:
             for li, fi, name in plan.world_controller_features:
                 row = self.levels[li]
                 values = world.controller_values(name, int(row[2]), int(row[0]))
                 self.cfeat[row[3]:row[3] + R * row[0], fi] = values
+            if len(self._controller_slots):
+                world.feature_pairs(plan.slots, self._controller_rows,
+                                    self._controller_pair_slots, self.params, self.features)
+                self.stamp[:, self._controller_slots] = tick
             c = plan.controller
             kernels.controller_features(tables, self.levels, c[1], c[2], c[3], R, N,
                                         self.features, self.last_flags, self.unit_raised,
@@ -237,17 +258,32 @@ class BatchedEngine:
                                      self.c_entered, self.c_params, self.unit_raised,
                                      self.node, self.state, self.child_flags, self.pulsed,
                                      self.entered, self.raised_now, self.params, self.leaves,
-                                     self.draws, self.cursor, self.record, self.crec_depth,
-                                     self.crec_node, self.crec_state, self.crec_x, self._x,
-                                     self._stack, self._scratch, self._values)
-        if len(self._dynamic):
-            world.features_into(plan.slots, self._dynamic, self.params, self.features)
-        kernels.step_agents(tables, self.node, self.state, self.child_flags, self.pulsed,
-                            self.entered, self.raised_now, self.params, self.features,
-                            self.leaves, self.draws, self.cursor, N, self.behavior,
-                            self.behavior_args, self.flags, self.record, self.rec_depth,
-                            self.rec_node, self.rec_state, self.rec_entered, self.rec_x,
-                            self._x, self._stack)
+                                     self.draws, offset, self._depths[1], self.record,
+                                     self.crec_depth, self.crec_node, self.crec_state,
+                                     self.crec_x, self._x, self._stack, self._scratch,
+                                     self._values)
+        nodes, cols = tables[0], tables[3]
+        self.active[:] = True
+        count = kernels.agent_demand(nodes, cols, self.node, self.active, 0, self.stamp, tick,
+                                     self._pair_rows, self._pair_slots)
+        agents_base = offset + plan.units * self._depths[1]
+        for d in range(plan.agent_depth):
+            if count:
+                world.feature_pairs(plan.slots, self._pair_rows[:count],
+                                    self._pair_slots[:count], self.params, self.features)
+            count = kernels.decide_agents(tables, d, self.node, self.state, self.child_flags,
+                                          self.pulsed, self.entered, self.raised_now,
+                                          self.params, self.features, self.active, self.leaf,
+                                          self.leaves, self.draws, agents_base,
+                                          self._depths[0], N, self.behavior,
+                                          self.behavior_args, self.record, self.rec_node,
+                                          self.rec_state, self.rec_entered, self.rec_x,
+                                          self._x, self._stack, self.stamp, tick,
+                                          self._pair_rows, self._pair_slots)
+            if count == 0 and not self.active.any():
+                break
+        kernels.finish_agents(nodes, tables[1], self.node, self.state, self.child_flags,
+                              self.pulsed, self.entered, self.raised_now, self.leaf, self.flags)
         world.act_all(self.behavior, self.behavior_args)
         world.advance()
         self.last_flags[:] = self.flags
@@ -294,7 +330,7 @@ class BatchedEngine:
             for local in range(N):
                 a = run * N + local
                 levels = []
-                for d in range(int(self.rec_depth[a])):
+                for d in range(int(self.leaf[a]) + 1):
                     node = int(self.rec_node[a, d])
                     base = plan.tables[0][node, 0]
                     state = plan.state_names[base + int(self.rec_state[a, d])]
@@ -313,7 +349,7 @@ class BatchedEngine:
                                      if (int(self.flags[a]) >> bit) & 1))
                 agents.append(AgentRecord(local, tuple(levels), behavior, arguments, flags))
             step = StepRecord(self.tick, tuple(agents))
-            if not plan.levels:
+            if self.layout is None:
                 out.append(step)
                 continue
             controllers = []

@@ -141,7 +141,7 @@ def pairwise_sum(a, n):
 # ---- conditions and trees ---------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def holds(code_i, code_f, start, length, x, flags, stack):
     """Evaluate the postfix condition ``code[start:start+length]`` on feature vector ``x`` and
     flag mask ``flags`` (S2, S3)."""
@@ -199,60 +199,14 @@ def holds(code_i, code_f, start, length, x, flags, stack):
     return stack[0]
 
 
-@njit(cache=True)
-def decide(tables, node, s, x, flags, leaves, draws, run, cursor, stack):
-    """S3: the any block's rules, then the state's, then its learned tree (S9); else stay."""
-    nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \
-        leaf_values, leaf_cumulative = tables
-    first = nodes[node, N_ANY]
-    for r in range(first, first + nodes[node, N_NANY]):
-        if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
-            return rules[r, 2]
-    g = nodes[node, N_STATES] + s
-    first = states[g, S_RULES]
-    for r in range(first, first + states[g, S_NRULES]):
-        if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
-            return rules[r, 2]
-    t = states[g, S_TREE]
-    if t < 0:
-        return s
-    at = trees[t, 0]
-    k = trees[t, 1]
-    while tree_nodes[at, 1] != -1:
-        if np.float32(x[tree_nodes[at, 0]]) <= thresholds[at]:
-            at = tree_nodes[at, 1]
-        else:
-            at = tree_nodes[at, 2]
-    leaf = tree_nodes[at, 3]
-    if leaves == ARGMAX:  # ties to the state declared first, as np.argmax
-        best = 0
-        for i in range(1, k):
-            if leaf_values[leaf + i] > leaf_values[leaf + best]:
-                best = i
-        return best
-    u = draws[run, cursor[run]]  # S9: one draw per consulted tree
-    cursor[run] += 1
-    index = k
-    for i in range(k):  # np.searchsorted(cumulative, u, side="right")
-        if leaf_cumulative[leaf + i] > u:
-            index = i
-            break
-    if index > k - 1:
-        index = k - 1
-    while leaf_values[leaf + index] == 0.0 and index > 0:  # u past the last mass (rounding)
-        index -= 1
-    return index
-
-
 # ---- agents -----------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def enter_agent(tables, a, d, s, node_of, state_of, child_flags, pulsed, entered, raised_now):
+def enter_agent(nodes, states, a, d, s, node_of, state_of, child_flags, pulsed, entered,
+                raised_now):
     """S4: agent ``a`` enters state ``s`` at stack level ``d``; below it a fresh chain of
     sub-HFAs starts, each in its start state."""
-    nodes = tables[0]
-    states = tables[1]
     state_of[a, d] = s
     child_flags[a, d] = 0
     pulsed[a, d] = False
@@ -282,67 +236,159 @@ def start_agent(tables, a, root, values, count, node_of, state_of, child_flags, 
     for k in range(count):
         params[a, k] = values[k]
     raised_now[a, 0] = 0
-    enter_agent(tables, a, 0, tables[0][root, N_START], node_of, state_of, child_flags, pulsed,
-                entered, raised_now)
+    enter_agent(tables[0], tables[1], a, 0, tables[0][root, N_START], node_of, state_of,
+                child_flags, pulsed, entered, raised_now)
 
 
 @njit(cache=True)
-def step_agents(tables, node_of, state_of, child_flags, pulsed, entered, raised_now, params,
-                features, leaves, draws, cursor, agents_per_run, behavior, behavior_args,
-                flags_out, record, rec_depth, rec_node, rec_state, rec_entered, rec_x,
-                x, stack):
-    """S1-S9 for every agent, in index order: decide top down, pulse, raise flags bottom up.
-    Writes each agent's basic behavior (``-1``: none, a once behavior already run) and its
-    arguments, and the flags it raised anywhere in its stack."""
-    nodes, states, args, cols = tables[0], tables[1], tables[2], tables[3]
+def agent_demand(nodes, cols, node_of, active, d, stamp, tick, pair_rows, pair_slots):
+    """The world features the active agents' level-``d`` automata read this tick and nobody has
+    asked for yet, as (row, slot) pairs; marks them asked. Returns how many."""
+    count = 0
     for a in range(node_of.shape[0]):
+        if not active[a]:
+            continue
+        n = node_of[a, d]
+        c0 = nodes[n, N_COLS]
+        for j in range(nodes[n, N_NCOLS]):
+            if cols[c0 + j, 0] == REF_SLOT:
+                slot = cols[c0 + j, 1]
+                if stamp[a, slot] != tick:
+                    stamp[a, slot] = tick
+                    pair_rows[count] = a
+                    pair_slots[count] = slot
+                    count += 1
+    return count
+
+
+@njit(cache=True)
+def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, raised_now,
+                  params, features, active, leaf, leaves, draws, draw_base, draw_depth,
+                  agents_per_run, behavior, behavior_args, record, rec_node, rec_state,
+                  rec_entered, rec_x, x, stack, stamp, tick, pair_rows, pair_slots):
+    """S2-S9 at stack level ``d`` for every agent still active (its stack reaches ``d``):
+    evaluate the level's feature columns, decide, enter (S4), and, where the level runs a basic
+    behavior, choose it (S7) and stop. Agents are independent within a tick (each reads the
+    world as the tick found it), so levels go one at a time over all agents: the features the
+    next level reads are known only now. Returns how many (row, slot) pairs the next level
+    needs, written to ``pair_rows`` and ``pair_slots`` (see :func:`agent_demand`).
+
+    S9 (block rule): agent ``a`` (run-local) at level ``d`` uses number ``draw_base + a *
+    draw_depth + d`` of its run's row of ``draws``."""
+    nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \
+        leaf_values, leaf_cumulative = tables
+    count = 0
+    for a in range(node_of.shape[0]):
+        if not active[a]:
+            continue
         run = a // agents_per_run
-        d = 0
-        g = 0
-        while True:
-            n = node_of[a, d]
-            c0 = nodes[n, N_COLS]
-            nc = nodes[n, N_NCOLS]
-            for j in range(nc):  # S2: the node's feature columns, in order
-                ref = cols[c0 + j, 1]
-                if cols[c0 + j, 0] == REF_SLOT:
-                    x[j] = features[a, ref]
-                else:  # REF_FLAG: raised by the current state's behavior last tick
-                    x[j] = 1.0 if ((child_flags[a, d] >> ref) & 1) != 0 else 0.0
-            if record:
-                for j in range(nc):
-                    rec_x[a, d, j] = x[j]
-            s = state_of[a, d]
-            target = decide(tables, n, s, x, child_flags[a, d], leaves, draws, run, cursor,
-                            stack)
-            if target != s:  # S4; naming the current state means stay (S5)
-                enter_agent(tables, a, d, target, node_of, state_of, child_flags, pulsed,
-                            entered, raised_now)
-                s = target
-            if record:
-                rec_node[a, d] = n
-                rec_state[a, d] = s
-                rec_entered[a, d] = entered[a, d]
-            entered[a, d] = False
-            g = nodes[n, N_STATES] + s
-            if states[g, S_KIND] == KIND_BASIC:
-                if states[g, S_ONCE] != 0 and pulsed[a, d]:  # S7: already ran
-                    behavior[a] = -1
-                else:
-                    behavior[a] = states[g, S_BEHAVIOR]
-                    first = states[g, S_ARGS]
-                    for j in range(states[g, S_NARGS]):
-                        if args[first + j, 0] == ARG_PARAM:
-                            behavior_args[a, j] = params[a, int(args[first + j, 1])]
-                        else:
-                            behavior_args[a, j] = args[first + j, 1]
-                pulsed[a, d] = True
-                break
-            d += 1
+        n = node_of[a, d]
+        c0 = nodes[n, N_COLS]
+        nc = nodes[n, N_NCOLS]
+        for j in range(nc):  # S2: the node's feature columns, in order
+            ref = cols[c0 + j, 1]
+            if cols[c0 + j, 0] == REF_SLOT:
+                x[j] = features[a, ref]
+            else:  # REF_FLAG: raised by the current state's behavior last tick
+                x[j] = 1.0 if ((child_flags[a, d] >> ref) & 1) != 0 else 0.0
         if record:
-            rec_depth[a] = d + 1
-        # S6, bottom up: what each level's behavior raised; flag states raise for the parent
-        # and return to their start state.
+            for j in range(nc):
+                rec_x[a, d, j] = x[j]
+        s = state_of[a, d]
+        flags = child_flags[a, d]
+        # ---- S3, S9: the decision. The same block is in step_controllers: written out in
+        # both (not a helper) because a call with this many arrays costs more than the
+        # decision itself (numba's reference counts).
+        g = nodes[n, N_STATES] + s
+        target = -1
+        rule0 = nodes[n, N_ANY]
+        for r in range(rule0, rule0 + nodes[n, N_NANY]):
+            if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
+                target = rules[r, 2]
+                break
+        if target < 0:
+            rule0 = states[g, S_RULES]
+            for r in range(rule0, rule0 + states[g, S_NRULES]):
+                if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
+                    target = rules[r, 2]
+                    break
+        if target < 0:
+            t = states[g, S_TREE]
+            if t < 0:
+                target = s  # nothing applies: stay
+            else:
+                at = trees[t, 0]
+                k = trees[t, 1]
+                while tree_nodes[at, 1] != -1:  # float32 tests, as scikit-learn
+                    if np.float32(x[tree_nodes[at, 0]]) <= thresholds[at]:
+                        at = tree_nodes[at, 1]
+                    else:
+                        at = tree_nodes[at, 2]
+                lf = tree_nodes[at, 3]
+                if leaves == ARGMAX:  # ties to the state declared first, as np.argmax
+                    target = 0
+                    for q in range(1, k):
+                        if leaf_values[lf + q] > leaf_values[lf + target]:
+                            target = q
+                else:
+                    u = draws[run, draw_base + (a - run * agents_per_run) * draw_depth + d]
+                    target = k
+                    for q in range(k):  # np.searchsorted(cumulative, u, side="right")
+                        if leaf_cumulative[lf + q] > u:
+                            target = q
+                            break
+                    if target > k - 1:
+                        target = k - 1
+                    while leaf_values[lf + target] == 0.0 and target > 0:
+                        target -= 1  # u fell past the last mass (rounding)
+        if target != s:  # S4; naming the current state means stay (S5)
+            enter_agent(nodes, states, a, d, target, node_of, state_of, child_flags, pulsed,
+                        entered, raised_now)
+            s = target
+        if record:
+            rec_node[a, d] = n
+            rec_state[a, d] = s
+            rec_entered[a, d] = entered[a, d]
+        entered[a, d] = False
+        g = nodes[n, N_STATES] + s
+        if states[g, S_KIND] == KIND_BASIC:
+            if states[g, S_ONCE] != 0 and pulsed[a, d]:  # S7: already ran
+                behavior[a] = -1
+            else:
+                behavior[a] = states[g, S_BEHAVIOR]
+                first = states[g, S_ARGS]
+                for j in range(states[g, S_NARGS]):
+                    if args[first + j, 0] == ARG_PARAM:
+                        behavior_args[a, j] = params[a, int(args[first + j, 1])]
+                    else:
+                        behavior_args[a, j] = args[first + j, 1]
+            pulsed[a, d] = True
+            leaf[a] = d
+            active[a] = False
+            continue
+        # A sub-HFA steps in its turn (S6): what it reads, next.
+        child = node_of[a, d + 1]
+        c0 = nodes[child, N_COLS]
+        for j in range(nodes[child, N_NCOLS]):
+            if cols[c0 + j, 0] == REF_SLOT:
+                slot = cols[c0 + j, 1]
+                if stamp[a, slot] != tick:
+                    stamp[a, slot] = tick
+                    pair_rows[count] = a
+                    pair_slots[count] = slot
+                    count += 1
+    return count
+
+
+@njit(cache=True)
+def finish_agents(nodes, states, node_of, state_of, child_flags, pulsed, entered, raised_now,
+                  leaf, flags_out):
+    """S6, bottom up from each agent's leaf: what each level's behavior raised (read by
+    ``raised()`` next tick); flag states raise for the parent and return to their start
+    state. Writes the flags each agent raised anywhere in its stack."""
+    for a in range(node_of.shape[0]):
+        d = leaf[a]
+        g = nodes[node_of[a, d], N_STATES] + state_of[a, d]
         raised = states[g, S_BRAISES]
         flags = 0
         for level in range(d, -1, -1):
@@ -354,7 +400,7 @@ def step_agents(tables, node_of, state_of, child_flags, pulsed, entered, raised_
             raised_now[a, level] = states[g, S_RAISES]
             if states[g, S_FLAG] != 0:
                 flags |= states[g, S_RAISES]
-                enter_agent(tables, a, level, nodes[n, N_START], node_of, state_of,
+                enter_agent(nodes, states, a, level, nodes[n, N_START], node_of, state_of,
                             child_flags, pulsed, entered, raised_now)
         flags_out[a] = flags
 
@@ -362,7 +408,7 @@ def step_agents(tables, node_of, state_of, child_flags, pulsed, entered, raised_
 # ---- controllers ------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _subordinate_x(refs, r0, nr, sub, is_agent, features, last_flags, cfeat, x):
     """The values an aggregate's or a derived target's argument reads on one subordinate."""
     for j in range(nr):
@@ -474,10 +520,8 @@ def _aggregate_window(aggregate, window, n):
 
 
 @njit(cache=True)
-def enter_controller(tables, u, d, s, node_of, state_of, entered):
+def enter_controller(nodes, states, u, d, s, node_of, state_of, entered):
     """A controller unit enters state ``s`` at level ``d`` of its own stack (S4, H2)."""
-    nodes = tables[0]
-    states = tables[1]
     state_of[u, d] = s
     entered[u, d] = True
     g = nodes[node_of[u, d], N_STATES] + s
@@ -558,12 +602,15 @@ def step_controllers(tables, levels, derived_rows, chain, refs, directives, dire
                      runs, agents_per_run, n_targets, features, last_flags, cfeat, positions,
                      c_node, c_state, c_entered, c_params, unit_raised, a_node, a_state,
                      a_child_flags, a_pulsed, a_entered, a_raised_now, a_params, leaves, draws,
-                     cursor, record, crec_depth, crec_node, crec_state, crec_x, x, stack,
-                     scratch, values):
+                     draw_base, draw_depth, record, crec_depth, crec_node, crec_state, crec_x,
+                     x, stack, scratch, values):
     """H2-H5: every unit decides top level first, units in index order, its stack top down;
     entering a direct state starts the directed behavior on every immediate subordinate (an
-    agent or a controller below, which decides later this same tick)."""
-    nodes, states, cols = tables[0], tables[1], tables[3]
+    agent or a controller below, which decides later this same tick). S9: unit ``i`` of a level
+    whose units come after ``levels[li, 6]`` others in layout order uses number ``draw_base +
+    (levels[li, 6] + i) * draw_depth + d`` of its run's draws at stack level ``d``."""
+    nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \
+        leaf_values, leaf_cumulative = tables
     depth = levels.shape[0]
     for li in range(depth):
         units, group, first = levels[li, 0], levels[li, 1], levels[li, 3]
@@ -582,10 +629,55 @@ def step_controllers(tables, levels, derived_rows, chain, refs, directives, dire
                         for j in range(nc):
                             crec_x[u, j] = x[j]
                     s = c_state[u, d]
-                    # A controller's own instances never hold flags from below (H2).
-                    target = decide(tables, n, s, x, 0, leaves, draws, run, cursor, stack)
+                    # ---- S3, S9: the decision, as in step_agents. A controller's own
+                    # instances never hold flags from below (H2): no flags.
+                    g = nodes[n, N_STATES] + s
+                    target = -1
+                    rule0 = nodes[n, N_ANY]
+                    for r in range(rule0, rule0 + nodes[n, N_NANY]):
+                        if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, 0, stack):
+                            target = rules[r, 2]
+                            break
+                    if target < 0:
+                        rule0 = states[g, S_RULES]
+                        for r in range(rule0, rule0 + states[g, S_NRULES]):
+                            if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, 0, stack):
+                                target = rules[r, 2]
+                                break
+                    if target < 0:
+                        t = states[g, S_TREE]
+                        if t < 0:
+                            target = s
+                        else:
+                            at = trees[t, 0]
+                            k = trees[t, 1]
+                            while tree_nodes[at, 1] != -1:
+                                if np.float32(x[tree_nodes[at, 0]]) <= thresholds[at]:
+                                    at = tree_nodes[at, 1]
+                                else:
+                                    at = tree_nodes[at, 2]
+                            leaf = tree_nodes[at, 3]
+                            if leaves == ARGMAX:
+                                target = 0
+                                for q in range(1, k):
+                                    if leaf_values[leaf + q] > leaf_values[leaf + target]:
+                                        target = q
+                            else:
+                                # S9 (block rule): the unit's number for this level
+                                u_draw = draws[run, draw_base + (levels[li, 6] + i) * draw_depth
+                                               + d]
+                                target = k
+                                for q in range(k):
+                                    if leaf_cumulative[leaf + q] > u_draw:
+                                        target = q
+                                        break
+                                if target > k - 1:
+                                    target = k - 1
+                                while leaf_values[leaf + target] == 0.0 and target > 0:
+                                    target -= 1
                     if target != s:
-                        enter_controller(tables, u, d, target, c_node, c_state, c_entered)
+                        enter_controller(nodes, states, u, d, target, c_node, c_state,
+                                         c_entered)
                         s = target
                     if record:
                         crec_node[u, d] = n
@@ -601,8 +693,8 @@ def step_controllers(tables, levels, derived_rows, chain, refs, directives, dire
                     c_entered[u, d] = False
                     if states[g, S_FLAG] != 0:
                         raised |= states[g, S_RAISES]
-                        enter_controller(tables, u, d, nodes[n, N_START], c_node, c_state,
-                                         c_entered)
+                        enter_controller(nodes, states, u, d, nodes[n, N_START], c_node,
+                                         c_state, c_entered)
                         break
                     if states[g, S_KIND] != KIND_CHILD:
                         break
@@ -645,9 +737,11 @@ def _direct(tables, levels, derived_rows, chain, refs, directives, directive_arg
             c_node[v, 0] = root
             for k in range(na):
                 c_params[v, k] = scratch[k]
-            enter_controller(tables, v, 0, tables[0][root, N_START], c_node, c_state, c_entered)
+            enter_controller(tables[0], tables[1], v, 0, tables[0][root, N_START], c_node,
+                             c_state, c_entered)
 
 
-__all__ = ["controller_features", "decide", "holds", "pairwise_sum", "step_agents",
+__all__ = ["agent_demand", "controller_features", "decide_agents", "finish_agents", "holds",
+           "pairwise_sum",
            "step_controllers", "KIND_DIRECT", "REF_CFEAT", "REF_FLAG", "REF_LASTFLAG",
            "ARG_DERIVED", "N_NSTATES", "S_CHILD"]

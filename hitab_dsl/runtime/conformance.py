@@ -8,6 +8,7 @@ A fixture is one TOML file in ``tests/conformance/`` named after its rule
     top = "Parent"                  # the HFA every agent runs
     arguments = { X = "Deposit" }   # optional: the top HFA's parameters (S8)
     leaves = "sample"               # optional: "sample" (default) or "argmax" (S9)
+    draws = "block"                 # optional: S9's rule, "block" (default) or "sequence"
     seed = 0                        # optional (S9, S10)
     agents = 1                      # optional
     latches = { Pressed = "Press" } # optional: see ScriptedWorld
@@ -57,8 +58,8 @@ from hitab_dsl.runtime.scripted import ScriptedWorld, call_text
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "tests" / "conformance"
 RULES = tuple(f"S{i}" for i in range(1, 11))
 
-_TOP_KEYS = {"rule", "description", "top", "arguments", "leaves", "seed", "agents", "latches",
-             "source", "tick", "reproduce"}
+_TOP_KEYS = {"rule", "description", "top", "arguments", "leaves", "draws", "seed", "agents",
+             "latches", "source", "tick", "reproduce"}
 _EXPECT_KEYS = {"stack", "behavior", "flags", "entered", "columns"}
 _TICK_KEYS = {"features", "acts", "agent"} | _EXPECT_KEYS
 _RULE = re.compile(r"^S([1-9]|10)$")
@@ -104,6 +105,7 @@ class Fixture:
     ticks: tuple[TickSpec, ...]
     other_seed: int | None = None
     reproduce: bool = False
+    draws: str = "block"
 
     @property
     def name(self) -> str:
@@ -146,7 +148,8 @@ def load_fixture(path: str | Path) -> Fixture:
                    dict(data.get("arguments", {})), data.get("leaves", "sample"),
                    int(data.get("seed", 0)), agents, dict(data.get("latches", {})), ticks,
                    None if reproduce is None or "other_seed" not in reproduce
-                   else int(reproduce["other_seed"]), reproduce is not None)
+                   else int(reproduce["other_seed"]), reproduce is not None,
+                   str(data.get("draws", "block")))
 
 
 def _no_unknown(table: dict[str, Any], known: set[str], where: str) -> None:
@@ -250,7 +253,7 @@ def execute(fixture: Fixture, seed: int | None = None) -> tuple[list[StepRecord]
     world = ScriptedWorld(fixture.script(), fixture.agents, latches=fixture.latches)
     interpreter = ReferenceInterpreter(library, fixture.top, world, arguments=fixture.arguments,
                                        seed=fixture.seed if seed is None else seed,
-                                       leaves=fixture.leaves)
+                                       leaves=fixture.leaves, draws=fixture.draws)
     return [interpreter.step() for _ in fixture.ticks], world
 
 

@@ -39,6 +39,7 @@ from hitab_dsl.model import model as m
 from hitab_dsl.runtime.interpreter import (
     _COMPARE,
     ARGMAX,
+    BLOCK,
     SAMPLE,
     Program,
     ReferenceInterpreter,
@@ -85,7 +86,7 @@ class HierarchyInterpreter:
 
     def __init__(self, library: m.Library | Program, layout: str, world: World, *,
                  seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE,
-                 runs: Mapping[int, str] | None = None):
+                 runs: Mapping[int, str] | None = None, draws: str = BLOCK):
         program = library if isinstance(library, Program) else Program(library)
         lib = program.library
         if layout not in lib.layouts:
@@ -99,7 +100,7 @@ class HierarchyInterpreter:
                                f"has {world.agent_count}")
         agent_level = self.layout.levels[-1]
         self.agents = ReferenceInterpreter(program, agent_level.runs, world, seed=seed,
-                                           leaves=leaves,
+                                           leaves=leaves, draws=draws,
                                            arguments={k: b.value for k, b in
                                                       agent_level.arguments.items()})
         self.program, self.library, self.world = program, lib, world
@@ -121,6 +122,7 @@ class HierarchyInterpreter:
                                                           level.arguments, unit)
             self.levels.append(units)
             count *= group
+        self.depth = program.stack_depths()[1]  # S9: numbers per controller per tick
         self.tick = 0
 
     def unit(self, level: int, index: int) -> _Unit:
@@ -191,11 +193,23 @@ class HierarchyInterpreter:
                 for name, feature in unit.controller.features.items():
                     if feature.window is not None:
                         self._controller_feature(depth, unit, name, cache)
+        # S9 (block rule): this tick's numbers, the controllers' first (top level first, units
+        # in index order, one per stack level), then the agents'.
+        agents_run = self.agents
+        block = None
+        if agents_run.draws == BLOCK and agents_run.leaves == SAMPLE:
+            units = sum(len(u) for u in self.levels)
+            block = agents_run.rng.random(units * self.depth
+                                          + len(agents_run.agents) * agents_run.depth)
+            agents_run._block, agents_run._base = block, 0
+        order = 0
         for depth, units in enumerate(self.levels):
             for unit in units:
                 records.append(self._step_controller(depth, unit, cache,
-                                                     choices.get((unit.level, unit.index))))
-        agents = self.agents.step()
+                                                     choices.get((unit.level, unit.index)),
+                                                     order * self.depth))
+                order += 1
+        agents = self.agents.step(block=None if block is None else (block, order * self.depth))
         self._last = agents
         self.tick += 1
         return HierarchyStep(agents.tick, tuple(records), agents)
@@ -204,7 +218,8 @@ class HierarchyInterpreter:
         return [self.step() for _ in range(ticks)]
 
     def _step_controller(self, depth: int, unit: _Unit, cache: dict[tuple[int, int, str], float],
-                         chosen: str | None = None) -> ControllerRecord:
+                         chosen: str | None = None, draw: int = 0) -> ControllerRecord:
+        """H2-H5 for one controller; ``draw``: where its numbers start in this tick's block."""
         instance = unit.instance
         assert instance is not None
         states: list[str] = []
@@ -222,7 +237,7 @@ class HierarchyInterpreter:
                                        f"`{hfa.qualified}`")
                 target = chosen
             else:
-                target = self.agents._decide(instance, x)
+                target = self.agents._decide(instance, x, draw=draw + len(states))
             if target != instance.state:
                 self._enter(instance, target, unit)
             state = hfa.states[instance.state]

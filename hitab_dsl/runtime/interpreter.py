@@ -18,6 +18,10 @@ from hitab_dsl.runtime.protocol import Arguments, World
 
 SAMPLE = "sample"
 ARGMAX = "argmax"
+# How sampled leaves get their numbers (S9): one block per tick, a number per agent per stack
+# level (the default, and the batched engine's), or one draw per consulted tree in turn.
+BLOCK = "block"
+SEQUENCE = "sequence"
 
 
 class RuntimeFault(RuntimeError):
@@ -81,6 +85,7 @@ class Program:
             trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
             self._compiled[name] = _Compiled(hfa, trees, list(hfa.states))
         self.substitute = self._checked_substitutes(substitute or {})
+        self._depths: tuple[int, int] | None = None
 
     def _checked_substitutes(self, substitute: Mapping[str, str]) -> dict[str, str]:
         """``{HFA: replacement}``: wherever HFA would start (a state bound to it, a directive,
@@ -104,6 +109,29 @@ class Program:
             return self.library.hfa(name)
         except KeyError as missing:
             raise RuntimeFault(f"cannot substitute: {missing.args[0]}") from None
+
+    def stack_depths(self) -> tuple[int, int]:
+        """(agents, controllers): the most levels a stack can have, over every HFA of the
+        library as it runs here (substitutes included; a directed basic behavior is one
+        level). S9's block has this many numbers per agent and per controller."""
+        if self._depths is None:
+            memo: dict[str, int] = {}
+
+            def depth(name: str) -> int:
+                code = self.compiled(name)
+                key = code.hfa.qualified
+                if key not in memo:
+                    memo[key] = 1  # (no recursion: checked when the library loaded)
+                    memo[key] = 1 + max((depth(state.behavior) for state in
+                                         code.hfa.states.values()
+                                         if state.behavior_kind == "hfa"), default=0)
+                return memo[key]
+
+            every = self.library.all_hfas()
+            agents = [depth(n) for n, h in every.items() if h.scope is None]
+            controllers = [depth(n) for n, h in every.items() if h.scope is not None]
+            self._depths = (max(agents, default=1), max(controllers, default=1))
+        return self._depths
 
     def compiled(self, name: str) -> _Compiled:
         if name not in self._compiled:  # qualified names, and runtime-made wrappers
@@ -139,12 +167,16 @@ class ReferenceInterpreter:
     """Run one top-level HFA on every agent of a world.
 
     ``seed`` feeds one numpy generator for the run (S9); ``leaves`` is ``"sample"`` (draw the
-    next state from a leaf's distribution) or ``"argmax"`` (take the most likely).
+    next state from a leaf's distribution) or ``"argmax"`` (take the most likely). ``draws``
+    says which numbers a sampled leaf uses (S9): ``"block"`` (the default, and the batched
+    engine's rule) or ``"sequence"`` (the rule before 0.2: one draw per consulted tree, in
+    turn).
     """
 
     def __init__(self, library: m.Library | Program, top: str, world: World, *,
                  arguments: Mapping[str, str | float | bool] | None = None,
-                 seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE):
+                 seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE,
+                 draws: str = BLOCK):
         self.program = library if isinstance(library, Program) else Program(library)
         self.world = world
         self.top = self.program.library.hfa(top)
@@ -155,6 +187,13 @@ class ReferenceInterpreter:
             raise ValueError(f"The 'leaves' parameter of ReferenceInterpreter must be "
                              f"'sample' or 'argmax'. Got {leaves!r} instead.")
         self.leaves = leaves
+        if draws not in (BLOCK, SEQUENCE):
+            raise ValueError(f"The 'draws' parameter of ReferenceInterpreter must be 'block' or "
+                             f"'sequence'. Got {draws!r} instead.")
+        self.draws = draws
+        self.depth = self.program.stack_depths()[0]
+        self._block: np.ndarray | None = None  # this tick's numbers (S9, block rule)
+        self._base = 0  # where the agents' part of the block starts
         sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.seed_sequence = sequence
         self.rng = np.random.default_rng(sequence)
@@ -189,9 +228,16 @@ class ReferenceInterpreter:
 
     # ---- one tick ----------------------------------------------------------------------------
 
-    def step(self, demonstration: Demonstration | None = None) -> StepRecord:
-        """S1: every agent decides against the world as it is now; then the world acts."""
+    def step(self, demonstration: Demonstration | None = None, *,
+             block: tuple[np.ndarray, int] | None = None) -> StepRecord:
+        """S1: every agent decides against the world as it is now; then the world acts.
+        ``block``: this tick's S9 numbers and where the agents' part starts, when a hierarchy
+        drew them (its controllers come first); otherwise the agents draw their own."""
         choices = demonstration.choices if demonstration else {}
+        if self.draws == BLOCK and self.leaves == SAMPLE:
+            if block is None:
+                block = (self.rng.random(len(self.agents) * self.depth), 0)
+            self._block, self._base = block
         commands: dict[tuple[str, Arguments], list[int]] = {}
         records = []
         for agent, root in enumerate(self.agents):
@@ -224,7 +270,8 @@ class ReferenceInterpreter:
                                    f"`{hfa.qualified}`")
             target = chosen
         else:
-            target = self._decide(instance, x)
+            target = self._decide(instance, x,
+                                  draw=self._base + agent * self.depth + len(levels))
         if target != instance.state:  # S4; a transition to the current state means stay (S5)
             self._enter(instance, target)
         state = hfa.states[instance.state]
@@ -270,9 +317,11 @@ class ReferenceInterpreter:
             values[column.index] = float(result[0])
         return values
 
-    def _decide(self, instance: _Instance, x: np.ndarray, leaves: str | None = None) -> str:
+    def _decide(self, instance: _Instance, x: np.ndarray, leaves: str | None = None,
+                draw: int = 0) -> str:
         """S3: any-state rules, then the state's rules, then its learned tree; else stay.
-        ``leaves`` overrides how a tree's leaf chooses (``argmax`` draws nothing)."""
+        ``leaves`` overrides how a tree's leaf chooses (``argmax`` draws nothing); ``draw`` is
+        the number of the block a sampled leaf uses (S9)."""
         code = instance.code
         by_rule = _rule_target(code.hfa, instance.state, x, instance.child_flags)
         if by_rule is not None:
@@ -283,7 +332,11 @@ class ReferenceInterpreter:
         distribution = tree.value[tree.leaf_of(x)]
         if (leaves or self.leaves) == ARGMAX:  # S9: ties go to the first state in order
             return code.order[int(np.argmax(distribution))]
-        u = self.rng.random()  # S9: one draw per consulted tree, in agent order, top down
+        if self.draws == BLOCK:  # S9: this agent's (or controller's) number for this level
+            assert self._block is not None
+            u = float(self._block[draw])
+        else:  # S9, sequence rule: one draw per consulted tree, in agent order, top down
+            u = self.rng.random()
         cumulative = np.cumsum(distribution)
         index = int(np.searchsorted(cumulative, u, side="right"))
         index = min(index, len(code.order) - 1)

@@ -44,10 +44,11 @@ class WorldBatch(Protocol):
         """Learn the engine's codes for targets and behaviors, once, before the first tick."""
         ...
 
-    def features_into(self, slots: Sequence, slot_ids: np.ndarray, params: np.ndarray,
-                      out: np.ndarray) -> None:
-        """Write feature ``slots[i]`` of every agent into ``out[:, i]`` for ``i`` in
-        ``slot_ids``; a slot argument given as root parameter ``k`` reads ``params[:, k]``."""
+    def feature_pairs(self, slots: Sequence, rows: np.ndarray, slot_ids: np.ndarray,
+                      params: np.ndarray, out: np.ndarray) -> None:
+        """For each pair ``i``, write feature ``slots[slot_ids[i]]`` of agent row ``rows[i]``
+        into ``out[rows[i], slot_ids[i]]``; a slot argument given as root parameter ``k``
+        reads ``params[row, k]``. The engine asks only for what the agents read this tick."""
         ...
 
     def controller_values(self, name: str, span: int, units: int) -> np.ndarray:
@@ -101,30 +102,32 @@ class ProtocolRuns:
         assert self._vocabulary is not None, "bind() first"
         return self._vocabulary
 
-    def features_into(self, slots, slot_ids, params, out) -> None:
+    def feature_pairs(self, slots, rows, slot_ids, params, out) -> None:
         targets = self.vocabulary.targets
         n = self.agents_per_run
-        for column in slot_ids:
+        # By slot, then run, then argument values: one protocol call per group, agents in
+        # index order (the reference asks agent by agent; a world gives the same either way).
+        order = np.lexsort((rows, slot_ids))
+        rows, slot_ids = rows[order], slot_ids[order]
+        start = 0
+        while start < len(rows):
+            column = int(slot_ids[start])
+            stop = start
+            while stop < len(rows) and slot_ids[stop] == column:
+                stop += 1
             slot = slots[column]
-            for run, world in enumerate(self.worlds):
-                rows = slice(run * n, (run + 1) * n)
-                if slot.constant:
-                    arguments = tuple(decode(v, kind, targets) for (_, v), kind in
-                                      zip(slot.arguments, slot.kinds))
-                    out[rows, column] = world.feature(slot.feature, arguments, self._local)
-                    continue
-                # Group the agents by their argument values (first appearance order).
-                given = np.column_stack([params[rows, int(v)] if how == ARG_PARAM
-                                         else np.full(n, v) for how, v in slot.arguments])
-                groups: dict[tuple, list[int]] = {}
-                for agent in range(n):
-                    groups.setdefault(tuple(given[agent]), []).append(agent)
-                for values, agents in groups.items():
-                    arguments = tuple(decode(v, kind, targets)
-                                      for v, kind in zip(values, slot.kinds))
-                    index = np.array(agents, dtype=np.int64)
-                    out[run * n + index, column] = world.feature(slot.feature, arguments,
-                                                                 index)
+            groups: dict[tuple, list[int]] = {}
+            for row in rows[start:stop]:
+                row = int(row)
+                values = tuple(params[row, int(v)] if how == ARG_PARAM else v
+                               for how, v in slot.arguments)
+                groups.setdefault((row // n, values), []).append(row)
+            for (run, values), members in groups.items():
+                arguments = tuple(decode(v, kind, targets) for v, kind in zip(values, slot.kinds))
+                index = np.array(members, dtype=np.int64)
+                out[index, column] = self.worlds[run].feature(slot.feature, arguments,
+                                                              index - run * n)
+            start = stop
 
     def controller_values(self, name: str, span: int, units: int) -> np.ndarray:
         out = np.zeros(self.runs * units)

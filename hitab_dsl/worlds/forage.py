@@ -4,7 +4,7 @@ Agents are plain numpy arrays (position, heading, the box each holds or -1): the
 they do not collide with anything, and they are clipped to the walled arena. pymunk holds the
 boxes, as dynamic circles that cannot rotate, and the four walls, as static segments; box
 state is read and written in bulk with :mod:`pymunk.batch` (one read of all positions, one
-write of all velocities per tick). A box moves only while at least ``size`` attached agents
+write of all velocities per step). A box moves only while at least ``size`` attached agents
 pull it (perform ``Forward``); it then heads for the deposit at the agents' speed, along the
 line from its lead puller (the holder nearest the deposit) to the deposit, and its agents move
 with it. The tick a holder comes within the deposit radius the box has arrived: its holders
@@ -12,24 +12,41 @@ keep it for one more tick (the one at home sees itself there with the box and re
 the paper's ReturnWithBox does), then it is collected and a new box of the same size appears at
 a random free place. Every choice the paper leaves open is in docs/worlds.md.
 
-The world speaks the runtime's protocol (:mod:`hitab_dsl.runtime.protocol`) with the same
-conventions as :class:`hitab_dsl.worlds.tiny.TinyWorld`: features by name over an index array
-of agents, targets by name, unknown names raise :class:`UnknownPrimitive`.
+Two classes, one world:
+
+- :class:`ForageRuns` holds any number of independent runs of one config in shared arrays (run
+  ``r``'s agents are rows ``r * N .. r * N + N - 1``), each with its own pymunk space and its
+  own seeded generator. It is the batched engine's world (:class:`~hitab_dsl.worlds.batch.
+  WorldBatch`): features for every agent of every run in one compiled pass
+  (:mod:`hitab_dsl.worlds.forage_kernels`).
+- :class:`ForageWorld` is one run, speaking the runtime's protocol
+  (:mod:`hitab_dsl.runtime.protocol`) as the reference interpreter uses it: features by name
+  over an index array of agents, targets by name, unknown names raise
+  :class:`UnknownPrimitive`. ``ForageWorld(config, seed=s)`` is a batch of one run;
+  ``runs.world(r)`` is run ``r`` of a batch, its arrays views into the batch's.
+
+Both compute with the same kernels, so a run gives the same numbers whichever engine runs it
+and however many runs share its batch. A run's physics step is skipped while nothing in it can
+move (no box pulled, none touching another or a wall, and enough idle steps taken for pymunk
+to have forgotten past contacts): pymunk's step is then exactly the identity, so skipping it
+changes nothing but the time taken.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+from typing import Sequence
 
 import numpy as np
 import pymunk
 import pymunk.batch as batch
 
-from hitab_dsl.worlds.geometry import largest_share_near, relative_bearing, wrap_angle
-from hitab_dsl.worlds.registry import FORAGE
 from hitab_dsl.runtime.protocol import Arguments, UnknownPrimitive
+from hitab_dsl.worlds import forage_kernels as k
 from hitab_dsl.worlds.config import ForageConfig
+from hitab_dsl.worlds.registry import FORAGE
 
 log = logging.getLogger(__name__)
 
@@ -41,60 +58,115 @@ MISSING_DISTANCE = 320.0
 PLACEMENT_GAP = 1.0
 #: Attempts to place one box before giving up (the config check keeps boxes well under this).
 PLACEMENT_ATTEMPTS = 10_000
+#: Boxes closer than this (edge to edge, or to a wall) count as touching: their run's physics
+#: step is not skipped. Any margin is exact (an unneeded step is the identity); this one is
+#: far above rounding.
+CONTACT_MARGIN = 1e-6
+
+FEATURE_CODES = {"DistanceTo": k.F_DISTANCE, "DirectionTo": k.F_DIRECTION,
+                 "ICanSeeABox": k.F_SEE, "IAmAttachedToABox": k.F_ATTACHED,
+                 "HoldingTheBoxOf": k.F_HOLDING, "AttachedBoxSize": k.F_SIZE,
+                 "RandomDraw": k.F_DRAW}
+BEHAVIOR_CODES = {"Forward": k.B_FORWARD, "RotateLeft": k.B_LEFT, "RotateRight": k.B_RIGHT,
+                  "GrabBox": k.B_GRAB, "ReleaseBox": k.B_RELEASE,
+                  "ReleaseBoxAndFinish": k.B_RELEASE, "Done": k.B_DONE}
+TARGET_KINDS = {"Deposit": k.T_DEPOSIT, "NearestVisibleBox": k.T_NEAREST}
+CONTROLLER_CODES = {"NeedsHelp": 0, "ShareAtHeldBox": 1}
+PROTOCOL_TARGETS = tuple(TARGET_KINDS)  # the protocol path's target codes: these, then agents
 
 
 class PlacementError(RuntimeError):
     """No free place for a box was found (the arena is too crowded)."""
 
 
-class ForageWorld:
-    name = "forage"
+class ForageRuns:
+    """``len(seeds)`` independent runs of the foraging world ``config`` (see the module doc)."""
 
-    # What it implements, as published for `hitab validate` (worlds/registry.py).
+    name = "forage"
     FEATURES = tuple(FORAGE.features)
     BEHAVIORS = tuple(FORAGE.behaviors)
     TARGETS = FORAGE.targets
+    CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
 
-    def __init__(self, config: ForageConfig | None = None, *,
-                 seed: int | np.random.SeedSequence | None = None):
+    def __init__(self, config: ForageConfig | None = None,
+                 seeds: Sequence[int | np.random.SeedSequence] | None = None):
         self.config = c = config or ForageConfig()
-        if seed is None:
-            seed = c.seed
-        self.seed_sequence = seed if isinstance(seed, np.random.SeedSequence) \
-            else np.random.SeedSequence(seed)
-        self.rng = np.random.default_rng(self.seed_sequence)
+        seeds = [c.seed] if seeds is None else list(seeds)
+        if not seeds:
+            raise ValueError("The 'seeds' parameter of ForageRuns must name at least one run.")
+        self.runs = R = len(seeds)
+        self.agents_per_run = N = c.agents
+        self.seed_sequences = [s if isinstance(s, np.random.SeedSequence)
+                               else np.random.SeedSequence(s) for s in seeds]
+        self.rngs = [np.random.default_rng(s) for s in self.seed_sequences]
         self.deposit = np.array(c.deposit_point, dtype=float)
-
         # Boxes, in the canonical order: config entries in order, each entry's boxes in turn.
         self.box_size = np.array([kind.size for kind in c.boxes for _ in range(kind.count)],
                                  dtype=np.int64)
         self.box_radius = np.array([c.box_radius(int(s)) for s in self.box_size], dtype=float)
-        n = len(self.box_size)
-        self.box_position = np.zeros((n, 2))
-        self.resamples = 0  # placements rejected (overlap with deposit or boxes) so far
-        for box in range(n):
-            self.box_position[box] = self._free_place(box, placed=np.arange(box))
-
-        # Agents: uniformly at random over the arena, random headings.
-        self.position = self.rng.uniform(0.0, c.arena, size=(c.agents, 2))
-        self.heading = self.rng.uniform(-math.pi, math.pi, size=c.agents)
-        self.attached = np.full(c.agents, -1, dtype=np.int64)  # box index held, or -1
-
-        self.collected = 0
-        self.history: list[int] = []  # `collected` after each tick
-        # Boxes that arrived at the deposit on the last tick: collected at the end of this one.
-        self.arrived = np.zeros(n, dtype=bool)
+        B = self.boxes = len(self.box_size)
+        self.box_position = np.zeros((R * B, 2))
+        self.position = np.zeros((R * N, 2))
+        self.heading = np.zeros(R * N)
+        self.attached = np.full(R * N, -1, dtype=np.int64)  # box index (in its run), or -1
+        self.draw = np.zeros(R * N)
+        self.resamples = np.zeros(R, dtype=np.int64)
+        for run in range(R):
+            rng = self.rngs[run]
+            for box in range(B):
+                self.box_position[run * B + box] = self._free_place(run, box,
+                                                                    placed=np.arange(box))
+            # Agents: uniformly at random over the arena, random headings.
+            self.position[run * N:(run + 1) * N] = rng.uniform(0.0, c.arena, size=(N, 2))
+            self.heading[run * N:(run + 1) * N] = rng.uniform(-math.pi, math.pi, size=N)
+            self.draw[run * N:(run + 1) * N] = rng.random(N)
+        self.collected = np.zeros(R, dtype=np.int64)
+        self.arrived = np.zeros(R * B, dtype=bool)  # arrived last tick: collected this one
         self.tick = 0
-        self._draw = self.rng.random(c.agents)
-        self._forward = np.zeros(c.agents, dtype=bool)
-        self._turn = np.zeros(c.agents)
-        self._cache_tick = -1
-        self._values: dict[tuple, np.ndarray] = {}  # (feature, arguments) -> all agents, this tick
-        self._build_space()
+        self._history = np.zeros((R, 1024), dtype=np.int64)
+        self.forward = np.zeros(R * N, dtype=bool)
+        self.turn = np.zeros(R * N)
+        # Nearest box of every agent (-1: none within sight or grab), computed once a tick.
+        self.nearest = np.full(R * N, -1, dtype=np.int64)
+        self.nearest_edge = np.full(R * N, np.inf)
+        self._geometry_tick = -1
+        reach = max(c.sight, c.grab)
+        self._reach = reach
+        self._cell_size = reach + (float(self.box_radius.max()) if B else 0.0)
+        self._cells = max(1, min(int(math.ceil(c.arena / self._cell_size)), 512))
+        self._cell_start = np.zeros((R, self._cells * self._cells + 1), dtype=np.int64)
+        self._cell_boxes = np.zeros(max(R * B, 1), dtype=np.int64)
+        self._velocity = np.zeros((R * B, 2))
+        self._pulling = np.zeros(R * B, dtype=np.int64)
+        self._active = np.zeros(R, dtype=bool)
+        self._idle = np.zeros(R, dtype=np.int64)  # physics steps taken since anything moved
+        self._values: list[dict[tuple, np.ndarray]] = [{} for _ in range(R)]  # protocol cache
+        self._values_tick = -1
+        self._rows = np.arange(R * N, dtype=np.int64)
+        self._members: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
+        self._spec: tuple | None = None  # the engine's slots as feature codes
+        self._target_kind = np.zeros(0, dtype=np.int64)
+        self._named = 0
+        self._behavior_codes = np.zeros(0, dtype=np.int64)
+        self.spaces: list[pymunk.Space] = []
+        self.bodies: list[list[pymunk.Body]] = []
+        self._space_rows: list[tuple[int, np.ndarray, np.ndarray, batch.Buffer]] = []
+        for run in range(R):
+            self._build_space(run)
+        # pymunk forgets a contact after this many steps without it (collision_persistence).
+        self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
+
+    def world(self, run: int) -> "ForageWorld":
+        """Run ``run`` as a protocol world; its arrays are views into this batch's."""
+        if not 0 <= run < self.runs:
+            raise IndexError(f"the batch has {self.runs} runs; no run {run}")
+        world = ForageWorld.__new__(ForageWorld)
+        world._bind(self, run)
+        return world
 
     # ---- pymunk ------------------------------------------------------------------------------
 
-    def _build_space(self) -> None:
+    def _build_space(self, run: int) -> None:
         c = self.config
         space = pymunk.Space()
         space.threads = 1
@@ -104,104 +176,286 @@ class ForageWorld:
             wall = pymunk.Segment(space.static_body, start, end, 0.0)
             wall.elasticity, wall.friction = 0.0, 0.0
             space.add(wall)
-        self.bodies: list[pymunk.Body] = []
-        for box in range(len(self.box_size)):  # canonical order
+        bodies: list[pymunk.Body] = []
+        B = self.boxes
+        for box in range(B):  # canonical order
             body = pymunk.Body(float(self.box_size[box]), math.inf)  # boxes do not rotate
-            body.position = tuple(self.box_position[box])
+            body.position = tuple(self.box_position[run * B + box])
             shape = pymunk.Circle(body, float(self.box_radius[box]))
             shape.elasticity, shape.friction = 0.0, 0.0
             space.add(body, shape)
-            self.bodies.append(body)
-        self.space = space
+            bodies.append(body)
+        self.spaces.append(space)
+        self.bodies.append(bodies)
         # pymunk.batch walks the space's own body order (it includes the static body): find
         # each box's row once.
-        self._buffer = batch.Buffer()
-        batch.get_space_bodies(space, batch.BodyFields.BODY_ID, self._buffer)
-        ids = np.frombuffer(self._buffer.int_buf(), dtype=np.uintp).copy()
-        self._rows = len(ids)
+        buffer = batch.Buffer()
+        batch.get_space_bodies(space, batch.BodyFields.BODY_ID, buffer)
+        ids = np.frombuffer(buffer.int_buf(), dtype=np.uintp).copy()
         row_of = {int(i): r for r, i in enumerate(ids)}
-        self._row = np.array([row_of[body.id] for body in self.bodies], dtype=np.int64)
-        self._velocity_rows = np.zeros((self._rows, 2))
+        rows = np.array([row_of[body.id] for body in bodies], dtype=np.int64)
+        self._space_rows.append((len(ids), rows, np.zeros((len(ids), 2)), batch.Buffer()))
 
-    def _read_box_positions(self) -> np.ndarray:
-        self._buffer.clear()
-        batch.get_space_bodies(self.space, batch.BodyFields.POSITION, self._buffer)
-        rows = np.frombuffer(self._buffer.float_buf(), dtype=np.float64).reshape(self._rows, 2)
-        return rows[self._row]
-
-    def _write_box_velocities(self, velocity: np.ndarray) -> None:
-        self._velocity_rows[:] = 0.0
-        self._velocity_rows[self._row] = velocity
+    def _physics(self, run: int, new_position: np.ndarray) -> None:
+        """One pymunk step of run ``run``: write every box's velocity, step, read positions."""
+        count, rows, velocity_rows, buffer = self._space_rows[run]
+        B = self.boxes
+        velocity_rows[rows] = self._velocity[run * B:(run + 1) * B]
         update = batch.Buffer()
-        update.set_float_buf(self._velocity_rows.tobytes())
-        batch.set_space_bodies(self.space, batch.BodyFields.VELOCITY, update)
+        update.set_float_buf(velocity_rows.tobytes())
+        space = self.spaces[run]
+        batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
+        space.step(self.config.dt)
+        buffer.clear()
+        batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
+        read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
+        new_position[run * B:(run + 1) * B] = read[rows]
+
+    def set_box(self, run: int, box: int, position) -> None:
+        """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""
+        B = self.boxes
+        self.box_position[run * B + box] = position
+        body = self.bodies[run][box]
+        body.position = tuple(float(v) for v in self.box_position[run * B + box])
+        body.velocity = (0.0, 0.0)
+        self.spaces[run].reindex_shapes_for_body(body)
+        self._idle[run] = 0  # let pymunk settle whatever the move touched
+        self.invalidate()
 
     # ---- placement ---------------------------------------------------------------------------
 
-    def _free_place(self, box: int, placed: np.ndarray) -> np.ndarray:
-        """A random centre for ``box`` clear of the deposit and of the ``placed`` boxes."""
+    def _free_place(self, run: int, box: int, placed: np.ndarray) -> np.ndarray:
+        """A random centre for ``box`` of run ``run`` clear of the deposit and of the ``placed``
+        boxes (indices in the run)."""
         c = self.config
+        rng = self.rngs[run]
         r = self.box_radius[box]
         keep_out = c.deposit_radius + c.grab + PLACEMENT_GAP
+        others = self.box_position[run * self.boxes + placed]
         for attempt in range(PLACEMENT_ATTEMPTS):
-            point = self.rng.uniform(r, c.arena - r, size=2)
+            point = rng.uniform(r, c.arena - r, size=2)
             clear_of_deposit = np.linalg.norm(point - self.deposit) - r > keep_out
-            gaps = np.linalg.norm(self.box_position[placed] - point, axis=1) \
-                - self.box_radius[placed] - r
+            gaps = np.linalg.norm(others - point, axis=1) - self.box_radius[placed] - r
             if clear_of_deposit and np.all(gaps > PLACEMENT_GAP):
                 if attempt:
-                    self.resamples += attempt
-                    log.debug("box %d (size %d): placed after %d resample(s)", box,
+                    self.resamples[run] += attempt
+                    log.debug("run %d box %d (size %d): placed after %d resample(s)", run, box,
                               self.box_size[box], attempt)
                 return point
         raise PlacementError(f"no free place for box {box} (size {self.box_size[box]}) after "
                              f"{PLACEMENT_ATTEMPTS} attempts; the arena is too crowded")
 
-    # ---- geometry, cached per tick -----------------------------------------------------------
+    # ---- geometry, once per tick ---------------------------------------------------------------
+
+    def invalidate(self) -> None:
+        """Something moved outside a step (a test, a demonstrator): recompute what depends on it."""
+        self._geometry_tick = -1
+        self._values_tick = -1
+
+    def geometry(self) -> None:
+        """Every agent's nearest box (by edge distance) within sight or grab, once per tick."""
+        if self._geometry_tick == self.tick:
+            return
+        c = self.config
+        if self.boxes:
+            k.geometry(self.position, self.box_position, self.box_radius, self.runs,
+                       self.agents_per_run, self.boxes, self._cell_size, self._cells,
+                       self._reach, self._cell_start, self._cell_boxes, self.nearest,
+                       self.nearest_edge)
+        else:
+            self.nearest[:] = -1
+            self.nearest_edge[:] = np.inf
+        del c
+        self._geometry_tick = self.tick
+
+    def compute(self, slot_feature: np.ndarray, slot_how: np.ndarray, slot_value: np.ndarray,
+                rows: np.ndarray, slot_ids: np.ndarray, named: int, target_kind: np.ndarray,
+                params: np.ndarray, out: np.ndarray, table: bool) -> int:
+        """Features of (row, slot) pairs into ``out``; see forage_kernels.feature_pairs."""
+        self.geometry()
+        c = self.config
+        return k.feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids,
+                               self.agents_per_run, named, target_kind, params, self.position,
+                               self.heading, self.attached, self.box_position, self.box_size,
+                               self.nearest, self.nearest_edge, self.draw, self.deposit, c.sight,
+                               MISSING_DISTANCE, self.boxes, table, out)
+
+    # ---- the batch interface (hitab_dsl.worlds.batch.WorldBatch) ------------------------------
+
+    def bind(self, vocabulary) -> None:
+        self._named = len(vocabulary.targets)
+        self._target_names = tuple(vocabulary.targets)
+        self._target_kind = np.array([TARGET_KINDS.get(t, k.T_UNKNOWN)
+                                      for t in vocabulary.targets], dtype=np.int64)
+        self._behavior_names = tuple(vocabulary.behaviors)
+        self._behavior_codes = np.array([BEHAVIOR_CODES.get(b, k.B_UNKNOWN)
+                                         for b in vocabulary.behaviors], dtype=np.int64)
+
+    def feature_pairs(self, slots, rows, slot_ids, params, out) -> None:
+        unknown = self.compute(*self._slot_spec(slots), rows, slot_ids, self._named,
+                               self._target_kind, params, out, True)
+        if unknown >= 0:
+            raise UnknownPrimitive("target", self._target_names[unknown], self.TARGETS)
+
+    def _slot_spec(self, slots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The engine's slots as this world's codes, once: feature, how its target is given
+        (0 a constant code, 2 a root parameter), the code or parameter number."""
+        if self._spec is None or self._spec[0] is not slots:
+            rows = []
+            for slot in slots:
+                code = FEATURE_CODES.get(slot.feature)
+                if code is None:
+                    raise UnknownPrimitive("feature", slot.feature, self.FEATURES)
+                how, value = slot.arguments[0] if slot.arguments else (0, 0.0)
+                rows.append((code, how, value))
+            self._spec = (slots, (np.array([r[0] for r in rows], dtype=np.int64),
+                                  np.array([r[1] for r in rows], dtype=np.int64),
+                                  np.array([r[2] for r in rows], dtype=np.float64)))
+        return self._spec[1]
+
+    def _unit_members(self, span: int, units: int) -> tuple[np.ndarray, ...]:
+        key = (span, units)
+        if key not in self._members:
+            N = self.agents_per_run
+            members = np.array([r * N + u * span + i for r in range(self.runs)
+                                for u in range(units) for i in range(span)], dtype=np.int64)
+            offsets = np.arange(0, self.runs * units * span + 1, span, dtype=np.int64)
+            unit_run = np.repeat(np.arange(self.runs, dtype=np.int64), units)
+            self._members[key] = (members, offsets, unit_run)
+        return self._members[key]
+
+    def controller_values(self, name: str, span: int, units: int) -> np.ndarray:
+        code = CONTROLLER_CODES.get(name)
+        if code is None:
+            raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+        members, offsets, unit_run = self._unit_members(span, units)
+        out = np.zeros(self.runs * units)
+        k.controller_values(code, members, offsets, unit_run, self.boxes, self.attached,
+                            self.position, self.box_size, self.box_position, self.box_radius,
+                            self.config.sight, out)
+        return out
+
+    def positions_all(self) -> np.ndarray:
+        return self.position
+
+    def act_all(self, behavior: np.ndarray, arguments: np.ndarray) -> None:
+        self.geometry()
+        codes = self._behavior_codes
+        unknown = k.act(self._rows, behavior, codes, self.boxes, self.config.turn_rate,
+                        self.config.grab, self.forward, self.turn, self.attached, self.nearest,
+                        self.nearest_edge)
+        if unknown >= 0:
+            raise UnknownPrimitive("behavior", self._behavior_names[unknown], self.BEHAVIORS)
+        self._values_tick = -1  # `attached` may have changed
+
+    # ---- time step ----------------------------------------------------------------------------
+
+    def advance(self) -> None:
+        """One fixed time step of every run."""
+        c = self.config
+        R, N, B = self.runs, self.agents_per_run, self.boxes
+        k.move_agents(self.heading, self.turn, self.forward, self.attached, self.position,
+                      c.speed, c.arena)
+        if B:
+            k.box_velocities(R, N, B, self.attached, self.forward, self.position, self.box_size,
+                             self.box_position, self.box_radius, self.arrived, self.deposit,
+                             c.speed, c.dt, c.arena, self._velocity, self._pulling,
+                             CONTACT_MARGIN, self._active)
+            new_position = self.box_position.copy()
+            for run in range(R):
+                if self._active[run]:
+                    self._idle[run] = 0
+                elif self._idle[run] >= self._idle_steps:
+                    continue  # nothing can move and pymunk holds no contact: the identity
+                else:
+                    self._idle[run] += 1
+                self._physics(run, new_position)
+            k.follow_boxes(R, N, B, self.attached, self.position, self.box_position,
+                           new_position, c.arena)
+            for index in np.flatnonzero(self.arrived):  # a few per run: box by box is fine
+                self._collect(int(index) // B, int(index) % B)
+            k.mark_arrivals(R, N, B, self.attached, self.position, self.deposit,
+                            c.deposit_radius, self.arrived)
+        if self.tick >= self._history.shape[1]:
+            grown = np.zeros((R, 2 * self._history.shape[1]), dtype=np.int64)
+            grown[:, :self._history.shape[1]] = self._history
+            self._history = grown
+        self._history[:, self.tick] = self.collected
+        self.forward[:] = False
+        self.turn[:] = 0.0
+        for run in range(R):
+            self.draw[run * N:(run + 1) * N] = self.rngs[run].random(N)
+        self.tick += 1
+        self.invalidate()
+
+    def _collect(self, run: int, box: int) -> None:
+        """Box ``box`` arrived last tick: whoever still holds it lets go, it is counted, and a
+        new box of its size replaces it at a random free place."""
+        N, B = self.agents_per_run, self.boxes
+        holders = self.attached[run * N:(run + 1) * N]
+        holders[holders == box] = -1
+        self.collected[run] += 1
+        others = np.flatnonzero(np.arange(B) != box)
+        self.set_box(run, box, self._free_place(run, box, placed=others))
+
+    # ---- metrics ------------------------------------------------------------------------------
+
+    def history(self, run: int) -> np.ndarray:
+        """Boxes collected by the end of each tick so far, in run ``run``."""
+        return self._history[run, :self.tick].copy()
+
+
+class ForageWorld:
+    """One run of the foraging world, as the reference interpreter sees it (module doc)."""
+
+    name = "forage"
+
+    # What it implements, as published for `hitab validate` (worlds/registry.py).
+    FEATURES = tuple(FORAGE.features)
+    BEHAVIORS = tuple(FORAGE.behaviors)
+    TARGETS = FORAGE.targets
+    CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
+
+    def __init__(self, config: ForageConfig | None = None, *,
+                 seed: int | np.random.SeedSequence | None = None):
+        config = config or ForageConfig()
+        self._bind(ForageRuns(config, [config.seed if seed is None else seed]), 0)
+
+    def _bind(self, runs: ForageRuns, run: int) -> None:
+        self.runs = runs
+        self.run = run
+        N, B = runs.agents_per_run, runs.boxes
+        self._agents = slice(run * N, (run + 1) * N)
+        self._boxes = slice(run * B, (run + 1) * B)
+        self.config = runs.config
+        self.deposit = runs.deposit
+        self.box_size = runs.box_size
+        self.box_radius = runs.box_radius
+        self.seed_sequence = runs.seed_sequences[run]
+        self._local_targets = np.array([TARGET_KINDS[t] for t in PROTOCOL_TARGETS],
+                                       dtype=np.int64)
+
+    # Run r's rows of the batch's arrays: views, so writing through them changes the run.
+    position = property(lambda self: self.runs.position[self._agents])
+    heading = property(lambda self: self.runs.heading[self._agents])
+    attached = property(lambda self: self.runs.attached[self._agents])
+    box_position = property(lambda self: self.runs.box_position[self._boxes])
+    arrived = property(lambda self: self.runs.arrived[self._boxes])
+    _draw = property(lambda self: self.runs.draw[self._agents])
+    rng = property(lambda self: self.runs.rngs[self.run])
+    space = property(lambda self: self.runs.spaces[self.run])
+    bodies = property(lambda self: self.runs.bodies[self.run])
+    tick = property(lambda self: self.runs.tick)
+    resamples = property(lambda self: int(self.runs.resamples[self.run]))
+    history = property(lambda self: self.runs.history(self.run).tolist())
+
+    @property
+    def collected(self) -> int:
+        return int(self.runs.collected[self.run])
 
     @property
     def agent_count(self) -> int:
         return self.config.agents
-
-    def _geometry(self) -> None:
-        """Nearest box (by edge distance) of every agent, computed once per tick."""
-        if self._cache_tick == self.tick:
-            return
-        self._values.clear()
-        if len(self.box_size):
-            dx = self.position[:, 0:1] - self.box_position[:, 0]
-            dy = self.position[:, 1:2] - self.box_position[:, 1]
-            edge = np.sqrt(dx * dx + dy * dy)
-            edge -= self.box_radius  # negative inside a box (agents are points, boxes overlap
-            self._nearest = np.argmin(edge, axis=1)  # nothing, so the argmin is the same)
-            nearest_edge = np.take_along_axis(edge, self._nearest[:, None], axis=1)[:, 0]
-            self._nearest_edge = np.maximum(nearest_edge, 0.0)
-        else:
-            self._nearest = np.zeros(self.config.agents, dtype=np.int64)
-            self._nearest_edge = np.full(self.config.agents, np.inf)
-        self._cache_tick = self.tick
-
-    def target_points(self, target: str, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                                       np.ndarray]:
-        """(points, known, distance) of ``target`` for each agent: where it is, whether it
-        exists for the agent, and how far it is (to the edge, for a box)."""
-        if target == "Deposit":
-            points = np.broadcast_to(self.deposit, (len(agents), 2))
-            distance = np.linalg.norm(points - self.position[agents], axis=1)
-            return points, np.ones(len(agents), dtype=bool), distance
-        if target.startswith("agent:"):  # another agent, as controllers' derived targets name it
-            other = int(target.split(":", 1)[1])
-            points = np.broadcast_to(self.position[other], (len(agents), 2))
-            distance = np.linalg.norm(points - self.position[agents], axis=1)
-            return points, np.ones(len(agents), dtype=bool), distance
-        if target == "NearestVisibleBox":
-            self._geometry()
-            if not len(self.box_size):
-                return np.zeros((len(agents), 2)), np.zeros(len(agents), dtype=bool), \
-                    np.full(len(agents), MISSING_DISTANCE)
-            edge = self._nearest_edge[agents]
-            return self.box_position[self._nearest[agents]], edge <= self.config.sight, edge
-        raise UnknownPrimitive("target", target, self.TARGETS)
 
     def positions(self, agents: np.ndarray) -> np.ndarray:
         """Where ``agents`` are (rows of x, y): what controllers' ``closest(...)`` measures."""
@@ -209,46 +463,49 @@ class ForageWorld:
 
     # ---- features -----------------------------------------------------------------------------
 
+    def _target_code(self, target: str) -> int:
+        if target in TARGET_KINDS:
+            return PROTOCOL_TARGETS.index(target)
+        if target.startswith("agent:"):  # another agent, as controllers' derived targets name it
+            other = int(target.split(":", 1)[1])
+            if not 0 <= other < self.agent_count:
+                raise UnknownPrimitive("target", target, self.TARGETS)
+            return len(PROTOCOL_TARGETS) + other
+        raise UnknownPrimitive("target", target, self.TARGETS)
+
     def feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> np.ndarray:
-        """``name(arguments)`` for ``agents``. Computed once per tick for every agent and
-        then indexed: the reference interpreter asks agent by agent."""
+        """``name(arguments)`` for ``agents``. Computed once per tick for every agent of the run
+        and then indexed: the reference interpreter asks agent by agent."""
         agents = np.asarray(agents, dtype=np.int64)
-        self._geometry()  # starts a new cache on a new tick
+        runs = self.runs
+        if runs._values_tick != runs.tick:
+            for cache in runs._values:
+                cache.clear()
+            runs._values_tick = runs.tick
+        cache = runs._values[self.run]
         key = (name, tuple(arguments))
-        values = self._values.get(key)
+        values = cache.get(key)
         if values is None:
-            values = self._feature(name, arguments, np.arange(self.config.agents))
-            self._values[key] = values
+            code = FEATURE_CODES.get(name)
+            if code is None:
+                raise UnknownPrimitive("feature", name, self.FEATURES)
+            target = 0
+            if code in (k.F_DISTANCE, k.F_DIRECTION, k.F_HOLDING):
+                given = str(arguments[0])
+                if code == k.F_HOLDING and given not in TARGET_KINDS \
+                        and not given.startswith("agent:"):
+                    target = -1  # holding the box of a non-agent: never
+                else:
+                    target = self._target_code(given)
+            values = np.zeros((self.agent_count, 1))
+            if target >= 0:
+                rows = np.arange(self._agents.start, self._agents.stop, dtype=np.int64)
+                runs.compute(np.array([code]), np.zeros(1, dtype=np.int64),
+                             np.array([float(target)]), rows, np.zeros(len(rows), np.int64),
+                             len(PROTOCOL_TARGETS), self._local_targets, np.zeros((1, 1)),
+                             values, False)
+            values = cache[key] = values[:, 0]
         return values[agents]
-
-    def _feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> np.ndarray:
-        if name == "DistanceTo":
-            _, known, distance = self.target_points(str(arguments[0]), agents)
-            return np.where(known, distance, MISSING_DISTANCE)
-        if name == "DirectionTo":
-            points, known, _ = self.target_points(str(arguments[0]), agents)
-            bearing = relative_bearing(points, self.position[agents], self.heading[agents])
-            return np.where(known, bearing, 0.0)
-        if name == "ICanSeeABox":
-            return self.target_points("NearestVisibleBox", agents)[1].astype(float)
-        if name == "IAmAttachedToABox":
-            return (self.attached[agents] >= 0).astype(float)
-        if name == "HoldingTheBoxOf":  # the box I hold is the one agent X holds
-            target = str(arguments[0])
-            if not target.startswith("agent:"):
-                return np.zeros(len(agents))
-            theirs = self.attached[int(target.split(":", 1)[1])]
-            return ((theirs >= 0) & (self.attached[agents] == theirs)).astype(float)
-        if name == "AttachedBoxSize":
-            held = self.attached[agents]
-            sizes = self.box_size[np.maximum(held, 0)] if len(self.box_size) else np.zeros(len(held))
-            return np.where(held >= 0, sizes, 0).astype(float)
-        if name == "RandomDraw":
-            return self._draw[agents].copy()
-        raise UnknownPrimitive("feature", name, self.FEATURES)
-
-
-    CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
 
     def controller_feature(self, name: str, arguments: Arguments, agents: np.ndarray) -> float:
         """A world-provided controller feature over ``agents``, all the agents below the
@@ -256,125 +513,48 @@ class ForageWorld:
         ``agents`` holds a box whose size exceeds ``len(agents)`` (the group cannot pull it
         alone). ``ShareAtHeldBox``: the largest share of ``agents`` that can see one box held
         by one of them (0 when none holds a box) — how far the group has gathered at it."""
-        agents = np.asarray(agents, dtype=np.int64)
-        if name == "NeedsHelp":
-            held = self.attached[agents]
-            held = held[held >= 0]
-            return float(bool(len(held)) and bool((self.box_size[held] > len(agents)).any()))
-        if name == "ShareAtHeldBox":
-            held = np.unique(self.attached[agents])
-            held = held[held >= 0]
-            return largest_share_near(self.position[agents], self.box_position[held],
-                                      self.box_radius[held], self.config.sight)
-        raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+        code = CONTROLLER_CODES.get(name)
+        if code is None:
+            raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+        members = np.asarray(agents, dtype=np.int64) + self._agents.start
+        out = np.zeros(1)
+        runs = self.runs
+        k.controller_values(code, members, np.array([0, len(members)], dtype=np.int64),
+                            np.array([self.run], dtype=np.int64), runs.boxes, runs.attached,
+                            runs.position, runs.box_size, runs.box_position, runs.box_radius,
+                            self.config.sight, out)
+        return float(out[0])
 
     # ---- behaviors ----------------------------------------------------------------------------
 
     def act(self, behavior: str, arguments: Arguments, agents: np.ndarray) -> None:
-        agents = np.asarray(agents, dtype=np.int64)
-        c = self.config
-        if behavior == "Forward":
-            self._forward[agents] = True
-        elif behavior == "RotateLeft":
-            self._turn[agents] = c.turn_rate
-        elif behavior == "RotateRight":
-            self._turn[agents] = -c.turn_rate
-        elif behavior == "GrabBox":
-            # Attach to the nearest box whose edge is within grab range; boxes are shared (any
-            # number may hold one). An agent that already holds a box keeps it.
-            if not len(self.box_size):
-                return
-            self._values.clear()  # `attached` changes now
-            free = agents[self.attached[agents] < 0]
-            self._geometry()
-            reach = self._nearest_edge[free] <= c.grab
-            self.attached[free[reach]] = self._nearest[free[reach]]
-        elif behavior in ("ReleaseBox", "ReleaseBoxAndFinish"):
-            self.attached[agents] = -1
-            self._values.clear()
-        elif behavior == "Done":
-            pass
-        else:
+        code = BEHAVIOR_CODES.get(behavior)
+        if code is None:
             raise UnknownPrimitive("behavior", behavior, self.BEHAVIORS)
+        rows = np.asarray(agents, dtype=np.int64) + self._agents.start
+        runs = self.runs
+        runs.geometry()
+        k.act(rows, np.zeros(len(rows), dtype=np.int64), np.array([code], dtype=np.int64),
+              runs.boxes, self.config.turn_rate, self.config.grab, runs.forward, runs.turn,
+              runs.attached, runs.nearest, runs.nearest_edge)
+        if code in (k.B_GRAB, k.B_RELEASE):
+            runs._values_tick = -1  # `attached` changes now
 
     # ---- time step ----------------------------------------------------------------------------
 
+    def advance(self) -> None:
+        if self.runs.runs != 1:
+            raise RuntimeError("this run belongs to a batch of several: advance the batch "
+                               "(ForageRuns.advance) to step them together")
+        self.runs.advance()
+
     def pulling(self) -> np.ndarray:
         """How many attached agents pull each box this tick (those performing Forward)."""
-        holders = self.attached[self._forward & (self.attached >= 0)]
-        return np.bincount(holders, minlength=len(self.box_size))
-
-    def advance(self) -> None:
-        c = self.config
-        self.heading = wrap_angle(self.heading + self._turn)
-        free = self._forward & (self.attached < 0)
-        step = c.speed * np.column_stack((np.cos(self.heading[free]), np.sin(self.heading[free])))
-        self.position[free] = np.clip(self.position[free] + step, 0.0, c.arena)
-
-        if len(self.box_size):
-            due = self.arrived.copy()  # arrived last tick: they wait at the deposit, then go
-            moving = (self.pulling() >= self.box_size) & ~due
-            to_deposit = self._lead_to_deposit(moving)
-            distance = np.hypot(to_deposit[:, 0], to_deposit[:, 1])
-            scale = np.where(moving & (distance > 0),
-                             np.minimum(c.speed, distance) / np.maximum(distance, 1e-12), 0.0)
-            self._write_box_velocities(to_deposit * scale[:, None] / c.dt)
-            self.space.step(c.dt)
-            new = self._read_box_positions()
-            shift = new - self.box_position
-            self.box_position = new.copy()
-            held = self.attached >= 0
-            self.position[held] = np.clip(self.position[held] + shift[self.attached[held]],
-                                          0.0, c.arena)
-            self._collect(due)
-
-        self.history.append(self.collected)
-        self._forward[:] = False
-        self._turn[:] = 0.0
-        self._draw = self.rng.random(c.agents)
-        self.tick += 1
-
-    def _lead_to_deposit(self, moving: np.ndarray) -> np.ndarray:
-        """Per box, the vector from its lead puller (the holder nearest the deposit) to the
-        deposit; zero for boxes not ``moving``. A moving box follows it, so its lead walks
-        straight home and reaches the deposit whatever side of the box it holds."""
-        to_deposit = np.zeros((len(self.box_size), 2))
-        held = np.flatnonzero(self.attached >= 0)
-        if not moving.any() or not len(held):
-            return to_deposit
-        offsets = self.deposit - self.position[held]
-        distance = np.hypot(offsets[:, 0], offsets[:, 1])
-        boxes = self.attached[held]
-        # Holders sorted by box, then distance (agent index breaks ties): the first of each box
-        # is its lead. np.lexsort is stable, so the order is the same on every run.
-        order = np.lexsort((held, distance, boxes))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = boxes[order][1:] != boxes[order][:-1]
-        lead = order[first]
-        to_deposit[boxes[lead]] = offsets[lead]
-        to_deposit[~moving] = 0.0
-        return to_deposit
-
-    def _collect(self, due: np.ndarray) -> None:
-        """Boxes ``due`` (they arrived on the last tick) are collected: whoever still holds
-        them lets go and a new box replaces each. Then the boxes that arrive now (a holder
-        within ``deposit_radius`` of the deposit) are marked, to be collected next tick."""
-        c = self.config
-        for box in np.flatnonzero(due):  # a few per run: body by body is fine here
-            self.attached[self.attached == box] = -1
-            self.collected += 1
-            others = np.flatnonzero(np.arange(len(self.box_size)) != box)
-            self.box_position[box] = self._free_place(int(box), placed=others)
-            body = self.bodies[box]
-            body.position = tuple(self.box_position[box])
-            body.velocity = (0.0, 0.0)
-            self.space.reindex_shapes_for_body(body)
-        self.arrived[:] = False
-        held = np.flatnonzero(self.attached >= 0)
-        if len(held):
-            near = np.linalg.norm(self.position[held] - self.deposit, axis=1) <= c.deposit_radius
-            self.arrived[self.attached[held[near]]] = True
-        self._cache_tick = -1
+        runs = self.runs
+        forward = runs.forward[self._agents]
+        attached = self.attached
+        holders = attached[forward & (attached >= 0)]
+        return np.bincount(holders, minlength=runs.boxes)
 
     # ---- set-ups for tests, demos and notebooks -----------------------------------------------
 
@@ -385,27 +565,20 @@ class ForageWorld:
                                         self.config.arena)
         if headings is not None:
             self.heading[agents] = headings
-        self._cache_tick = -1
+        self.runs.invalidate()
 
     def place_box(self, box: int, position) -> None:
         """Move ``box`` (at rest) to ``position``; no overlap check."""
-        self.box_position[box] = position
-        body = self.bodies[box]
-        body.position = tuple(float(v) for v in position)
-        body.velocity = (0.0, 0.0)
-        self.space.reindex_shapes_for_body(body)
-        self._cache_tick = -1
+        self.runs.set_box(self.run, box, position)
 
     # ---- metrics ------------------------------------------------------------------------------
 
     def collected_over_time(self) -> np.ndarray:
         """Boxes collected by the end of each tick so far (the paper's Figures 5-7 metric)."""
-        return np.array(self.history, dtype=np.int64)
+        return self.runs.history(self.run)
 
     def state_digest(self) -> str:
         """A hash of the world's state arrays, for reproducibility checks."""
-        import hashlib
-
         h = hashlib.sha256()
         for array in (self.position, self.heading, self.attached, self.box_position):
             h.update(np.ascontiguousarray(array).tobytes())

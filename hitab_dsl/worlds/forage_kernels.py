@@ -1,0 +1,348 @@
+"""The foraging world's arithmetic, compiled: every agent of every run in one pass.
+
+Used by :class:`hitab_dsl.worlds.forage.ForageRuns` for both engines, so the reference
+interpreter (asking feature by feature) and the batched engine (asking for whole tables) get the
+same numbers. Every formula repeats the numpy expression it replaced operation for operation
+(``sqrt(dx*dx + dy*dy)``, ``(a + pi) % (2 pi) - pi``, ``arctan2``, ``hypot``), and the
+nearest box is the one numpy's ``argmin`` over all boxes would pick (ties to the lower index):
+boxes are bucketed in a grid whose cells are as wide as the farthest a box can be seen or
+grabbed, and only the 3x3 cells around an agent can hold such a box.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Feature codes (ForageRuns.FEATURE_CODES) and what a target code means to this world.
+F_DISTANCE, F_DIRECTION, F_SEE, F_ATTACHED, F_HOLDING, F_SIZE, F_DRAW = range(7)
+T_DEPOSIT, T_NEAREST, T_UNKNOWN = 0, 1, 2
+# Behavior codes.
+B_FORWARD, B_LEFT, B_RIGHT, B_GRAB, B_RELEASE, B_DONE, B_UNKNOWN = range(7)
+
+PI = math.pi
+TWO_PI = 2 * math.pi
+
+
+@njit(cache=True)
+def wrap(angle):
+    return (angle + PI) % TWO_PI - PI
+
+
+@njit(cache=True)
+def _cell(value, size, cells):
+    c = int(math.floor(value / size))
+    if c < 0:
+        return 0
+    if c >= cells:
+        return cells - 1
+    return c
+
+
+@njit(cache=True)
+def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size, cells, reach,
+             cell_start, cell_boxes, nearest, nearest_edge):
+    """Per agent, the nearest box by edge distance (-1 and inf when none is within ``reach``,
+    the farther of sight and grab) and that distance, floored at 0 (an agent inside a box)."""
+    count = np.zeros(cells * cells + 1, np.int64)
+    for run in range(runs):
+        # Bucket this run's boxes by cell (a counting sort, boxes in index order per cell).
+        count[:] = 0
+        b0 = run * boxes
+        for b in range(boxes):
+            cx = _cell(box_position[b0 + b, 0], cell_size, cells)
+            cy = _cell(box_position[b0 + b, 1], cell_size, cells)
+            count[cy * cells + cx + 1] += 1
+        for k in range(cells * cells):
+            count[k + 1] += count[k]
+        start = cell_start[run]
+        start[:] = count
+        fill = count.copy()
+        for b in range(boxes):
+            cx = _cell(box_position[b0 + b, 0], cell_size, cells)
+            cy = _cell(box_position[b0 + b, 1], cell_size, cells)
+            k = cy * cells + cx
+            cell_boxes[b0 + fill[k]] = b
+            fill[k] += 1
+        for i in range(agents):
+            a = run * agents + i
+            x, y = position[a, 0], position[a, 1]
+            cx = _cell(x, cell_size, cells)
+            cy = _cell(y, cell_size, cells)
+            best = -1
+            best_edge = np.inf
+            for gy in range(max(cy - 1, 0), min(cy + 2, cells)):
+                for gx in range(max(cx - 1, 0), min(cx + 2, cells)):
+                    k = gy * cells + gx
+                    for j in range(start[k], start[k + 1]):
+                        b = cell_boxes[b0 + j]
+                        dx = x - box_position[b0 + b, 0]
+                        dy = y - box_position[b0 + b, 1]
+                        edge = np.sqrt(dx * dx + dy * dy) - box_radius[b]
+                        if edge < best_edge or (edge == best_edge and b < best):
+                            best, best_edge = b, edge
+            if best >= 0 and best_edge <= reach:
+                nearest[a] = best
+                nearest_edge[a] = max(best_edge, 0.0)
+            else:
+                nearest[a] = -1
+                nearest_edge[a] = np.inf
+
+
+@njit(cache=True)
+def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, named,
+                  target_kind, params, position, heading, attached, box_position, box_size,
+                  nearest, nearest_edge, draw, deposit, sight, missing, boxes, table, out):
+    """Feature slot ``slot_ids[k]`` of agent row ``rows[k]``, for every pair ``k``: into
+    ``out[rows[k], slot_ids[k]]`` when ``table``, else ``out[k, 0]``. A slot is feature code
+    ``slot_feature[j]`` with its target (if any) the constant code ``slot_value[j]``
+    (``slot_how[j] == 0``) or root parameter number ``slot_value[j]`` (``2``). Returns -1, or
+    the first target code this world does not know."""
+    for k in range(rows.shape[0]):
+        a = rows[k]
+        j = slot_ids[k]
+        run = a // agents
+        feature = slot_feature[j]
+        value = 0.0
+        if feature == F_ATTACHED:
+            value = 1.0 if attached[a] >= 0 else 0.0
+        elif feature == F_SIZE:
+            held = attached[a]
+            value = float(box_size[held]) if held >= 0 and boxes > 0 else 0.0
+        elif feature == F_DRAW:
+            value = draw[a]
+        elif feature == F_SEE:
+            value = 1.0 if nearest_edge[a] <= sight else 0.0
+        else:
+            code = int(slot_value[j]) if slot_how[j] == 0 else int(params[a, int(slot_value[j])])
+            measure = True  # the distance to a point (the deposit, an agent), not a box edge
+            is_known = True
+            distance = 0.0
+            px = py = 0.0
+            if code >= named:  # another agent of the run
+                other = run * agents + (code - named)
+                px, py = position[other, 0], position[other, 1]
+                if feature == F_HOLDING:
+                    theirs = attached[other]
+                    value = 1.0 if theirs >= 0 and attached[a] == theirs else 0.0
+            elif feature == F_HOLDING:  # only agents hold boxes
+                value = 0.0
+            elif target_kind[code] == T_DEPOSIT:
+                px, py = deposit[0], deposit[1]
+            elif target_kind[code] == T_NEAREST:
+                measure = False
+                if boxes == 0:
+                    is_known, distance = False, missing
+                else:
+                    b = max(nearest[a], 0)
+                    px = box_position[run * boxes + b, 0]
+                    py = box_position[run * boxes + b, 1]
+                    is_known, distance = nearest_edge[a] <= sight, nearest_edge[a]
+            else:
+                return code
+            if feature == F_DISTANCE:
+                if measure:
+                    dx = px - position[a, 0]
+                    dy = py - position[a, 1]
+                    distance = np.sqrt(dx * dx + dy * dy)
+                value = distance if is_known else missing
+            elif feature == F_DIRECTION:  # bearing from the heading, positive to the left
+                if is_known:
+                    value = wrap(math.atan2(py - position[a, 1], px - position[a, 0])
+                                 - heading[a])
+                else:
+                    value = 0.0
+        if table:
+            out[a, j] = value
+        else:
+            out[k, 0] = value
+    return -1
+
+
+@njit(cache=True)
+def act(rows, behavior, codes, boxes, turn_rate, grab, forward, turn, attached, nearest,
+        nearest_edge):
+    """Agent ``rows[i]`` performs behavior ``behavior[i]`` (the caller's code, -1 none; its
+    world code is ``codes[behavior[i]]``) during the coming step. GrabBox attaches a free agent
+    to its nearest box within grab range; boxes are shared. Returns -1, or the caller's code of
+    a behavior this world does not implement."""
+    for i in range(rows.shape[0]):
+        b = behavior[i]
+        if b < 0:
+            continue
+        a = rows[i]
+        w = codes[b]
+        if w == B_FORWARD:
+            forward[a] = True
+        elif w == B_LEFT:
+            turn[a] = turn_rate
+        elif w == B_RIGHT:
+            turn[a] = -turn_rate
+        elif w == B_GRAB:
+            if boxes > 0 and attached[a] < 0 and nearest[a] >= 0 and nearest_edge[a] <= grab:
+                attached[a] = nearest[a]
+        elif w == B_RELEASE:
+            attached[a] = -1
+        elif w != B_DONE:
+            return b
+    return -1
+
+
+@njit(cache=True)
+def move_agents(heading, turn, forward, attached, position, speed, arena):
+    """Turn, then walk the free agents that go forward (clipped to the arena)."""
+    for a in range(heading.shape[0]):
+        heading[a] = wrap(heading[a] + turn[a])
+        if forward[a] and attached[a] < 0:
+            x = position[a, 0] + speed * math.cos(heading[a])
+            y = position[a, 1] + speed * math.sin(heading[a])
+            position[a, 0] = min(max(x, 0.0), arena)
+            position[a, 1] = min(max(y, 0.0), arena)
+
+
+@njit(cache=True)
+def box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
+                   box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
+                   contact_margin, active):
+    """Per box, the velocity its pullers give it this step: a box moves while at least
+    ``size`` holders pull (go forward) and it has not just arrived, toward the deposit along
+    the line from its lead (the holder nearest the deposit, ties to the lower index). Per run,
+    whether anything can move in the physics step (a moving box, or boxes touching each other
+    or a wall): ``active``."""
+    lead = np.empty(boxes, np.int64)
+    lead_distance = np.empty(boxes)
+    for run in range(runs):
+        b0 = run * boxes
+        for b in range(boxes):
+            pulling[b0 + b] = 0
+            lead[b] = -1
+            lead_distance[b] = np.inf
+        for i in range(agents):
+            a = run * agents + i
+            held = attached[a]
+            if held < 0:
+                continue
+            if forward[a]:
+                pulling[b0 + held] += 1
+            ox = deposit[0] - position[a, 0]
+            oy = deposit[1] - position[a, 1]
+            d = math.hypot(ox, oy)
+            if d < lead_distance[held]:
+                lead_distance[held] = d
+                lead[held] = i
+        moving_any = False
+        for b in range(boxes):
+            velocity[b0 + b, 0] = 0.0
+            velocity[b0 + b, 1] = 0.0
+            if pulling[b0 + b] >= box_size[b] and not arrived[b0 + b] and lead[b] >= 0:
+                a = run * agents + lead[b]
+                tx = deposit[0] - position[a, 0]
+                ty = deposit[1] - position[a, 1]
+                distance = math.hypot(tx, ty)
+                if distance > 0:
+                    scale = min(speed, distance) / max(distance, 1e-12)
+                    velocity[b0 + b, 0] = tx * scale / dt
+                    velocity[b0 + b, 1] = ty * scale / dt
+                    if velocity[b0 + b, 0] != 0.0 or velocity[b0 + b, 1] != 0.0:
+                        moving_any = True
+        touching = False
+        if not moving_any:
+            for b in range(boxes):
+                x, y, r = box_position[b0 + b, 0], box_position[b0 + b, 1], box_radius[b]
+                if x - r < contact_margin or y - r < contact_margin or \
+                        x + r > arena - contact_margin or y + r > arena - contact_margin:
+                    touching = True
+                    break
+                for c in range(b + 1, boxes):
+                    dx = box_position[b0 + c, 0] - x
+                    dy = box_position[b0 + c, 1] - y
+                    if np.sqrt(dx * dx + dy * dy) < r + box_radius[c] + contact_margin:
+                        touching = True
+                        break
+                if touching:
+                    break
+        active[run] = moving_any or touching
+
+
+@njit(cache=True)
+def follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena):
+    """Holders move with their box (clipped to the arena); the boxes take their new places."""
+    for run in range(runs):
+        b0 = run * boxes
+        for i in range(agents):
+            a = run * agents + i
+            held = attached[a]
+            if held < 0:
+                continue
+            sx = new_position[b0 + held, 0] - box_position[b0 + held, 0]
+            sy = new_position[b0 + held, 1] - box_position[b0 + held, 1]
+            position[a, 0] = min(max(position[a, 0] + sx, 0.0), arena)
+            position[a, 1] = min(max(position[a, 1] + sy, 0.0), arena)
+    for k in range(box_position.shape[0]):
+        box_position[k, 0] = new_position[k, 0]
+        box_position[k, 1] = new_position[k, 1]
+
+
+@njit(cache=True)
+def mark_arrivals(runs, agents, boxes, attached, position, deposit, deposit_radius, arrived):
+    """The boxes a holder has brought within the deposit radius have arrived: collected at the
+    end of the next step."""
+    for k in range(arrived.shape[0]):
+        arrived[k] = False
+    for run in range(runs):
+        for i in range(agents):
+            a = run * agents + i
+            held = attached[a]
+            if held < 0:
+                continue
+            dx = position[a, 0] - deposit[0]
+            dy = position[a, 1] - deposit[1]
+            if np.sqrt(dx * dx + dy * dy) <= deposit_radius:
+                arrived[run * boxes + held] = True
+
+
+@njit(cache=True)
+def controller_values(feature, members, offsets, unit_run, boxes, attached, position, box_size,
+                      box_position, box_radius, sight, out):
+    """World-provided controller features; unit ``u`` heads agent rows
+    ``members[offsets[u]:offsets[u + 1]]`` of run ``unit_run[u]``. ``feature`` 0: NeedsHelp,
+    some agent holds a box needing more agents than the unit has; 1: ShareAtHeldBox, the
+    largest share of the agents within ``sight`` of the edge of one box one of them holds (0
+    when none holds one)."""
+    held = np.zeros(max(boxes, 1), np.bool_)
+    for u in range(offsets.shape[0] - 1):
+        first, last = offsets[u], offsets[u + 1]
+        size = last - first
+        b0 = unit_run[u] * boxes
+        held[:] = False
+        any_held = False
+        for k in range(first, last):
+            if attached[members[k]] >= 0:
+                held[attached[members[k]]] = True
+                any_held = True
+        if feature == 0:
+            value = 0.0
+            for b in range(boxes):
+                if held[b] and box_size[b] > size:
+                    value = 1.0
+            out[u] = value
+            continue
+        if not any_held or size == 0:
+            out[u] = 0.0
+            continue
+        best = 0
+        for b in range(boxes):
+            if not held[b]:
+                continue
+            cx, cy = box_position[b0 + b, 0], box_position[b0 + b, 1]
+            count = 0
+            for k in range(first, last):
+                dx = position[members[k], 0] - cx
+                dy = position[members[k], 1] - cy
+                if np.sqrt(dx * dx + dy * dy) - box_radius[b] <= sight:
+                    count += 1
+            if count > best:
+                best = count
+        out[u] = best / size
