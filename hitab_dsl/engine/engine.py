@@ -143,7 +143,7 @@ class BatchedEngine:
             first += R * level.units
             before += level.units
         # The agent features controllers read (aggregates, derived targets): every agent's.
-        slots = np.unique([ref for kind, ref in plan.controller[3] if kind == 0]).astype(np.int64)
+        slots = np.unique([ref for kind, ref in plan.controller.refs if kind == 0]).astype(np.int64)
         self._controller_slots = slots
         self._controller_rows = np.repeat(np.arange(A, dtype=np.int64), len(slots))
         self._controller_pair_slots = np.tile(slots, A)
@@ -168,10 +168,9 @@ class BatchedEngine:
         self._start()
 
     def _refs_width(self) -> int:
-        refs = self.plan.controller[3]
-        rows = self.plan.controller[1]
+        c = self.plan.controller
+        refs, rows, chains = c.refs, c.features, c.chains
         width = int(rows[:, 5].max()) if len(rows) else 0
-        chains = self.plan.controller[5]
         if len(chains):
             width = max(width, int(chains[:, 3].max()))
         return max(width, len(refs) and 1)
@@ -245,14 +244,16 @@ class BatchedEngine:
                                     self._controller_pair_slots, self.params, self.features)
                 self.stamp[:, self._controller_slots] = tick
             c = plan.controller
-            kernels.controller_features(tables, self.levels, c[1], c[2], c[3], R, N,
+            kernels.controller_features(tables, self.levels, c.features, c.feature_offsets,
+                                        c.refs, R, N,
                                         self.features, self.last_flags, self.unit_raised,
                                         self.cfeat, self.history, self.history_count,
                                         self.history_next, self._x, self._stack, self._values,
                                         self._window)
             if plan.uses_positions:
                 self._positions = world.positions_all()
-            kernels.step_controllers(tables, self.levels, c[4], c[5], c[3], c[6], c[7], R, N,
+            kernels.step_controllers(tables, self.levels, c.derived, c.chains, c.refs,
+                                     c.directives, c.directive_args, R, N,
                                      len(plan.targets), self.features, self.last_flags,
                                      self.cfeat, self._positions, self.c_node, self.c_state,
                                      self.c_entered, self.c_params, self.unit_raised,

@@ -23,7 +23,7 @@ themselves; booleans are 0 and 1. Flags are bits of an int64 mask, in ``library.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
@@ -163,7 +163,7 @@ class Plan:
     max_columns: int
     levels: list[Level]
     tables: tuple[np.ndarray, ...]
-    controller: tuple[np.ndarray, ...]
+    controller: "ControllerTables"
     node_names: tuple[str, ...]
     node_wrappers: tuple[str | None, ...]
     node_param_kinds: tuple[tuple[tuple[str, str], ...], ...]  # (name, kind) per node param
@@ -363,8 +363,13 @@ class _Builder:
                 self.t.args.append(self.argument(state.arguments[p.name], pattern, where))
         elif state.behavior_kind == "hfa":
             row[S_KIND] = KIND_CHILD
-            child_pattern = {k: self.argument(b, pattern, where)
-                             for k, b in state.arguments.items()}
+            if controller:  # a controller's own HFA: a target may be a derived one (H3)
+                owner = self.library.controllers[self.layout_kinds[level]]
+                child_pattern = {k: self.directive_argument(b, pattern, owner, level, where)
+                                 for k, b in state.arguments.items()}
+            else:
+                child_pattern = {k: self.argument(b, pattern, where)
+                                 for k, b in state.arguments.items()}
             row[S_CHILD] = self.node(state.behavior, child_pattern, controller, level, below)
         else:
             if not controller:
@@ -719,7 +724,19 @@ def _is_controller(b: _Builder, node_id: int) -> bool:
     return b.t.nodes[node_id].hfa.scope is not None
 
 
-def _pack_controllers(b: _Builder, levels: list[Level]) -> tuple[np.ndarray, ...]:
+class ControllerTables(NamedTuple):
+    """The controllers' part of a plan (rows as _pack_controllers describes them)."""
+
+    features: np.ndarray  # (level, feature) rows
+    feature_offsets: np.ndarray  # first feature row of each level
+    refs: np.ndarray  # where an aggregate's or derived target's x values come from
+    derived: np.ndarray  # derived targets: derivation, first chain row, chain rows
+    chains: np.ndarray  # per level below: code start, length, refs start, refs count
+    directives: np.ndarray  # root node, first argument, arguments
+    directive_args: np.ndarray  # (ARG_*, value)
+
+
+def _pack_controllers(b: _Builder, levels: list[Level]) -> ControllerTables:
     """Controller features, windows, directives and derived targets as arrays.
 
     Features, per level: one row per (level, feature): source, aggregate, code start, code
@@ -757,14 +774,11 @@ def _pack_controllers(b: _Builder, levels: list[Level]) -> tuple[np.ndarray, ...
     for root, arguments in b.directives:
         directive_rows.append([root, len(directive_args), len(arguments)])
         directive_args.extend(arguments)
-    level_rows = [[level.units, level.group, level.span, 0, len(level.features),
-                   level.root] for level in levels]
     offsets = np.cumsum([0] + [len(level.features) for level in levels])
-    return (np.array(level_rows, dtype=np.int64).reshape(-1, 6),
-            np.array(feature_rows, dtype=np.int64).reshape(-1, 9),
-            offsets.astype(np.int64),
-            np.array(refs, dtype=np.int64).reshape(-1, 2),
-            np.array(derived_rows, dtype=np.int64).reshape(-1, 3),
-            np.array(chain_rows, dtype=np.int64).reshape(-1, 4),
-            np.array(directive_rows, dtype=np.int64).reshape(-1, 3),
-            np.array(directive_args, dtype=np.float64).reshape(-1, 2))
+    return ControllerTables(np.array(feature_rows, dtype=np.int64).reshape(-1, 9),
+                            offsets.astype(np.int64),
+                            np.array(refs, dtype=np.int64).reshape(-1, 2),
+                            np.array(derived_rows, dtype=np.int64).reshape(-1, 3),
+                            np.array(chain_rows, dtype=np.int64).reshape(-1, 4),
+                            np.array(directive_rows, dtype=np.int64).reshape(-1, 3),
+                            np.array(directive_args, dtype=np.float64).reshape(-1, 2))
