@@ -317,27 +317,63 @@ layout Two {
         reference.step()
 
 
-def test_simulation_falls_back_to_the_reference_and_says_why() -> None:
-    text = """
-behavior Wait;
-feature F: continuous [0, 1];
-hfa Flip {
-    features F;
-    start state A: Wait;
-    state B: Wait;
-    from A learned {
-        provenance {
-        }
-        -> {A: 0.5, B: 0.5};
+MANY_FLAGS = "\n".join(f"flag f{i};" for i in range(70)) + """
+world forage;
+target Deposit;
+behavior Forward;
+behavior RotateLeft;
+feature DistanceTo(X: target): continuous [0, 320];
+hfa Spin {
+    features DistanceTo(Deposit);
+    start state Go: Forward;
+    state Turn: RotateLeft;
+    from Go {
+        DistanceTo(Deposit) < 50 -> Turn;
+    }
+    from Turn {
+        DistanceTo(Deposit) >= 50 -> Go;
     }
 }
 """
-    library = library_from_text(text)
-    world = ScriptedWorld([{}])
-    with pytest.raises(RuntimeFault, match="block rule"):
-        BatchedEngine(library, world, hfa="Flip", draws="sequence")
+
+
+def test_what_the_engine_cannot_run_falls_back_to_the_reference_and_says_why(
+        tmp_path, capsys) -> None:
+    library = library_from_text(MANY_FLAGS)
+    assert library.ok, [d.message for d in library.errors]
+    with pytest.raises(RuntimeFault, match="at most 63 flags"):
+        BatchedEngine(library, ForageRuns(FORAGE_SMALL, [0]), hfa="Spin")
+    with pytest.raises(RuntimeFault, match="at most 63 flags"):
+        Simulation(library, FORAGE_SMALL, hfa="Spin", engine="batched")
+    auto = Simulation(library, FORAGE_SMALL, hfa="Spin")
+    assert auto.engine == "reference" and "63 flags" in auto.fallback
+    auto.run(50)
+    assert {auto.stack(a)[0] for a in range(6)} <= {"Go", "Turn"}
     with pytest.raises(ValueError, match="engine"):
-        Simulation(library, FORAGE_SMALL, hfa="Flip", engine="fast")
+        Simulation(library, FORAGE_SMALL, hfa="Spin", engine="fast")
+    # `hitab run` says so once, then runs.
+    from hitab_dsl.cli.main import main
+
+    (tmp_path / "spin.hfa").write_text(MANY_FLAGS, encoding="utf-8")
+    config = tmp_path / "small.toml"
+    config.write_text('arena = 60.0\nagents = 6\n[[boxes]]\nsize = 1\ncount = 4\n',
+                      encoding="utf-8")
+    assert main(["run", str(config), "--library", str(tmp_path / "spin.hfa"), "--hfa", "Spin",
+                 "--steps", "20"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("note: running on the reference interpreter") == 1 and "63 flags" in err
+
+
+def test_hitab_run_gives_the_same_output_on_both_engines(capsys) -> None:
+    from hitab_dsl.cli.main import main
+
+    outputs = []
+    for engine in ("batched", "reference"):
+        assert main(["run", str(LIBRARY / "forage" / "worlds" / "exp1.toml"), "--library",
+                     str(LIBRARY / "forage"), "--layout", "TwoLevel2x5x5", "--steps", "400",
+                     "--seed", "4", "--engine", engine]) == 0
+        outputs.append(capsys.readouterr().out)
+    assert outputs[0] == outputs[1] and "collected over time" in outputs[0]
 
 
 def test_stack_names_the_states_top_to_leaf() -> None:

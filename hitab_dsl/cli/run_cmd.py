@@ -1,20 +1,23 @@
 """`hitab run CONFIG --library LIB (--hfa NAME | --layout NAME) [--steps N] [--seed S]
-[--render OUT] [--every K]`.
+[--render OUT] [--every K] [--engine batched|reference]`.
 
 The config's ``world`` key picks the world: the foraging world (the default) or the patrol
 world (``world = "patrol"``). Runs one agent HFA on every agent (``--hfa``: each agent on its
-own, no controllers) with the reference interpreter, or a hierarchy layout of the library
-(``--layout``: controllers over groups of agents,
-:class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`; the world's agent count must be the
-layout's), prints a progress line every 10% (standard error) and the metric (standard output):
+own, no controllers), or a hierarchy layout of the library (``--layout``: controllers over
+groups of agents; the world's agent count must be the layout's), through
+:class:`~hitab_dsl.engine.simulation.Simulation`: on the batched engine by default, or on the
+reference interpreter with ``--engine reference`` (or when the batched engine cannot run the
+library: said once on standard error, with the reason). Both give the same run. It prints a
+progress line every 10% (standard error) and the metric (standard output):
 for the foraging world the boxes collected at the end and the collected-over-time at 10 evenly
 spaced ticks; for the patrol world the intruders captured, each one's time to capture, the
 boss's visits and the captured-over-time. ``--render`` writes a picture of the final state
 (``.png``) or an animation of frames recorded every ``--every`` ticks, the first at tick 0
 (``.gif``; ``.mp4`` needs ffmpeg).
 
-Seeds: ``--seed`` (default: the config's ``seed``) is the master seed; a
-``numpy.random.SeedSequence`` of it is spawned into two, the world's and the interpreter's.
+Seeds: ``--seed`` (default: the config's ``seed``) is the master seed; the run is its run 0
+(:func:`~hitab_dsl.engine.simulation.run_seeds`: the master's first child, spawned into the
+world's seed and the decisions').
 
 Exit codes: 0 ran, 1 errors (config, library, a fault while running, ffmpeg missing for .mp4),
 2 usage (an unknown or non-runnable HFA, an unknown layout, both or neither of --hfa and
@@ -58,8 +61,12 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.option("--every", type=click.IntRange(min=1), default=10, show_default=True,
               help="With an animation: record a frame every K ticks.")
 @click.option("--rays", is_flag=True, help="Draw each agent's sight in the render.")
+@click.option("--engine", type=click.Choice(["batched", "reference"]), default=None,
+              help="The batched engine (the default, where it can run the library) or the "
+                   "reference interpreter; both give the same run.")
 def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: str | None,
-        steps: int, seed: int | None, render_path: str | None, every: int, rays: bool) -> int:
+        steps: int, seed: int | None, render_path: str | None, every: int, rays: bool,
+        engine: str | None) -> int:
     """Run an agent HFA or a hierarchy layout in a world; report its metric.
 
     With --hfa every agent runs its own copy of the HFA, independently. With --layout the
@@ -70,15 +77,12 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     library/forage/worlds/ (exp1.toml, ...) and library/patrol/worlds/ (patrol.toml,
     boss.toml), layouts in each library's layouts.hfa.
     """
-    import numpy as np
-
     from hitab_dsl.diagnostics import HitabError, did_you_mean
-    from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
-    from hitab_dsl.runtime.interpreter import ReferenceInterpreter, RuntimeFault
+    from hitab_dsl.runtime.interpreter import RuntimeFault
     from hitab_dsl.runtime.protocol import UnknownPrimitive
     from hitab_dsl.worlds import patrol
     from hitab_dsl.worlds.config import PatrolConfig, load_world_config
-    from hitab_dsl.worlds.forage import ForageWorld, PlacementError
+    from hitab_dsl.worlds.forage import PlacementError
 
     if (hfa_name is None) == (layout_name is None):
         raise click.UsageError("give exactly one of --hfa NAME and --layout NAME"
@@ -131,18 +135,13 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: {error.args[0] if error.args else error}", err=True)
             return 2
 
-    master = np.random.SeedSequence(config.seed if seed is None else seed)
-    world_seed, run_seed = master.spawn(2)
+    from hitab_dsl.engine.simulation import Simulation
+
+    shown_seed = config.seed if seed is None else seed
     try:
         is_patrol = isinstance(config, PatrolConfig)
-        world = patrol.PatrolWorld(config, seed=world_seed) if is_patrol \
-            else ForageWorld(config, seed=world_seed)
-        if layout_name is not None:
-            hierarchy = HierarchyInterpreter(lib, layout_name, world, seed=run_seed)
-            interpreter = hierarchy.agents
-        else:
-            hierarchy = None
-            interpreter = ReferenceInterpreter(lib, hfa_name, world, seed=run_seed)
+        sim = Simulation(lib, config, hfa=hfa_name, layout=layout_name, seed=shown_seed,
+                         engine=engine or "auto")
     except (PlacementError, patrol.PlacementError) as error:
         click.echo(f"error: {error}", err=True)
         return 1
@@ -152,34 +151,37 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             return 1
         click.echo(f"error: {error}; `hitab run` runs agent HFAs without parameters", err=True)
         return 2
+    if sim.fallback:
+        click.echo(f"note: running on the reference interpreter: {sim.fallback}", err=True)
+    world = sim.worlds[0]
 
     animate = suffix in (".gif", ".mp4")
     # Robots under a controller are labelled by what they were directed to run (Attack, ...).
-    directed = is_patrol and hierarchy is not None and len(hierarchy.levels) > 0
+    directed = is_patrol and layout_name is not None and bool(lib.layouts[layout_name].levels[:-1])
+    label = "hfa" if directed else "state"
     frames = []
     if animate:
         from hitab_dsl.viz.world_plot import snapshot, snapshot_patrol
 
-        first = [interpreter.agents[a].code.hfa.name if directed else interpreter.stack(a)[0]
-                 for a in range(world.agent_count)]
+        first = [name.split(".")[-1] for name in sim.labels(0, label)]
         frames.append(snapshot_patrol(world, first) if is_patrol else snapshot(world, first))
     tenth = max(1, steps // 10)
-    record = None
     counted = "captured" if is_patrol else "collected"
     try:
         for tick in range(1, steps + 1):
-            record = hierarchy.step().agents if hierarchy is not None else interpreter.step()
+            sim.step()
             if animate and tick % every == 0:
-                frames.append(_frame(world, record, is_patrol, directed))
+                labels = sim.labels(0, label)
+                frames.append(snapshot_patrol(world, labels) if is_patrol
+                              else snapshot(world, labels))
             if tick % tenth == 0 or tick == steps:
                 click.echo(f"step {tick}/{steps} ({100 * tick // steps}%): "
                            f"{getattr(world, counted)} {counted}", err=True)
     except (RuntimeFault, UnknownPrimitive, patrol.PlacementError) as error:
-        click.echo(f"error at tick {interpreter.tick}: {error}", err=True)
+        click.echo(f"error at tick {sim.tick}: {error}", err=True)
         return 1
 
     what = f"layout {layout_name}" if layout_name else f"HFA {hfa_name}"
-    shown_seed = config.seed if seed is None else seed
     if is_patrol:
         _patrol_metric(world, steps, what, shown_seed)
     else:
@@ -191,7 +193,7 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
 
     if render_path:
         from hitab_dsl.viz.world_plot import (FFmpegMissing, animate_forage, draw_forage,
-                                              draw_patrol, top_hfas, top_states)
+                                              draw_patrol)
 
         try:
             if animate:
@@ -202,13 +204,11 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
 
                 from hitab_dsl.cli.common import atomic_write
 
+                labels = sim.labels(0, label) if sim.tick else None
                 if is_patrol:
-                    labels = (top_hfas(record) if directed else top_states(record)) \
-                        if record else None
                     figure = draw_patrol(world, states=labels, sonar=rays, camera=rays)
                 else:
-                    figure = draw_forage(world, states=top_states(record) if record else None,
-                                         rays=rays)
+                    figure = draw_forage(world, states=labels, rays=rays)
                 buffer = io.BytesIO()
                 figure.savefig(buffer, format="png", dpi=100)
                 atomic_write(render_path, buffer.getvalue())
@@ -217,14 +217,6 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: cannot write {render_path}: {error}", err=True)
             return 1
     return 0
-
-
-def _frame(world, record, is_patrol: bool, directed: bool):
-    from hitab_dsl.viz.world_plot import snapshot, snapshot_patrol, top_hfas, top_states
-
-    if is_patrol:
-        return snapshot_patrol(world, top_hfas(record) if directed else top_states(record))
-    return snapshot(world, top_states(record))
 
 
 def _patrol_metric(world, steps: int, what: str, seed: int) -> None:

@@ -117,6 +117,8 @@ class BatchedEngine:
         self._pair_slots = np.zeros(A * max(plan.max_columns, 1), dtype=np.int64)
         self.active = np.zeros(A, dtype=np.bool_)
         self.leaf = np.zeros(A, dtype=np.int64)
+        self.top_node = np.zeros(A, dtype=np.int64)  # the last tick's top level, per agent
+        self.top_state = np.zeros(A, dtype=np.int64)
         self.behavior = np.full(A, -1, dtype=np.int64)
         self.behavior_args = np.zeros((A, plan.max_behavior_args))
         self.flags = np.zeros(A, dtype=np.int64)
@@ -279,7 +281,8 @@ class BatchedEngine:
                                           self._depths[0], N, self.behavior,
                                           self.behavior_args, self.record, self.rec_node,
                                           self.rec_state, self.rec_entered, self.rec_x,
-                                          self._x, self._stack, self.stamp, tick,
+                                          self.top_node, self.top_state, self._x, self._stack,
+                                          self.stamp, tick,
                                           self._pair_rows, self._pair_slots)
             if count == 0 and not self.active.any():
                 break
@@ -369,6 +372,19 @@ class BatchedEngine:
         return out
 
     # ---- inspection --------------------------------------------------------------------------
+
+    def top_states(self, run: int = 0) -> list[str]:
+        """Each agent's top-level state on the last tick, as its record shows it."""
+        plan, N = self.plan, self.agents_per_run
+        rows = range(run * N, (run + 1) * N)
+        return [plan.state_names[plan.tables[0][self.top_node[a], 0] + self.top_state[a]]
+                for a in rows]
+
+    def top_hfas(self, run: int = 0) -> list[str]:
+        """Each agent's top-level HFA on the last tick: under a controller, what it was
+        directed to run (its record's ``levels[0].hfa``)."""
+        N = self.agents_per_run
+        return [self._node_name(int(self.top_node[a]), a) for a in range(run * N, (run + 1) * N)]
 
     def stack(self, agent: int, run: int = 0) -> tuple[str, ...]:
         """Agent ``agent``'s stack in run ``run``, top to leaf (names of the current states)."""

@@ -265,7 +265,8 @@ def agent_demand(nodes, cols, node_of, active, d, stamp, tick, pair_rows, pair_s
 def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, raised_now,
                   params, features, active, leaf, leaves, draws, draw_base, draw_depth,
                   agents_per_run, behavior, behavior_args, record, rec_node, rec_state,
-                  rec_entered, rec_x, x, stack, stamp, tick, pair_rows, pair_slots):
+                  rec_entered, rec_x, top_node, top_state, x, stack, stamp, tick, pair_rows,
+                  pair_slots):
     """S2-S9 at stack level ``d`` for every agent still active (its stack reaches ``d``):
     evaluate the level's feature columns, decide, enter (S4), and, where the level runs a basic
     behavior, choose it (S7) and stop. Agents are independent within a tick (each reads the
@@ -349,6 +350,9 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
             rec_node[a, d] = n
             rec_state[a, d] = s
             rec_entered[a, d] = entered[a, d]
+        if d == 0:  # what pictures label an agent with (its record's top level)
+            top_node[a] = n
+            top_state[a] = s
         entered[a, d] = False
         g = nodes[n, N_STATES] + s
         if states[g, S_KIND] == KIND_BASIC:

@@ -87,6 +87,7 @@ class Simulation:
                 self.fallback = str(why)
         if self._batched is None:
             self._runs = [self._make_reference(w, d) for w, d in self.seeds]
+        self._last: list = [None] * len(self.seeds)  # the reference runs' last records
 
     # ---- building ------------------------------------------------------------------------------
 
@@ -122,8 +123,10 @@ class Simulation:
         if self._batched is not None:
             self._batched.step()
         else:
-            for run in self._runs:
-                run.step()
+            for index, run in enumerate(self._runs):
+                record = run.step()
+                self._last[index] = record.agents if isinstance(run, HierarchyInterpreter) \
+                    else record
 
     def run(self, ticks: int, every: int = 0,
             progress: Callable[[int], None] | None = None) -> None:
@@ -155,6 +158,31 @@ class Simulation:
         else:
             series = [w.collected_over_time() for w in worlds]
         return np.array(series, dtype=np.int64).reshape(len(worlds), -1)
+
+    def labels(self, run: int = 0, what: str = "state") -> list[str]:
+        """Each agent's top-level state (``what="state"``) or HFA (``"hfa"``: under a
+        controller, what it was directed to run) on the last tick, to label pictures with;
+        before the first tick, what each agent starts with."""
+        if self._batched is not None:
+            if self.tick == 0:
+                return [self._batched.stack(a, run)[0] if what == "state" else
+                        self._batched._node_name(int(self._batched.node[
+                            run * self._batched.agents_per_run + a, 0]),
+                            run * self._batched.agents_per_run + a)
+                        for a in range(self._batched.agents_per_run)]
+            return (self._batched.top_states(run) if what == "state"
+                    else self._batched.top_hfas(run))
+        record = self._last[run]
+        interpreter = self._runs[run]
+        if isinstance(interpreter, HierarchyInterpreter):
+            interpreter = interpreter.agents
+        if record is None:
+            return [interpreter.stack(a)[0] if what == "state"
+                    else interpreter.agents[a].code.hfa.qualified
+                    for a in range(len(interpreter.agents))]
+        if what == "state":
+            return [agent.states[0] if agent.states else "?" for agent in record.agents]
+        return [agent.levels[0].hfa if agent.levels else "?" for agent in record.agents]
 
     def stack(self, agent: int, run: int = 0) -> tuple[str, ...]:
         """An agent's stack of states, top to leaf."""
