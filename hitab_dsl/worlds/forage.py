@@ -62,6 +62,10 @@ PLACEMENT_ATTEMPTS = 10_000
 #: step is not skipped. Any margin is exact (an unneeded step is the identity); this one is
 #: far above rounding.
 CONTACT_MARGIN = 1e-6
+#: A physics step writes and reads at most this many bodies one by one, more in bulk.
+BODY_BY_BODY = 6
+#: RandomDraw reads each run's generator this many ticks ahead.
+DRAW_CHUNK = 64
 
 FEATURE_CODES = {"DistanceTo": k.F_DISTANCE, "DirectionTo": k.F_DIRECTION,
                  "ICanSeeABox": k.F_SEE, "IAmAttachedToABox": k.F_ATTACHED,
@@ -111,6 +115,12 @@ class ForageRuns:
         self.attached = np.full(R * N, -1, dtype=np.int64)  # box index (in its run), or -1
         self.draw = np.zeros(R * N)
         self.resamples = np.zeros(R, dtype=np.int64)
+        # RandomDraw's numbers: each run's generator read DRAW_CHUNK ticks ahead; placing a box
+        # (which draws from the same generator) first puts it back where one tick at a time
+        # would have left it (_sync_rng), so the stream is the same either way.
+        self._chunk = np.zeros((R, DRAW_CHUNK * N))
+        self._chunk_used = np.full(R, DRAW_CHUNK * N, dtype=np.int64)  # all used: refill
+        self._chunk_state: list[dict | None] = [None] * R
         for run in range(R):
             rng = self.rngs[run]
             for box in range(B):
@@ -130,15 +140,20 @@ class ForageRuns:
         self.nearest = np.full(R * N, -1, dtype=np.int64)
         self.nearest_edge = np.full(R * N, np.inf)
         self._geometry_tick = -1
+        # The grid of geometry(): cells about as wide as the reach, at most 256 x 256.
         reach = max(c.sight, c.grab)
         self._reach = reach
-        self._cell_size = reach + (float(self.box_radius.max()) if B else 0.0)
-        self._cells = max(1, min(int(math.ceil(c.arena / self._cell_size)), 512))
+        self._cells = max(1, min(int(math.ceil(c.arena / max(reach, 1e-9))), 256))
+        self._cell_size = c.arena / self._cells
         self._cell_start = np.zeros((R, self._cells * self._cells + 1), dtype=np.int64)
-        self._cell_boxes = np.zeros(max(R * B, 1), dtype=np.int64)
+        self._cell_boxes = np.zeros((R, max(16 * B, 1)), dtype=np.int64)
         self._velocity = np.zeros((R * B, 2))
         self._pulling = np.zeros(R * B, dtype=np.int64)
         self._active = np.zeros(R, dtype=bool)
+        self._dirty = np.ones(R * B, dtype=bool)  # a body's velocity may not be zero
+        self._pending = np.zeros(R * B, dtype=bool)  # moved by hand: read after the next step
+        self._write = np.zeros(R * B, dtype=bool)
+        self._read = np.zeros(R * B, dtype=bool)
         self._idle = np.zeros(R, dtype=np.int64)  # physics steps taken since anything moved
         self._values: list[dict[tuple, np.ndarray]] = [{} for _ in range(R)]  # protocol cache
         self._values_tick = -1
@@ -197,19 +212,35 @@ class ForageRuns:
         self._space_rows.append((len(ids), rows, np.zeros((len(ids), 2)), batch.Buffer()))
 
     def _physics(self, run: int, new_position: np.ndarray) -> None:
-        """One pymunk step of run ``run``: write every box's velocity, step, read positions."""
-        count, rows, velocity_rows, buffer = self._space_rows[run]
+        """One pymunk step of run ``run``: the velocities box_velocities says to write, the
+        step, the positions it says can have changed. Body by body when they are few, in bulk
+        (pymunk.batch, every body) when they are many or on the idle steps that let pymunk
+        forget old contacts (then nothing moves, but nothing is assumed)."""
         B = self.boxes
-        velocity_rows[rows] = self._velocity[run * B:(run + 1) * B]
-        update = batch.Buffer()
-        update.set_float_buf(velocity_rows.tobytes())
+        first = run * B
+        rows = slice(first, first + B)
+        idle = not self._active[run]
+        count, order, velocity_rows, buffer = self._space_rows[run]
+        bodies = self.bodies[run]
         space = self.spaces[run]
-        batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
+        if idle or np.count_nonzero(self._write[rows]) > BODY_BY_BODY:
+            velocity_rows[order] = self._velocity[rows]
+            update = batch.Buffer()
+            update.set_float_buf(velocity_rows.tobytes())
+            batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
+        else:
+            for box in np.flatnonzero(self._write[rows]):
+                vx, vy = self._velocity[first + box]
+                bodies[box].velocity = (float(vx), float(vy))
         space.step(self.config.dt)
-        buffer.clear()
-        batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
-        read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
-        new_position[run * B:(run + 1) * B] = read[rows]
+        if idle or np.count_nonzero(self._read[rows]) > BODY_BY_BODY:
+            buffer.clear()
+            batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
+            read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
+            new_position[rows] = read[order]
+        else:
+            for box in np.flatnonzero(self._read[rows]):
+                new_position[first + box] = bodies[box].position
 
     def set_box(self, run: int, box: int, position) -> None:
         """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""
@@ -220,6 +251,7 @@ class ForageRuns:
         body.velocity = (0.0, 0.0)
         self.spaces[run].reindex_shapes_for_body(body)
         self._idle[run] = 0  # let pymunk settle whatever the move touched
+        self._pending[run * B + box] = True
         self.invalidate()
 
     # ---- placement ---------------------------------------------------------------------------
@@ -228,6 +260,7 @@ class ForageRuns:
         """A random centre for ``box`` of run ``run`` clear of the deposit and of the ``placed``
         boxes (indices in the run)."""
         c = self.config
+        self._sync_rng(run)
         rng = self.rngs[run]
         r = self.box_radius[box]
         keep_out = c.deposit_radius + c.grab + PLACEMENT_GAP
@@ -256,16 +289,18 @@ class ForageRuns:
         """Every agent's nearest box (by edge distance) within sight or grab, once per tick."""
         if self._geometry_tick == self.tick:
             return
-        c = self.config
         if self.boxes:
-            k.geometry(self.position, self.box_position, self.box_radius, self.runs,
-                       self.agents_per_run, self.boxes, self._cell_size, self._cells,
-                       self._reach, self._cell_start, self._cell_boxes, self.nearest,
-                       self.nearest_edge)
+            while True:
+                need = k.geometry(self.position, self.box_position, self.box_radius,
+                                  self.runs, self.agents_per_run, self.boxes, self._cell_size,
+                                  self._cells, self._reach, self._cell_start,
+                                  self._cell_boxes, self.nearest, self.nearest_edge)
+                if need < 0:
+                    break
+                self._cell_boxes = np.zeros((self.runs, 2 * need), dtype=np.int64)
         else:
             self.nearest[:] = -1
             self.nearest_edge[:] = np.inf
-        del c
         self._geometry_tick = self.tick
 
     def compute(self, slot_feature: np.ndarray, slot_how: np.ndarray, slot_value: np.ndarray,
@@ -360,7 +395,8 @@ class ForageRuns:
             k.box_velocities(R, N, B, self.attached, self.forward, self.position, self.box_size,
                              self.box_position, self.box_radius, self.arrived, self.deposit,
                              c.speed, c.dt, c.arena, self._velocity, self._pulling,
-                             CONTACT_MARGIN, self._active)
+                             CONTACT_MARGIN, self._dirty, self._pending, self._write,
+                             self._read, self._active)
             new_position = self.box_position.copy()
             for run in range(R):
                 if self._active[run]:
@@ -383,10 +419,25 @@ class ForageRuns:
         self._history[:, self.tick] = self.collected
         self.forward[:] = False
         self.turn[:] = 0.0
-        for run in range(R):
-            self.draw[run * N:(run + 1) * N] = self.rngs[run].random(N)
+        for run in np.flatnonzero(self._chunk_used + N > self._chunk.shape[1]):
+            self._sync_rng(run)
+            self._chunk_state[run] = self.rngs[run].bit_generator.state
+            self._chunk[run] = self.rngs[run].random(self._chunk.shape[1])
+            self._chunk_used[run] = 0
+        k.take_draws(self._chunk, self._chunk_used, N, self.draw)
         self.tick += 1
         self.invalidate()
+
+    def _sync_rng(self, run: int) -> None:
+        """Put run ``run``'s generator where drawing one tick at a time would have left it
+        (just after the numbers RandomDraw used), and forget the rest of the chunk."""
+        state = self._chunk_state[run]
+        if state is not None:
+            bits = self.rngs[run].bit_generator
+            bits.state = state
+            bits.advance(int(self._chunk_used[run]))
+            self._chunk_state[run] = None
+            self._chunk_used[run] = self._chunk.shape[1]
 
     def _collect(self, run: int, box: int) -> None:
         """Box ``box`` arrived last tick: whoever still holds it lets go, it is counted, and a
@@ -442,7 +493,12 @@ class ForageWorld:
     box_position = property(lambda self: self.runs.box_position[self._boxes])
     arrived = property(lambda self: self.runs.arrived[self._boxes])
     _draw = property(lambda self: self.runs.draw[self._agents])
-    rng = property(lambda self: self.runs.rngs[self.run])
+    @property
+    def rng(self) -> np.random.Generator:
+        """The run's generator, where one tick at a time would have left it."""
+        self.runs._sync_rng(self.run)
+        return self.runs.rngs[self.run]
+
     space = property(lambda self: self.runs.spaces[self.run])
     bodies = property(lambda self: self.runs.bodies[self.run])
     tick = property(lambda self: self.runs.tick)

@@ -45,50 +45,62 @@ def _cell(value, size, cells):
 def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size, cells, reach,
              cell_start, cell_boxes, nearest, nearest_edge):
     """Per agent, the nearest box by edge distance (-1 and inf when none is within ``reach``,
-    the farther of sight and grab) and that distance, floored at 0 (an agent inside a box)."""
-    count = np.zeros(cells * cells + 1, np.int64)
+    the farther of sight and grab) and that distance, floored at 0 (an agent inside a box).
+
+    Each grid cell lists the boxes whose edge can be within ``reach`` of a point of the cell
+    (the box's disc grown by ``reach`` meets the cell's square), so an agent looks at its own
+    cell's list only: every box that can be its answer is there, and the answer is the one
+    numpy's argmin over all boxes picks."""
+    n_cells = cells * cells
     for run in range(runs):
-        # Bucket this run's boxes by cell (a counting sort, boxes in index order per cell).
-        count[:] = 0
         b0 = run * boxes
-        for b in range(boxes):
-            cx = _cell(box_position[b0 + b, 0], cell_size, cells)
-            cy = _cell(box_position[b0 + b, 1], cell_size, cells)
-            count[cy * cells + cx + 1] += 1
-        for k in range(cells * cells):
-            count[k + 1] += count[k]
         start = cell_start[run]
-        start[:] = count
-        fill = count.copy()
-        for b in range(boxes):
-            cx = _cell(box_position[b0 + b, 0], cell_size, cells)
-            cy = _cell(box_position[b0 + b, 1], cell_size, cells)
-            k = cy * cells + cx
-            cell_boxes[b0 + fill[k]] = b
-            fill[k] += 1
+        start[:] = 0
+        # Count, then fill (CSR: the boxes of cell k are cell_boxes[start[k]:start[k+1]]).
+        for fill in range(2):
+            for b in range(boxes):
+                grown = box_radius[b] + reach
+                x0 = _cell(box_position[b0 + b, 0] - grown, cell_size, cells)
+                x1 = _cell(box_position[b0 + b, 0] + grown, cell_size, cells)
+                y0 = _cell(box_position[b0 + b, 1] - grown, cell_size, cells)
+                y1 = _cell(box_position[b0 + b, 1] + grown, cell_size, cells)
+                for gy in range(y0, y1 + 1):
+                    for gx in range(x0, x1 + 1):
+                        k = gy * cells + gx
+                        if fill == 0:
+                            start[k + 1] += 1
+                        else:
+                            cell_boxes[run, start[k]] = b
+                            start[k] += 1
+            if fill == 0:
+                for k in range(n_cells):
+                    start[k + 1] += start[k]
+                if start[n_cells] > cell_boxes.shape[1]:
+                    return start[n_cells]  # the caller grows cell_boxes and asks again
+        # The fill moved each start to the next cell's; shift back.
+        for k in range(n_cells, 0, -1):
+            start[k] = start[k - 1]
+        start[0] = 0
         for i in range(agents):
             a = run * agents + i
             x, y = position[a, 0], position[a, 1]
-            cx = _cell(x, cell_size, cells)
-            cy = _cell(y, cell_size, cells)
+            k = _cell(y, cell_size, cells) * cells + _cell(x, cell_size, cells)
             best = -1
             best_edge = np.inf
-            for gy in range(max(cy - 1, 0), min(cy + 2, cells)):
-                for gx in range(max(cx - 1, 0), min(cx + 2, cells)):
-                    k = gy * cells + gx
-                    for j in range(start[k], start[k + 1]):
-                        b = cell_boxes[b0 + j]
-                        dx = x - box_position[b0 + b, 0]
-                        dy = y - box_position[b0 + b, 1]
-                        edge = np.sqrt(dx * dx + dy * dy) - box_radius[b]
-                        if edge < best_edge or (edge == best_edge and b < best):
-                            best, best_edge = b, edge
+            for j in range(start[k], start[k + 1]):
+                b = cell_boxes[run, j]
+                dx = x - box_position[b0 + b, 0]
+                dy = y - box_position[b0 + b, 1]
+                edge = np.sqrt(dx * dx + dy * dy) - box_radius[b]
+                if edge < best_edge or (edge == best_edge and b < best):
+                    best, best_edge = b, edge
             if best >= 0 and best_edge <= reach:
                 nearest[a] = best
                 nearest_edge[a] = max(best_edge, 0.0)
             else:
                 nearest[a] = -1
                 nearest_edge[a] = np.inf
+    return -1
 
 
 @njit(cache=True)
@@ -205,12 +217,19 @@ def move_agents(heading, turn, forward, attached, position, speed, arena):
 @njit(cache=True)
 def box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
                    box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
-                   contact_margin, active):
+                   contact_margin, dirty, pending, write, read, active):
     """Per box, the velocity its pullers give it this step: a box moves while at least
     ``size`` holders pull (go forward) and it has not just arrived, toward the deposit along
-    the line from its lead (the holder nearest the deposit, ties to the lower index). Per run,
-    whether anything can move in the physics step (a moving box, or boxes touching each other
-    or a wall): ``active``."""
+    the line from its lead (the holder nearest the deposit, ties to the lower index).
+
+    And what the physics step must touch, box by box. pymunk moves a body by its velocity and
+    by the overlap correction of its last contacts, and contacts leave velocity behind, so a
+    box can move only if it moves by itself or touches a box or a wall (``read``); its body's
+    velocity must be written if it moves, or if the body may hold a velocity from before
+    (``dirty``: it moved or touched last step), which is then set to zero (``write``). A box
+    put somewhere by hand (a collected box's replacement) keeps the overlap correction of its
+    last contact: ``pending``, read once. A run with nothing to write or read is ``active``
+    False: its step would change nothing."""
     lead = np.empty(boxes, np.int64)
     lead_distance = np.empty(boxes)
     for run in range(runs):
@@ -232,10 +251,11 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
             if d < lead_distance[held]:
                 lead_distance[held] = d
                 lead[held] = i
-        moving_any = False
+        any_box = False
         for b in range(boxes):
             velocity[b0 + b, 0] = 0.0
             velocity[b0 + b, 1] = 0.0
+            moves = False
             if pulling[b0 + b] >= box_size[b] and not arrived[b0 + b] and lead[b] >= 0:
                 a = run * agents + lead[b]
                 tx = deposit[0] - position[a, 0]
@@ -245,25 +265,23 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
                     scale = min(speed, distance) / max(distance, 1e-12)
                     velocity[b0 + b, 0] = tx * scale / dt
                     velocity[b0 + b, 1] = ty * scale / dt
-                    if velocity[b0 + b, 0] != 0.0 or velocity[b0 + b, 1] != 0.0:
-                        moving_any = True
-        touching = False
-        if not moving_any:
-            for b in range(boxes):
-                x, y, r = box_position[b0 + b, 0], box_position[b0 + b, 1], box_radius[b]
-                if x - r < contact_margin or y - r < contact_margin or \
-                        x + r > arena - contact_margin or y + r > arena - contact_margin:
-                    touching = True
+                    moves = velocity[b0 + b, 0] != 0.0 or velocity[b0 + b, 1] != 0.0
+            x, y, r = box_position[b0 + b, 0], box_position[b0 + b, 1], box_radius[b]
+            touches = x - r < contact_margin or y - r < contact_margin or \
+                x + r > arena - contact_margin or y + r > arena - contact_margin
+            for c in range(boxes):
+                if touches:
                     break
-                for c in range(b + 1, boxes):
+                if c != b:
                     dx = box_position[b0 + c, 0] - x
                     dy = box_position[b0 + c, 1] - y
-                    if np.sqrt(dx * dx + dy * dy) < r + box_radius[c] + contact_margin:
-                        touching = True
-                        break
-                if touching:
-                    break
-        active[run] = moving_any or touching
+                    touches = np.sqrt(dx * dx + dy * dy) < r + box_radius[c] + contact_margin
+            read[b0 + b] = moves or touches or pending[b0 + b]
+            pending[b0 + b] = False
+            write[b0 + b] = moves or touches or dirty[b0 + b]
+            dirty[b0 + b] = moves or touches
+            any_box = any_box or write[b0 + b]
+        active[run] = any_box
 
 
 @njit(cache=True)
@@ -346,3 +364,13 @@ def controller_values(feature, members, offsets, unit_run, boxes, attached, posi
             if count > best:
                 best = count
         out[u] = best / size
+
+
+@njit(cache=True)
+def take_draws(chunk, used, agents, draw):
+    """Every run's next ``agents`` numbers from its chunk of its generator's stream."""
+    for run in range(chunk.shape[0]):
+        at = used[run]
+        for i in range(agents):
+            draw[run * agents + i] = chunk[run, at + i]
+        used[run] = at + agents
