@@ -2,8 +2,8 @@
 
 Every ``import`` in ``hitab_dsl/**/*.py`` is read with :mod:`ast` (module level, inside
 functions, under ``TYPE_CHECKING``: a lazy import is still a dependency). A module may import
-its own stage or an earlier one. ``viz`` and ``cli`` are leaves: no other stage imports them
-(``cli`` draws with ``viz``; ``viz`` never imports ``cli``). The one exception is a Jupyter
+its own stage or an earlier one. ``viz``, ``notebook`` and ``cli`` are leaves: no other stage
+imports them (``cli`` and ``notebook`` draw with ``viz``; ``viz`` imports neither). The one exception is a Jupyter
 ``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
 
 A new stage folder must be given its place in ``STAGES`` below; the test says so.
@@ -37,10 +37,11 @@ STAGES: dict[str, int] = {
     "demonstrators": 75,  # scripted demonstrators: drive training sessions in worlds
     "experiments": 80,
     "viz": 90,
+    "notebook": 92,  # the live panel and the notebooks' studies: draws with viz
     "api": 95,
     "cli": 100,
 }
-LEAVES = {"viz", "cli"}
+LEAVES = {"viz", "notebook", "cli"}
 # Methods that may import a leaf lazily, in their body: Jupyter's rich display hooks.
 LAZY_LEAF_IMPORTS = {"_repr_svg_": {"viz"}}
 
@@ -147,8 +148,9 @@ def violations(path: Path, source: str | None = None) -> list[str]:
             continue
         if other in LEAVES and other in LAZY_LEAF_IMPORTS.get(item.function or "", set()):
             continue  # e.g. Library._repr_svg_ drawing itself with viz, lazily
-        # The CLI draws with viz, and the package facade re-exports viz's `show`.
-        if other in LEAVES and not (own in ("cli", "api") and other == "viz"):
+        # The CLI and the notebook panel draw with viz; the package facade re-exports viz's
+        # `show`. Nothing imports the notebook stage or the CLI.
+        if other in LEAVES and not (own in ("cli", "api", "notebook") and other == "viz"):
             out.append(f"{where}:{item.line}: {item.text}  ({own} may not import {other}: "
                        f"{other} is a leaf that nothing imports)")
         elif STAGES[other] > STAGES[own]:

@@ -4,12 +4,16 @@
 #   bash tools/bootstrap.sh demo        validate, compile and render every library under library/
 #   bash tools/bootstrap.sh test [ARGS] run the test suite (ARGS go to pytest unchanged)
 #   bash tools/bootstrap.sh setup       only the set-up steps below
+#   bash tools/bootstrap.sh lab         start JupyterLab on the notebooks (set-up first)
 #
 # Set-up, each step skipped when already done, so a re-run is fast:
 #   1. Graphviz's `dot` (apt-get as root; otherwise a hint, and rendering falls back to DOT text)
 #   2. .venv made with Python 3.11+
-#   3. `pip install -e '.[test]'`, redone only when pyproject.toml changed since the last install
-#      (its sha256 is kept in .venv/.hitab-install-stamp)
+#   3. `pip install -e '.[test,notebook]'` (JupyterLab and the widget stack included), redone
+#      only when pyproject.toml changed since the last install (its sha256 is kept in
+#      .venv/.hitab-install-stamp)
+#   4. for `test` and `setup`: Debian's chromium, which the browser test drives (apt-get as
+#      root; otherwise a hint, and that test fails saying so)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -22,7 +26,7 @@ say() { printf '[bootstrap] %s\n' "$*" >&2; }
 die() { printf '[bootstrap] error: %s\n' "$*" >&2; exit 1; }
 
 usage() {
-    sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
+    sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
 }
 
 is_root() { [ "$(id -u)" -eq 0 ]; }
@@ -99,9 +103,24 @@ ensure_installed() {
     if [ "$want" = "$have" ] && [ -x "$VENV/bin/hitab" ]; then
         return
     fi
-    say "pip install -e '.[test]' (pyproject.toml changed since the last install)"
-    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[test]"
+    say "pip install -e '.[test,notebook]' (pyproject.toml changed since the last install)"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[test,notebook]"
     printf '%s\n' "$want" >"$STAMP"
+}
+
+# The system browser the browser test drives (tests/test_browser.py); Playwright is told its
+# path, so no browser is ever downloaded.
+CHROMIUM="${HITAB_CHROMIUM:-/usr/bin/chromium}"
+ensure_chromium() {
+    if [ -x "$CHROMIUM" ]; then
+        return
+    fi
+    if is_root && command -v apt-get >/dev/null 2>&1; then
+        apt_install chromium || say "apt-get could not install chromium; the browser test will fail saying so"
+    else
+        say "Chromium not found at $CHROMIUM; the browser test (tests/test_browser.py) will fail."
+        say "  to install it: sudo apt-get install chromium   (or set HITAB_CHROMIUM to a Chromium binary)"
+    fi
 }
 
 setup() {
@@ -219,11 +238,18 @@ case "$command" in
         ;;
     test)
         setup
+        ensure_chromium
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
     setup)
         setup
+        ensure_chromium
         say "ready: $VENV"
+        ;;
+    lab)
+        setup
+        say "JupyterLab on notebooks/ (Ctrl-C stops it)"
+        exec "$VENV/bin/jupyter" lab --notebook-dir="$ROOT/notebooks" "$@"
         ;;
     -h | --help | help)
         usage

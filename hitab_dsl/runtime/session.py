@@ -136,6 +136,27 @@ class TrainingSession:
     def fitted(self) -> bool:
         return hasattr(self.estimator, "trees_")
 
+    def learn(self) -> "TrainingSession":
+        """Learn what is pending, as ``testing()`` does, without changing the mode (what a
+        panel does before it draws or saves the HFA). Raises TrainingError as ``testing()``."""
+        self._bring_up_to_date()
+        return self
+
+    @property
+    def running_hfa(self) -> m.HfaDef:
+        """The HFA as the session runs it now: substitutes in place, and the states that have a
+        learned tree without their hand-written rules (as the saved file will have them)."""
+        return self._compiled.hfa
+
+    def learned_trees(self) -> dict[str, Any]:
+        """State -> its learned tree as language nodes (``hitab_dsl.language.ast``), exactly as
+        the saved file will write it; empty before the first learning."""
+        if not self.fitted:
+            return {}
+        return {state: export.tree_to_ast(classifier, self.estimator.classes_of(state),
+                                          self._columns)
+                for state, classifier in self.estimator.trees_.items()}
+
     # ---- one tick ------------------------------------------------------------------------
 
     def step(self, choose: str | None = None) -> StepRecord:
