@@ -11,11 +11,13 @@ defers to the boss (RunAway(Boss)) while someone saw him in the last 10 s.
 
 Each scenario runs the same seeds under both layouts (the world's draws do not depend on the
 robots, so the intruder appears at the same tick and place) and asserts on measured numbers.
+The intruder scenario is measured by hitab_dsl.notebook.studies.intruder_run, the function
+notebook 05 shows the finding with.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,6 +25,8 @@ import numpy as np
 import pytest
 
 from hitab_dsl.model import load_library
+from hitab_dsl.notebook import studies
+from hitab_dsl.notebook.studies import running
 from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
 from hitab_dsl.runtime.interpreter import Program
 from hitab_dsl.worlds.config import load_world_config
@@ -41,71 +45,11 @@ def program() -> Program:
     return Program(load_library(LIBRARY))
 
 
-def running(run: HierarchyInterpreter, robot: int) -> str | None:
-    """What robot ``robot`` is running, as ``"Attack(Intruder)"``, ``"RunAway(Boss)"``,
-    ``"Disperse"``..., the outermost such HFA in its stack (None if none)."""
-    instance = run.agents.agents[robot]
-    while instance is not None:
-        name = instance.code.hfa.name
-        if name in ("Attack", "RunAway"):
-            return f"{name}({instance.bindings['C'].value})"
-        if name == "Disperse":
-            return name
-        instance = instance.child
-    return None
-
-
-@dataclass(frozen=True)
-class IntruderRun:
-    appeared: int
-    captured: int | None
-    saw: int  # robots that had the intruder in view before the capture
-    joined: int  # robots that ran Attack(Intruder) before the capture
-    searching_after: int  # robot-ticks spent in Attack(Intruder) after the capture
-    home: int  # robots that reached the home base after the capture
-    resumed: bool  # the controller went back to Roam after everyone was home
-    capture_gap: float  # bumper-to-intruder distance of the capturer at the capture (m)
-
-
 @lru_cache(maxsize=None)
-def intruder_run(layout: str, seed: int) -> IntruderRun:
-    shipped = load_world_config(WORLDS / "patrol.toml")
-    config = replace(shipped, boss=None,
-                     intruder=replace(shipped.intruder, count=1, first=(30, 60)))
-    world = PatrolWorld(config, seed=seed)
-    run = HierarchyInterpreter(program(), layout, world, seed=seed)
-    saw: set[int] = set()
-    joined: set[int] = set()
-    home: set[int] = set()
-    searching_after = 0
-    resumed = False
-    gap = float("nan")
-    for _ in range(TICKS):
-        seen = world.blob("Intruder")[1] > 0  # what the robots see this tick
-        before = world.intruder_position.copy()
-        step = run.step()
-        capture = world.captures[0] if world.captures else None
-        done = capture is not None and capture.captured is not None
-        if done and capture.captured == step.tick:
-            here = world.position[capture.robot]
-            gap = float(np.linalg.norm(here - before)) - config.robot_radius \
-                - config.intruder.radius
-        for robot, record in enumerate(step.agents.agents):
-            doing = running(run, robot)
-            if capture is not None and not (done and step.tick > capture.captured):
-                saw.update([robot] if seen[robot] else [])
-                if doing == "Attack(Intruder)":
-                    joined.add(robot)
-            elif done:
-                searching_after += doing == "Attack(Intruder)"
-                if doing == "Attack(HomeBase)" and "done" in record.flags:
-                    home.add(robot)
-        if done and len(home) == 4 and step.controllers \
-                and step.controllers[0].states[-1] == "Roam":
-            resumed = True
-    capture = world.captures[0]
-    return IntruderRun(capture.appeared, capture.captured, len(saw), len(joined),
-                       searching_after, len(home), resumed, gap)
+def intruder_run(layout: str, seed: int) -> studies.IntruderRun:
+    """The measured run (hitab_dsl.notebook.studies, also what notebook 05 shows)."""
+    return studies.intruder_run(program(), layout, seed, ticks=TICKS,
+                                config=WORLDS / "patrol.toml")
 
 
 def test_independent_robots_fail_as_the_paper_says():

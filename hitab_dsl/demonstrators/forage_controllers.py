@@ -81,6 +81,16 @@ def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: i
     world = l1_world(seed)
     session = ControllerTrainingSession(library, "ForageL1.ControlForage", "TrainL1", world,
                                         seed=seed, stand_ins=_trained_agents(library))
+    return drive(session, **control_forage_l1_lesson(session, hauls, tested_hauls),
+                 max_ticks=max_ticks)
+
+
+def control_forage_l1_lesson(session: ControllerTrainingSession, hauls: int = 3,
+                             tested_hauls: int = 2) -> dict:
+    """What :func:`demonstrate_control_forage_l1` teaches, as :func:`drive`'s keywords
+    (``wanted``, ``slip_now``, ``slip``, ``training_done``, ``testing_done``) over
+    ``session``: training until the group has hauled ``hauls`` times, testing for
+    ``tested_hauls`` more (a panel's scripted demonstrator takes the same)."""
 
     def wanted(state: str) -> str:
         f = session.observe()
@@ -91,8 +101,7 @@ def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: i
         return (session.state == "Gather"
                 and SLIP_AT <= session.observe()["ShareAtHeldBox"] < HAUL_AT)
 
-    return _drive(session, world, wanted, slip_now, ("Haul", "Gather"), hauls, tested_hauls,
-                  max_ticks)
+    return _lesson(session, wanted, slip_now, ("Haul", "Gather"), hauls, tested_hauls)
 
 
 def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: int = 2,
@@ -122,6 +131,12 @@ def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: i
 def _drive(session: ControllerTrainingSession, world: ForageWorld, wanted, slip_now,
            slip: tuple[str, str], hauls: int, tested_hauls: int,
            max_ticks: int) -> Demonstrated:
+    return drive(session, **_lesson(session, wanted, slip_now, slip, hauls, tested_hauls),
+                 max_ticks=max_ticks)
+
+
+def _lesson(session: ControllerTrainingSession, wanted, slip_now, slip: tuple[str, str],
+            hauls: int, tested_hauls: int) -> dict:
     """Training mode until the demonstrated controller has hauled ``hauls`` times (left its
     Haul state: the box delivered, or gone), then testing mode for ``tested_hauls`` more."""
     seen = {"state": session.state, "hauls": 0}
@@ -132,9 +147,9 @@ def _drive(session: ControllerTrainingSession, world: ForageWorld, wanted, slip_
         seen["state"] = session.state
         return seen["hauls"] >= goal
 
-    return drive(session, wanted, slip_now=slip_now, slip=slip,
-                 training_done=lambda: hauled(hauls),
-                 testing_done=lambda: hauled(hauls + tested_hauls), max_ticks=max_ticks)
+    return {"wanted": wanted, "slip_now": slip_now, "slip": slip,
+            "training_done": lambda: hauled(hauls),
+            "testing_done": lambda: hauled(hauls + tested_hauls)}
 
 
 def _trained_agents(library: m.Library) -> dict[str, str]:
@@ -143,5 +158,5 @@ def _trained_agents(library: m.Library) -> dict[str, str]:
     return trained_stand_ins(library, ("Forage", "Goto", "ReturnWithBox"))
 
 
-__all__ = ["control_forage_l1_teacher", "control_forage_ln_teacher",
+__all__ = ["control_forage_l1_lesson", "control_forage_l1_teacher", "control_forage_ln_teacher",
            "demonstrate_control_forage_l1", "demonstrate_control_forage_ln"]

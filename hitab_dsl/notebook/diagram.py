@@ -5,7 +5,8 @@ the file it was loaded from), the hand-written rules of the states not trained y
 in place — with :func:`hitab_dsl.viz.render.hfa_dot`, and lights up the current state. The
 learned conditions are drawn with their thresholds rounded to :data:`DIGITS` significant
 digits, so a label reads ``bearing > 0.214`` rather than ``bearing > 0.21376832202076912``
-(the saved file keeps full precision; only the picture is rounded).
+(the saved file keeps full precision; only the picture is rounded). :class:`Figure` draws an
+HFA of a library the same way, for the notebooks' Figure 3 diagrams.
 
 :class:`LiveDiagram` caches the SVG by (learned trees, current state): Graphviz runs again only
 when the HFA learned something or the state changed.
@@ -75,6 +76,40 @@ def live_dot(session: Any, state: str | None = None,
     return dot
 
 
+def rounded_library_hfa(library: m.Library, name: str, digits: int = DIGITS) -> m.Library:
+    """``library`` with HFA ``name``'s learned trees rounded for drawing (a view; the
+    library itself is unchanged)."""
+    hfa = library.hfa(name)
+    learned = {state: m.LearnedTree(tree.provenance, rounded(tree.root, digits), tree.span)
+               for state, tree in hfa.learned.items()}
+    return _library_with(library, dataclasses.replace(hfa, learned=learned))
+
+
+class Figure:
+    """A Figure-3-style diagram of a library's HFA for a notebook cell: learned thresholds
+    rounded to ``digits`` (``expand`` nests sub-HFAs). Shows as SVG; ``save(path)`` renders it
+    to a file (:func:`hitab_dsl.viz.render.render_to`)."""
+
+    def __init__(self, library: m.Library, name: str, digits: int = DIGITS,
+                 expand: bool = False) -> None:
+        self.name = library.hfa(name).qualified  # fails here, with close matches
+        self.dot = hfa_dot(rounded_library_hfa(library, self.name, digits), self.name,
+                           expand=expand)
+
+    def _repr_svg_(self) -> str | None:
+        if shutil.which("dot") is None:
+            return None
+        return self.dot.pipe(format="svg", encoding="utf-8")
+
+    def save(self, path: Any) -> Any:
+        from hitab_dsl.viz.render import render_to
+
+        return render_to(self.dot, path)
+
+    def __repr__(self) -> str:
+        return f"<Figure {self.name}>"
+
+
 class LiveDiagram:
     """SVG of :func:`live_dot`, redrawn only when the learned trees or the state change."""
 
@@ -107,4 +142,5 @@ class LiveDiagram:
         return cached
 
 
-__all__ = ["CURRENT_FILL", "DIGITS", "LiveDiagram", "live_dot", "live_hfa", "rounded"]
+__all__ = ["CURRENT_FILL", "DIGITS", "Figure", "LiveDiagram", "live_dot", "live_hfa", "rounded",
+           "rounded_library_hfa"]

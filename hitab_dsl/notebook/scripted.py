@@ -12,8 +12,9 @@ Use it with :meth:`Demonstrator.drive <hitab_dsl.notebook.panel.Demonstrator.dri
 after another, in the cell) or register it with ``Demonstrator.before_tick`` and press play
 (the asyncio loop calls it before every tick).
 
-:func:`goto_lesson` builds the teacher functions for Goto(X) from the forage library's
-scripted demonstrator (:func:`hitab_dsl.demonstrators.forage.goto_teacher`).
+:func:`goto_lesson`, :func:`forage_lesson` and :func:`control_forage_l1_lesson` build the
+teacher functions for Goto(X), Forage and the Level 1 ControlForage from the forage library's
+scripted demonstrators (:mod:`hitab_dsl.demonstrators`).
 """
 
 from __future__ import annotations
@@ -35,6 +36,15 @@ class Lesson:
     testing_done: Callable[[], bool]
     slip_now: Callable[[], bool] = lambda: False
     slip: tuple[str, str] | None = None  # (wrong, back): the slip made and taken back
+    # The demonstrator's hand, before every tick: what it does to the world to show a
+    # situation (a box taken away, say); None: nothing.
+    hand: Callable[[], None] | None = None
+
+    @classmethod
+    def of(cls, keywords: dict, hand: Callable[[], None] | None = None) -> "Lesson":
+        """A lesson from :func:`~hitab_dsl.demonstrators.drive.drive`'s keywords."""
+        return cls(keywords["wanted"], keywords["training_done"], keywords["testing_done"],
+                   keywords.get("slip_now", lambda: False), keywords.get("slip"), hand)
 
 
 def goto_lesson(session: TrainingSession, *, switches: int = 16, tested_ticks: int = 300,
@@ -67,6 +77,52 @@ def goto_lesson(session: TrainingSession, *, switches: int = 16, tested_ticks: i
     return Lesson(wanted, training_done, testing_done, slip_now, wrong)
 
 
+def forage_lesson(session: TrainingSession, *, shown: int = 2, tested: int = 2,
+                  lost: int = 1, seed: int = 0) -> Lesson:
+    """Forage in the tiny world (:func:`hitab_dsl.demonstrators.forage.forage_teacher`):
+    wander until a box is in sight, fetch it until ReturnWithBox is done or failed or the box
+    is gone; the first switch is made too early (fetching with nothing in sight) and taken
+    back; ``lost`` times the demonstrator's hand moves the box out of sight during the
+    approach. Training until ``shown`` boxes are delivered, testing for ``tested`` more."""
+    import numpy as np
+
+    from hitab_dsl.demonstrators.forage import forage_teacher, lose_the_box
+
+    world = session.world
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    state = {"losses": 0, "start": None}
+
+    def wanted(current: str) -> str:
+        f = session.observe()
+        failed = "failed" in session.interpreter.agents[session.agent].child_flags
+        return forage_teacher(current, f["ICanSeeABox"] > 0.5, f["Done"] > 0.5, failed)
+
+    def slip_now() -> bool:
+        return session.tick >= 5 and session.state == "Search" == wanted("Search")
+
+    def hand() -> None:
+        approaching = session.interpreter.stack(session.agent)[:2] == ("Fetch", "Approach")
+        if state["losses"] < lost and approaching and lose_the_box(world, "Approach", rng,
+                                                                    session.agent):
+            state["losses"] += 1
+
+    def testing_done() -> bool:
+        if state["start"] is None:
+            state["start"] = world.collected
+        return world.collected - state["start"] >= tested
+
+    return Lesson(wanted, lambda: world.collected >= shown, testing_done, slip_now,
+                  ("Fetch", "Search"), hand)
+
+
+def control_forage_l1_lesson(session: Any, *, hauls: int = 2, tested_hauls: int = 1) -> Lesson:
+    """ForageL1.ControlForage one level up, as the package's scripted demonstrator teaches it
+    (:func:`hitab_dsl.demonstrators.forage_controllers.control_forage_l1_lesson`)."""
+    from hitab_dsl.demonstrators import forage_controllers
+
+    return Lesson.of(forage_controllers.control_forage_l1_lesson(session, hauls, tested_hauls))
+
+
 class PanelTeacher:
     """Drives a :class:`~hitab_dsl.notebook.panel.Demonstrator` with ``lesson`` (see the
     module docstring): call it before each tick; it returns False once the lesson is over
@@ -94,6 +150,8 @@ class PanelTeacher:
     def __call__(self, panel: Any) -> bool:
         lesson, core = self.lesson, panel.core
         session = core.session
+        if self.phase != "done" and lesson.hand is not None:
+            lesson.hand()
         if self.phase == "slip":  # the tick after the slip: noticed; take it back
             panel.unlearn_range(self._slip_tick, self._slip_tick + 1)
             panel.click(lesson.slip[1])
@@ -135,4 +193,5 @@ class PanelTeacher:
         return False
 
 
-__all__ = ["Lesson", "PanelTeacher", "goto_lesson"]
+__all__ = ["Lesson", "PanelTeacher", "control_forage_l1_lesson", "forage_lesson",
+           "goto_lesson"]
