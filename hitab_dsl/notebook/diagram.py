@@ -133,6 +133,8 @@ class LiveDiagram:
             dot = live_dot(self.session, digits=self.digits)
             svg = dot.pipe(format="svg", encoding="utf-8") if shutil.which("dot") else None
             self.renders += 1
+            if svg is not None:  # shrink to the panel's width, keeping the proportions
+                svg = svg.replace("<svg ", "<svg style='max-width:100%;height:auto' ", 1)
             cached = svg if svg is not None else (
                 "<pre>Graphviz `dot` not found; the diagram as DOT text:\n"
                 + html.escape(dot.source) + "</pre>")

@@ -175,8 +175,8 @@ class Demonstrator:
         self.folder = w.Text(value=str(save_to), description="save to",
                              layout=w.Layout(width="320px"))
         self.folder.add_class("hitab-folder")
-        self.name = w.Text(value="", placeholder=f"{core.hfa.name}Trained (default)",
-                           description="as", layout=w.Layout(width="260px"))
+        self.name = w.Text(value="", placeholder=f"default: {core.hfa.name}Trained, or the "
+                           "next free name", description="as", layout=w.Layout(width="330px"))
         self.overwrite = w.Checkbox(value=False, description="replace files not written here",
                                     indent=False)
         self.save_button = w.Button(description="save", button_style="success",
