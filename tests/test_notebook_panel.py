@@ -294,3 +294,32 @@ def test_importing_the_package_loads_no_widget_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_a_fault_while_running_pauses_the_panel_and_says_why(lib):
+    class Breaking(TinyWorld):
+        def advance(self) -> None:
+            if self.tick == 3:
+                raise RuntimeError("the robot fell over")
+            super().advance()
+
+    panel = Demonstrator(lib, "Goto", world=Breaking(TinyConfig(agents=1, boxes=0, size=40.0)),
+                         arguments={"X": "Deposit"}, fps=500.0)
+
+    async def main() -> None:
+        panel.start()
+        panel.click_play()
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 30
+        while not panel.core.paused and loop.time() < deadline:
+            await asyncio.sleep(0.005)
+        assert panel._task is not None and not panel._task.done()  # the loop lives on
+        panel.stop()
+
+    asyncio.run(main())
+    assert panel.core.paused
+    assert "the run stopped: RuntimeError: the robot fell over" in panel.status.value
+    panel.click_step()  # a button's callback reports the same way, never a lost traceback
+    assert "RuntimeError: the robot fell over" in panel.status.value
+    panel.click_save("")  # and bad input to a field is a message
+    assert "name a folder to save into" in panel.status.value

@@ -75,10 +75,10 @@ class LiveDemonstration:
 
     ``min_examples`` is the thin-state threshold of the live report (``hitab traces check
     --min-examples``); ``loo_limit`` caps the leave-one-out check per state so the report stays
-    quick as examples pile up."""
+    quick as examples pile up (a state with more examples reports counts without it)."""
 
     def __init__(self, session: TrainingSession, *, min_examples: int = 3,
-                 loo_limit: int = 150) -> None:
+                 loo_limit: int = 40) -> None:
         self.session = session
         self.min_examples = min_examples
         self.loo_limit = loo_limit
@@ -146,7 +146,8 @@ class LiveDemonstration:
             self._report = (key, report)
         return self._report[1]
 
-    def _say(self, what: str, detail: str, source: str, tick: int | None = None) -> None:
+    def note(self, what: str, detail: str, source: str = "", tick: int | None = None) -> None:
+        """Add an entry to the log (tick: now, unless given) and show it as the message."""
         entry = Logged(self.tick if tick is None else tick, what, detail, source)
         self.log.append(entry)
         self.message = str(entry)
@@ -166,7 +167,7 @@ class LiveDemonstration:
             what = "correction" if correction else "switch"
             detail = f"{state} ({made} example{'s' if made != 1 else ''})" if made else \
                 f"{state} (already in it: nothing recorded)"
-            self._say(what, detail, source, tick=record.tick)
+            self.note(what, detail, source, tick=record.tick)
         for listener in list(self.on_tick):
             listener(record)
         return record
@@ -210,15 +211,15 @@ class LiveDemonstration:
         try:
             self.session.testing()
         except HitabError as error:
-            self._say("error", f"cannot test yet: {error}", source)
+            self.note("error", f"cannot test yet: {error}", source)
             return False
-        self._say("testing", f"learned {len(self.session.trees_)} state(s) from "
+        self.note("testing", f"learned {len(self.session.trees_)} state(s) from "
                   f"{len(self.session.examples)} examples", source)
         return True
 
     def training(self, source: str = "button") -> None:
         self.session.training()
-        self._say("training", "you choose the behavior", source)
+        self.note("training", "you choose the behavior", source)
 
     def toggle_mode(self, source: str = "button") -> bool:
         if self.session.mode is Mode.TESTING:
@@ -230,7 +231,7 @@ class LiveDemonstration:
         """Take over from the learned behavior: back to training mode, keeping the state."""
         if self.session.mode is Mode.TESTING:
             self.session.training()
-            self._say("correct", f"back to training mode in {self.state}", source)
+            self.note("correct", f"back to training mode in {self.state}", source)
         else:
             self.message = "already in training mode: choose a state to correct"
 
@@ -249,10 +250,10 @@ class LiveDemonstration:
         try:
             removed = self.session.unlearn(ticks=(int(start), int(stop)))
         except (ValueError, HitabError) as error:
-            self._say("error", str(error), source)
+            self.note("error", str(error), source)
             return []
         span = f"tick {start}" if stop == start + 1 else f"ticks {start}-{stop - 1}"
-        self._say("unlearn", f"{len(removed)} example(s) of {span}", source)
+        self.note("unlearn", f"{len(removed)} example(s) of {span}", source)
         return removed
 
     # ---- saving --------------------------------------------------------------------------
@@ -262,15 +263,15 @@ class LiveDemonstration:
         """Save into ``folder`` (:func:`~hitab_dsl.notebook.saving.save_training`); None, with
         the reason in the log and the message, when it was refused."""
         if not str(folder).strip():
-            self._say("error", "name a folder to save into", source)
+            self.note("error", "name a folder to save into", source)
             return None
         try:
             saved = save_training(self.session, folder, name=name, overwrite=overwrite)
         except (SaveRefused, HitabError, OSError) as error:
-            self._say("error", f"not saved: {error}", source)
+            self.note("error", f"not saved: {error}", source)
             return None
         self.last_saved = saved
-        self._say("save", str(saved), source)
+        self.note("save", str(saved), source)
         return saved
 
 

@@ -223,7 +223,7 @@ class Demonstrator:
                 action(*args)
             except Exception as error:  # shown to the user, never lost
                 self.core.pause("")
-                self.core._say("error", f"{type(error).__name__}: {error}", "")
+                self.core.note("error", f"{type(error).__name__}: {error}", "")
             self.refresh()
         return run
 
@@ -361,7 +361,7 @@ class Demonstrator:
                         self.core.advance()
                 except Exception as error:  # stop running, say why, keep the panel alive
                     self.core.pause("")
-                    self.core._say("error", f"the run stopped: {type(error).__name__}: "
+                    self.core.note("error", f"the run stopped: {type(error).__name__}: "
                                    f"{error}", "")
                 self.refresh()
             await asyncio.sleep(self.frame_seconds)
