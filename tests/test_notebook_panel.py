@@ -200,6 +200,8 @@ def test_the_world_scene_marks_the_trained_agent_and_colours_by_state(lib):
     panel.click("TurnLeft")
     panel.click_step()
     scene = scene_of(world, panel.core.labels(), panel.core.marked(), panel.palette)
+    assert panel.scene.agents.labels == scene.agents.labels  # what the panel drew last
+    np.testing.assert_array_equal(panel.scene.agents.position, scene.agents.position)
     # The others run Goto as it stands (its rules); the trained agent does what it was told.
     others = [panel.session.interpreter.agents[a].state for a in (0, 2)]
     assert scene.agents.labels == (others[0], "TurnLeft", others[1])
@@ -323,3 +325,21 @@ def test_a_fault_while_running_pauses_the_panel_and_says_why(lib):
     assert "RuntimeError: the robot fell over" in panel.status.value
     panel.click_save("")  # and bad input to a field is a message
     assert "name a folder to save into" in panel.status.value
+
+
+def test_contradictions_show_as_warnings_in_a_world_the_panel_cannot_draw(lib, tmp_path):
+    from hitab_dsl.model import load_library as load
+    from hitab_dsl.runtime.scripted import ScriptedWorld
+
+    path = tmp_path / "seek.hfa"
+    path.write_text("behavior Forward;\nbehavior RotateLeft;\nfeature Near: boolean;\n"
+                    "hfa Seek {\n    features near = Near;\n    start state Go: Forward;\n"
+                    "    state Turn: RotateLeft;\n}\n", encoding="utf-8")
+    seek = load(path)
+    assert seek.ok, seek.errors
+    panel = Demonstrator(seek, "Seek", world=ScriptedWorld([{"Near": 1}]))
+    assert "cannot draw a ScriptedWorld" in panel.scene.title  # said, and training goes on
+    for state in ("Turn", "Go", "Turn", "Go"):  # the same features, each way: contradictions
+        panel.click(state)
+        panel.click_step()
+    assert "WT202" in panel.warnings.value and "identical features" in panel.warnings.value

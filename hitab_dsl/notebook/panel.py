@@ -41,7 +41,7 @@ from typing import Any, Callable, Mapping
 from hitab_dsl.model import model as m
 from hitab_dsl.notebook.diagram import LiveDiagram
 from hitab_dsl.notebook.live import SPEEDS, LiveDemonstration
-from hitab_dsl.notebook.scene import Palette, scene_of
+from hitab_dsl.notebook.scene import Palette, Scene, scene_of
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.runtime.interpreter import ARGMAX
 from hitab_dsl.runtime.session import Mode, TrainingSession
@@ -104,6 +104,7 @@ class Demonstrator:
         self.live_diagram = LiveDiagram(session)
         self.before_tick: list[Callable[["Demonstrator"], bool]] = []
         self.frames = 0
+        self.scene: Scene | None = None
         self._task: asyncio.Task | None = None
         self._syncing = False
         self._shown: dict[str, Any] = {}
@@ -326,7 +327,11 @@ class Demonstrator:
         from hitab_dsl.notebook.canvas import draw_scene
 
         labels = self.core.labels()
-        scene = scene_of(self.session.world, labels, self.core.marked(), self.palette)
+        try:
+            scene = scene_of(self.session.world, labels, self.core.marked(), self.palette)
+        except TypeError as unknown:  # a world the panel cannot draw: train it all the same
+            scene = Scene(1.0, 1.0, f"tick {self.core.tick}: {unknown}")
+        self.scene = scene  # what was drawn last
         draw_scene(self.canvas, scene)
         legend = " ".join(f"<span style='color:{c}'>&#9632;</span> {html.escape(label)}"
                           for label, c in scene.legend.items())

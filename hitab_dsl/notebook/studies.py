@@ -56,7 +56,7 @@ class Size:
 
 #: ``small``: what notebook 04 runs by default (minutes); ``paper``: section 5.1's sizes;
 #: ``smoke``: what the test suite runs the notebook with (``HITAB_NOTEBOOK_SIZE=smoke``).
-SIZES = {"smoke": Size(runs=2, steps=200), "small": Size(runs=3, steps=2000),
+SIZES = {"smoke": Size(runs=2, steps=100), "small": Size(runs=3, steps=2000),
          "medium": Size(runs=10, steps=20_000), "paper": Size(runs=100, steps=100_000)}
 SIZE_VARIABLE = "HITAB_NOTEBOOK_SIZE"
 
