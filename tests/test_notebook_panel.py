@@ -113,6 +113,7 @@ def test_the_asyncio_loop_records_the_same_whatever_the_frame_size(lib, tmp_path
 def test_a_choice_waits_for_the_next_tick_and_the_last_one_wins(lib):
     panel = new_panel(lib)
     assert panel.core.paused and panel.session.tick == 0
+    assert Path(panel.folder.value) == ROOT / "out" / "panels" / "Goto"  # the default folder
     panel.click("TurnLeft")
     panel.press_key(panel.key_of("TurnRight"))  # changed my mind before the tick
     assert panel.session.examples == [] and panel.core.pending == ("TurnRight", "key")

@@ -52,6 +52,20 @@ STATE_KEYS = "1234567890"
 CONTROL_KEYS = {" ": "play/pause", ".": "step", "t": "training/testing", "c": "correct",
                 "u": "unlearn last"}
 LOG_LINES = 8
+WARNING_LINES = 6
+
+
+def default_folder(session: TrainingSession) -> Path:
+    """Where a panel saves unless told: ``out/panels/<HFA>`` of the repository (the folder
+    holding ``library/``, :func:`hitab_dsl.notebook.where.repository`), else of the working
+    directory. Nothing is created until a save."""
+    from hitab_dsl.notebook.where import repository
+
+    try:
+        base = repository() / "out"
+    except FileNotFoundError:
+        base = Path("out")
+    return base / "panels" / session.hfa.qualified.replace(".", "_")
 
 
 def _widgets():
@@ -71,7 +85,8 @@ class Demonstrator:
     ``level`` of that layout (:class:`ControllerTrainingSession`; ``stand_ins`` lets trained
     behaviors run below). Otherwise ``hfa`` is an agent HFA run on agent ``agent``
     (:class:`TrainingSession`). ``session`` wraps an existing session instead. ``save_to`` is
-    the folder the Save field starts with; ``fps`` the frames drawn per second while running;
+    the folder the Save field starts with (default :func:`default_folder`); ``fps`` the frames
+    drawn per second while running;
     ``size`` the world's side in pixels. The other keywords go to the session.
     """
 
@@ -80,7 +95,7 @@ class Demonstrator:
                  layout: str | None = None, level: int | None = None, controller: int = 0,
                  stand_ins: Mapping[str, str] | None = None, agent: int = 0, seed: int = 0,
                  leaves: str = ARGMAX, session: TrainingSession | None = None,
-                 save_to: str | Path = "out/panel", fps: float = 20.0, size: int = 420,
+                 save_to: str | Path | None = None, fps: float = 20.0, size: int = 420,
                  min_examples: int = 3, **session_options: Any) -> None:
         if session is None:
             if library is None or hfa is None or world is None:
@@ -108,7 +123,7 @@ class Demonstrator:
         self._task: asyncio.Task | None = None
         self._syncing = False
         self._shown: dict[str, Any] = {}
-        self._build(save_to, size)
+        self._build(save_to if save_to is not None else default_folder(session), size)
         self.core.on_tick.append(lambda record: self._sync_mode())  # a correction ends testing
         self.refresh()
         self.start()
@@ -317,6 +332,8 @@ class Demonstrator:
                  + "</table>")
         self._set(self.counts, "value", f"<b>{report.examples} examples</b>{table}")
         notes = [f"{html.escape(d.code)}: {html.escape(d.message)}" for d in report.diagnostics]
+        if len(notes) > WARNING_LINES:
+            notes = notes[:WARNING_LINES] + [f"... and {len(notes) - WARNING_LINES} more"]
         self._set(self.warnings, "value",
                   "<div class='hitab-warnings' style='font-size:12px;max-width:460px'>"
                   + ("<b>warnings</b><br>" + "<br>".join(notes) if notes else
@@ -464,4 +481,4 @@ class Demonstrator:
         return f"<Demonstrator {self.session!r}>"
 
 
-__all__ = ["Demonstrator", "INSTALL_HINT", "STATE_KEYS"]
+__all__ = ["Demonstrator", "INSTALL_HINT", "STATE_KEYS", "default_folder"]
