@@ -3,8 +3,8 @@
 Every ``import`` in ``hitab_dsl/**/*.py`` is read with :mod:`ast` (module level, inside
 functions, under ``TYPE_CHECKING``: a lazy import is still a dependency). A module may import
 its own stage or an earlier one. ``viz``, ``notebook`` and ``cli`` are leaves: no other stage
-imports them (``cli`` and ``notebook`` draw with ``viz``; ``viz`` imports neither). The one exception is a Jupyter
-``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
+imports them (``cli`` and ``notebook`` draw with ``viz``; ``viz`` imports neither). The one
+exception is a Jupyter ``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
 
 A new stage folder must be given its place in ``STAGES`` below; the test says so.
 """

@@ -5,16 +5,16 @@ The notebooks only call these functions and show what they return, so everything
 shows is package code, tested.
 
 **The experiments (notebook 04).** :data:`EXPERIMENTS` lists the treatments of section 5.1;
-:func:`run_experiment` runs each treatment's runs with the reference interpreter, as ``hitab
-run`` does (``SIZES["small"]`` by default: a few runs of a few thousand steps, minutes on a
-laptop; ``SIZES["paper"]`` is the paper's 100 runs x 100,000 steps, which the reference
-interpreter would need hundreds of CPU-hours for). Seeds follow DESIGN.md section 8: one master
-seed, a ``SeedSequence`` spawned per treatment, per run, then into the world's and the
-interpreter's. :func:`collected_figure` draws the mean boxes collected over time with a 95%
-band (the paper's Figures 5-7), :func:`final_tests` the Bonferroni-corrected two-tailed Welch
-t-tests at the final step. This is a stand-in for the experiments runner (``hitab
-experiment`` / ``hitab report``, batched engine and Dask) that arrives later: the notebook
-then calls that API instead, with the same treatments.
+:func:`run_experiment` runs each treatment's runs with
+:class:`~hitab_dsl.engine.simulation.Simulation` — the batched engine, which gives the
+reference interpreter's numbers tick for tick — at a size of :data:`SIZES` (``small`` by
+default: 10 runs x 10,000 steps per treatment, a minute or two once the engine's kernels are
+compiled; ``paper`` is section 5.1's 100 runs x 100,000 steps). :func:`collected_figure` draws
+the mean boxes collected over time with a 95% band (the paper's Figures 5-7),
+:func:`final_tests` the Bonferroni-corrected two-tailed Welch t-tests at the final step. This
+stands in for the experiments runner (``hitab experiment`` / ``hitab report``, on Dask, results
+in Parquet) that arrives later: the notebook then calls that API instead, with the same
+treatments.
 
 **Hierarchies (notebooks 03, 05).** :func:`record_run` runs a layout and records frames for an
 animation (:func:`hitab_dsl.viz.world_plot.to_html`).
@@ -27,7 +27,7 @@ the intruder, who joined the attack, who kept searching after the capture and wh
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -56,8 +56,8 @@ class Size:
 
 #: ``small``: what notebook 04 runs by default (minutes); ``paper``: section 5.1's sizes;
 #: ``smoke``: what the test suite runs the notebook with (``HITAB_NOTEBOOK_SIZE=smoke``).
-SIZES = {"smoke": Size(runs=2, steps=100), "small": Size(runs=3, steps=2000),
-         "medium": Size(runs=10, steps=20_000), "paper": Size(runs=100, steps=100_000)}
+SIZES = {"smoke": Size(runs=2, steps=300), "small": Size(runs=10, steps=10_000),
+         "medium": Size(runs=30, steps=30_000), "paper": Size(runs=100, steps=100_000)}
 SIZE_VARIABLE = "HITAB_NOTEBOOK_SIZE"
 
 
@@ -121,48 +121,41 @@ class ExperimentResult:
     size: Size
     seed: int
     collected: dict[Treatment, np.ndarray]
+    engines: dict[Treatment, str] = field(default_factory=dict)  # which engine ran each
 
     def final(self, treatment: Treatment) -> np.ndarray:
         return self.collected[treatment][:, -1]
 
 
-def run_collected(library: m.Library | Program, config: Path, layout: str, steps: int,
-                  seed: np.random.SeedSequence, substitute: Mapping[str, str] | None = None,
-                  ) -> np.ndarray:
-    """One run of ``layout`` on the world of ``config`` (``hitab run --layout``): the boxes
-    collected after each of ``steps`` ticks."""
-    world_seed, run_seed = seed.spawn(2)
-    world = ForageWorld(load_world_config(config), seed=world_seed)
-    program = library if isinstance(library, Program) else Program(library,
-                                                                    substitute=substitute)
-    run = HierarchyInterpreter(program, layout, world, seed=run_seed)
-    for _ in range(steps):
-        run.step()
-    return np.asarray(world.collected_over_time()[:steps], dtype=np.int64)
-
-
 def run_experiment(experiment: str, size: str | Size = "small", *, seed: int = 0,
-                   library: str | Path | None = None,
+                   library: str | Path | None = None, engine: str = "auto",
                    progress: Callable[[str], None] | None = None) -> ExperimentResult:
     """Every treatment of ``experiment`` (``"exp1"``...), ``size.runs`` runs of
-    ``size.steps`` steps each (see the module docstring for the seeds)."""
+    ``size.steps`` steps each, with :class:`~hitab_dsl.engine.simulation.Simulation`
+    (``engine="auto"``: the batched engine, or the reference interpreter where it cannot run a
+    library). Treatment ``i`` runs the run indices ``i * runs`` to ``(i + 1) * runs - 1`` of
+    master seed ``seed``, so treatments never share a run's seeds and any run can be rerun
+    alone from ``(seed, index)``."""
+    from hitab_dsl.engine.simulation import Simulation
     from hitab_dsl.notebook.where import library_folder
 
     chosen = SIZES[size] if isinstance(size, str) else size
     folder = Path(library) if library is not None else library_folder("forage")
     lib = load_library(folder)
-    config = folder / "worlds" / f"{experiment}.toml"
-    treatments = EXPERIMENTS[experiment]
-    per_treatment = np.random.SeedSequence(seed).spawn(len(treatments))
-    collected = {}
-    for treatment, sequence in zip(treatments, per_treatment):
-        program = Program(lib, substitute=TRAINED_FORAGE if treatment.trained else None)
-        runs = [run_collected(program, config, treatment.layout, chosen.steps, run_seed)
-                for run_seed in sequence.spawn(chosen.runs)]
-        collected[treatment] = np.stack(runs)
+    config = load_world_config(folder / "worlds" / f"{experiment}.toml")
+    collected, engines = {}, {}
+    for index, treatment in enumerate(EXPERIMENTS[experiment]):
+        runs = list(range(index * chosen.runs, (index + 1) * chosen.runs))
+        simulation = Simulation(lib, config, layout=treatment.layout, seed=seed, runs=runs,
+                                engine=engine,
+                                substitute=TRAINED_FORAGE if treatment.trained else None)
+        simulation.run(chosen.steps)
+        collected[treatment] = simulation.metric()
+        engines[treatment] = simulation.engine
         if progress is not None:
-            progress(f"{experiment} {treatment.label}: final {collected[treatment][:, -1]}")
-    return ExperimentResult(experiment, chosen, seed, collected)
+            progress(f"{experiment} {treatment.label} ({simulation.engine} engine): final "
+                     f"{collected[treatment][:, -1].tolist()}")
+    return ExperimentResult(experiment, chosen, seed, collected, engines)
 
 
 @dataclass(frozen=True)
@@ -192,9 +185,13 @@ def final_tests(result: ExperimentResult, alpha: float = 0.05) -> list[TTest]:
     out = []
     for a, b in pairs:
         x, y = result.final(a).astype(float), result.final(b).astype(float)
-        with np.errstate(all="ignore"):
-            test = stats.ttest_ind(x, y, equal_var=False)
-        t, p = float(test.statistic), float(test.pvalue)
+        if np.ptp(x) == 0 and np.ptp(y) == 0:  # no spread: equal means differ by nothing,
+            t = math.nan if x[0] == y[0] else math.copysign(math.inf, x[0] - y[0])
+            p = math.nan if x[0] == y[0] else 0.0  # unequal ones for certain
+        else:
+            with np.errstate(all="ignore"):
+                test = stats.ttest_ind(x, y, equal_var=False)
+            t, p = float(test.statistic), float(test.pvalue)
         corrected = min(1.0, p * len(pairs)) if not math.isnan(p) else math.nan
         pooled = math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2) if len(x) > 1 and len(y) > 1 \
             else math.nan
@@ -394,6 +391,6 @@ def finding_table(runs: Sequence[IntruderRun]) -> str:
 
 
 __all__ = ["CONTROLLED", "EXPERIMENTS", "ExperimentResult", "INDEPENDENT", "IntruderRun",
-           "SIZES", "SIZE_VARIABLE", "Size", "TRAINED_FORAGE", "TTest", "Treatment", "collected_figure",
-           "comparisons", "default_size", "final_tests", "finding_table", "intruder_run", "record_run",
-           "run_collected", "run_experiment", "running", "tests_table"]
+           "SIZES", "SIZE_VARIABLE", "Size", "TRAINED_FORAGE", "TTest", "Treatment",
+           "collected_figure", "comparisons", "default_size", "final_tests", "finding_table",
+           "intruder_run", "record_run", "run_experiment", "running", "tests_table"]
