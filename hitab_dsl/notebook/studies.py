@@ -27,6 +27,7 @@ the intruder, who joined the attack, who kept searching after the capture and wh
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -189,7 +190,8 @@ def final_tests(result: ExperimentResult, alpha: float = 0.05) -> list[TTest]:
             t = math.nan if x[0] == y[0] else math.copysign(math.inf, x[0] - y[0])
             p = math.nan if x[0] == y[0] else 0.0  # unequal ones for certain
         else:
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # one constant sample is fine
                 test = stats.ttest_ind(x, y, equal_var=False)
             t, p = float(test.statistic), float(test.pvalue)
         corrected = min(1.0, p * len(pairs)) if not math.isnan(p) else math.nan
