@@ -120,9 +120,11 @@ class LiveDiagram:
         self._cache: dict[tuple[Any, str], str] = {}
         self.renders = 0  # how many times Graphviz ran (for tests and curiosity)
 
-    def _trees_key(self) -> tuple[int, ...]:
+    def _trees_key(self) -> tuple[Any, ...]:
+        # The fitted trees themselves (compared by identity): a refit makes new ones, and the
+        # cache holding them keeps an old tree's identity from being reused.
         trees = getattr(self.session.estimator, "trees_", {}) if self.session.fitted else {}
-        return tuple(id(tree) for tree in trees.values())
+        return tuple(trees.items())
 
     def html(self) -> str:
         """The diagram as an HTML fragment (the SVG, or the DOT text when Graphviz is
