@@ -212,6 +212,26 @@ def test_testing_runs_the_learned_trees(library) -> None:
     assert len(s.examples) == n
 
 
+def test_learn_learns_without_leaving_training_mode(library, lib_dir: Path) -> None:
+    """What a panel draws and saves: the trees as the file will have them, the HFA as it runs."""
+    from hitab_dsl.graphs.text import tree_summary
+
+    world = ScriptWorld()
+    s = session_for(library, world)
+    assert s.learned_trees() == {}
+    with pytest.raises(TrainingError):
+        s.learn()  # nothing to learn yet
+    demonstrate(s, world, 300)
+    assert s.learn() is s and s.mode is Mode.TRAINING and s.fitted
+    trees = s.learned_trees()
+    assert set(trees) == set(s.trees_)
+    assert not any(state in s.running_hfa.rules for state in trees)  # trained: no rules
+    s.save(lib_dir / "seek_trained.hfa", new_name="SeekTrained")
+    saved = load_library(lib_dir).hfa("SeekTrained")
+    for state, root in trees.items():
+        assert tree_summary(saved.learned[state].root) == tree_summary(root)
+
+
 def test_a_correction_records_switches_back_and_relearns_only_its_states(library) -> None:
     world = ScriptWorld()
     s = session_for(library, world)
