@@ -2,10 +2,10 @@
 
 - every conformance fixture of the block rule (tests/conformance, by glob);
 - every shipped HFA and layout of both libraries, hand-coded and with every trained HFA
-  standing in, in the library's world, 2,000 ticks; the 625-agent layouts of experiment 3 run
-  100 ticks here (the reference takes ~40 ms a tick there; ``tools/check_engine.py`` runs
-  every case to 2,000 and more), and a four-level layout over 16 agents made of the same
-  controllers runs 2,000;
+  standing in, in the library's world (hitab_dsl.engine.check's cases): 400 ticks here, 60
+  for the 625-agent layouts of experiment 3; CI runs every case to 2,000 ticks
+  (``python -m hitab_dsl.engine.check`` in .ci/run); a four-level layout over 16 agents made
+  of the shipped controllers runs 2,000 here;
 - several runs in one engine give each run's own results;
 - the kernels compiled and run as plain Python (``NUMBA_DISABLE_JIT=1``) agree;
 - what the engine cannot run is refused before the first tick, naming the construct.
@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hitab_dsl.demonstrators.forage_controllers import l1_world, ln_world
 from hitab_dsl.engine import BatchedEngine
+from hitab_dsl.engine.check import (check_case, compare, shipped_cases, trained_stand_ins,
+                                    world_config)
 from hitab_dsl.engine.simulation import Simulation, run_seeds
 from hitab_dsl.model import load_library
 from hitab_dsl.runtime.conformance import (check, fixture_paths, library_from_text,
@@ -30,43 +31,17 @@ from hitab_dsl.runtime.conformance import (check, fixture_paths, library_from_te
 from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
 from hitab_dsl.runtime.interpreter import Program, ReferenceInterpreter, RuntimeFault
 from hitab_dsl.runtime.scripted import ScriptedWorld
-from hitab_dsl.worlds.config import ForageConfig, BoxKind, load_world_config
+from hitab_dsl.worlds.config import BoxKind, ForageConfig
 from hitab_dsl.worlds.forage import ForageRuns, ForageWorld
-from hitab_dsl.worlds.patrol import PatrolWorld
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "library"
 FIXTURES = [p for p in fixture_paths(ROOT / "tests" / "conformance")
             if load_fixture(p).draws == "block"]
-TICKS = int(os.environ.get("HITAB_ENGINE_TICKS", "2000"))
-BIG_TICKS = int(os.environ.get("HITAB_ENGINE_BIG_TICKS", "100"))  # layouts of 625 agents
-
-# The world each library's HFAs and layouts run in, by the number of agents they need: the
-# experiments' and the demonstrators' training worlds; agent HFAs run in a small world.
-FORAGE_SMALL = ForageConfig(name="engine-test", arena=60.0, agents=6, boxes=(BoxKind(1, 4),
-                                                                              BoxKind(2, 2)))
-WORLDS = {"forage": {50: "exp1.toml", 625: "exp3.toml"}, "patrol": {4: "patrol.toml"}}
-TRAINING_WORLDS = {5: l1_world(0).config, 25: ln_world(0).config}
-# What a target parameter of a top HFA is bound to in these runs.
-TARGET = {"forage": "NearestVisibleBox", "patrol": "Intruder"}
-
-
-def _trained(library) -> dict[str, str]:
-    """Every trained HFA standing in for the one it was trained from (`XTrained` for `X`)."""
-    every = library.all_hfas()
-    return {name[:-len("Trained")]: name for name in every
-            if name.endswith("Trained") and name[:-len("Trained")] in every}
-
-
-def _records(run, ticks: int) -> list:
-    return [run.step() for _ in range(ticks)]
-
-
-def _first_difference(got: list, expected: list) -> str | None:
-    for tick, (a, b) in enumerate(zip(got, expected)):
-        if a != b:
-            return f"tick {tick}:\nbatched   {a}\nreference {b}"
-    return None if len(got) == len(expected) else "different lengths"
+TICKS = int(os.environ.get("HITAB_ENGINE_TICKS", "400"))
+BIG_TICKS = int(os.environ.get("HITAB_ENGINE_BIG_TICKS", "60"))  # layouts of 625 agents
+FULL_TICKS = 2000
+FORAGE_SMALL = world_config("forage", 0)  # agent HFAs' world: 6 agents
 
 
 # ---- conformance --------------------------------------------------------------------------------
@@ -85,23 +60,27 @@ def test_conformance_fixture_on_the_batched_engine(path: Path) -> None:
 
 
 # ---- the shipped libraries ------------------------------------------------------------------
+# The suite runs every case shorter than CI's full check (python -m hitab_dsl.engine.check,
+# 2,000 ticks, in .ci/run): the reference interpreter takes ~5 ms a tick at 50 agents and
+# ~40 ms at 625.
+CASES = shipped_cases()
 
 
-def _cases() -> list:
-    cases = []
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_shipped_library_runs_the_same_on_both_engines(case) -> None:
+    difference = check_case(case, BIG_TICKS if case.agents > 100 else TICKS)
+    assert difference is None, difference
+
+
+def test_every_shipped_hfa_and_layout_is_a_case() -> None:
     for name in ("forage", "patrol"):
-        library = load_library(LIBRARY / name)
-        for label, substitute in (("hand", {}), ("trained", _trained(library))):
-            for hfa in sorted(library.hfas):
-                # With the stand-ins, only the HFAs that run trained ones below them differ
-                # from what the hand-coded pass runs already.
-                if label == "trained" and (hfa in substitute or hfa.endswith("Trained")):
-                    continue
-                cases.append(pytest.param(name, label, "hfa", hfa, id=f"{name}-{label}-{hfa}"))
-            for layout in sorted(library.layouts):
-                cases.append(pytest.param(name, label, "layout", layout,
-                                          id=f"{name}-{label}-{layout}"))
-    return cases
+        library = _library(name)
+        ids = {c.id for c in CASES if c.library == name}
+        assert {f"{name}-hand-{h}" for h in library.hfas} <= ids
+        assert {f"{name}-{label}-{layout}" for layout in library.layouts
+                for label in ("hand", "trained")} <= ids
+    assert len(trained_stand_ins(_library("forage"))) >= 6
+    assert len(trained_stand_ins(_library("patrol"))) >= 7
 
 
 _LIBRARIES: dict[str, object] = {}
@@ -114,48 +93,7 @@ def _library(name: str):
 
 
 def _world_config(name: str, agents: int | None):
-    if agents is None:  # an agent HFA: a small world of its library's kind
-        return FORAGE_SMALL if name == "forage" else load_world_config(
-            LIBRARY / "patrol" / "worlds" / "patrol.toml")
-    if name == "forage" and agents in TRAINING_WORLDS:
-        return TRAINING_WORLDS[agents]
-    return load_world_config(LIBRARY / name / "worlds" / WORLDS[name][agents])
-
-
-def _make_world(config, seed):
-    return PatrolWorld(config, seed=seed) if config.__class__.__name__ == "PatrolConfig" \
-        else ForageWorld(config, seed=seed)
-
-
-@pytest.mark.parametrize("name,label,kind,what", _cases())
-def test_shipped_library_runs_the_same_on_both_engines(name, label, kind, what) -> None:
-    _compare(_library(name), name, label, kind, what)
-
-
-def _compare(library, name: str, label: str, kind: str, what: str) -> None:
-    substitute = _trained(library) if label == "trained" else {}
-    program = Program(library, substitute=substitute)
-    agents = library.layouts[what].agents if kind == "layout" else None
-    config = _world_config(name, agents)
-    ticks = BIG_TICKS if (agents or 0) > 100 else TICKS
-    (world_seed, decisions), = run_seeds(11, 1)
-    if kind == "layout":
-        reference = HierarchyInterpreter(program, what, _make_world(config, world_seed),
-                                         seed=decisions)
-        kwargs = {"layout": what}
-    else:
-        hfa = library.hfa(what)
-        arguments = {p.name: TARGET[name] for p in hfa.params}
-        reference = ReferenceInterpreter(program, what, _make_world(config, world_seed),
-                                         arguments=arguments, seed=decisions)
-        kwargs = {"hfa": what, "arguments": arguments}
-    expected = _records(reference, ticks)
-    batch = (ForageRuns(config, [world_seed]) if name == "forage"
-             else _make_world(config, world_seed))
-    engine = BatchedEngine(program, batch, seeds=[decisions], record=True, **kwargs)
-    got = [r[0] for r in engine.run(ticks)]
-    difference = _first_difference(got, expected)
-    assert difference is None, difference
+    return world_config(name, agents or 0)
 
 
 FOUR_LEVELS = """
@@ -184,23 +122,26 @@ def test_four_controller_levels_run_the_same_on_both_engines(tmp_path, label) ->
     assert library.ok, [d.message for d in library.errors]
     config = ForageConfig(name="four-levels", arena=70.0, agents=16,
                           boxes=(BoxKind(2, 3), BoxKind(4, 1), BoxKind(16, 1)))
-    TRAINING_WORLDS[16] = config
-    try:
-        _compare(library, "forage", label, "layout", "FourLevel16")
-    finally:
-        del TRAINING_WORLDS[16]
+    program = Program(library, substitute=trained_stand_ins(library) if label == "trained"
+                      else {})
+    difference = compare(program, config, layout="FourLevel16", ticks=FULL_TICKS)
+    assert difference is None, difference
 
 
 def test_the_shipped_runs_do_something() -> None:
-    """The comparisons above are worth something only if the runs move: in exp1, Groups10x5
-    hauls boxes, and the patrol team captures an intruder, in their first 2,000 ticks."""
-    forage = Simulation(_library("forage"), _world_config("forage", 50), layout="Groups10x5",
-                        seed=11)
-    forage.run(TICKS)
-    patrol = Simulation(_library("patrol"), _world_config("patrol", 4),
-                        layout="FourRobotsUnderController", seed=11)
-    patrol.run(TICKS)
-    assert forage.metric()[0, -1] >= 1 and patrol.metric()[0, -1] >= 1
+    """The comparisons above are worth something only if the runs move: within the ticks the
+    suite compares, agents go through many different stacks; over CI's 2,000, Groups10x5
+    hauls boxes home and the patrol team captures an intruder."""
+    for name, layout, agents in (("forage", "Groups10x5", 50),
+                                 ("patrol", "FourRobotsUnderController", 4)):
+        sim = Simulation(_library(name), _world_config(name, agents), layout=layout, seed=11)
+        stacks = set()
+        for tick in range(FULL_TICKS):
+            sim.step()
+            if tick < TICKS:
+                stacks.update(sim.stack(a) for a in range(agents))
+        assert len(stacks) >= 6, (name, stacks)
+        assert sim.metric()[0, -1] >= 1, name
 
 
 # ---- batches ------------------------------------------------------------------------------
