@@ -147,6 +147,10 @@ class ForageRuns:
         self._cell_size = c.arena / self._cells
         self._cell_start = np.zeros((R, self._cells * self._cells + 1), dtype=np.int64)
         self._cell_boxes = np.zeros((R, max(16 * B, 1)), dtype=np.int64)
+        self._seen_start = np.zeros(R * N + 1, dtype=np.int64)  # boxes each agent sees
+        self._seen_box = np.zeros(max(R * N, 16), dtype=np.int64)
+        self._unit_counts = np.zeros(max(B, 1), dtype=np.int64)
+        self._unit_held = np.zeros(max(B, 1), dtype=bool)
         self._velocity = np.zeros((R * B, 2))
         self._pulling = np.zeros(R * B, dtype=np.int64)
         self._active = np.zeros(R, dtype=bool)
@@ -158,7 +162,6 @@ class ForageRuns:
         self._values: list[dict[tuple, np.ndarray]] = [{} for _ in range(R)]  # protocol cache
         self._values_tick = -1
         self._rows = np.arange(R * N, dtype=np.int64)
-        self._members: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._spec: tuple | None = None  # the engine's slots as feature codes
         self._target_kind = np.zeros(0, dtype=np.int64)
         self._named = 0
@@ -293,14 +296,19 @@ class ForageRuns:
             while True:
                 need = k.geometry(self.position, self.box_position, self.box_radius,
                                   self.runs, self.agents_per_run, self.boxes, self._cell_size,
-                                  self._cells, self._reach, self._cell_start,
-                                  self._cell_boxes, self.nearest, self.nearest_edge)
+                                  self._cells, self._reach, self.config.sight,
+                                  self._cell_start, self._cell_boxes, self.nearest,
+                                  self.nearest_edge, self._seen_start, self._seen_box)
                 if need < 0:
                     break
-                self._cell_boxes = np.zeros((self.runs, 2 * need), dtype=np.int64)
+                if need > self._seen_box.shape[0]:
+                    self._seen_box = np.zeros(need, dtype=np.int64)
+                else:
+                    self._cell_boxes = np.zeros((self.runs, 2 * need), dtype=np.int64)
         else:
             self.nearest[:] = -1
             self.nearest_edge[:] = np.inf
+            self._seen_start[:] = 0
         self._geometry_tick = self.tick
 
     def compute(self, slot_feature: np.ndarray, slot_how: np.ndarray, slot_value: np.ndarray,
@@ -348,26 +356,15 @@ class ForageRuns:
                                   np.array([r[2] for r in rows], dtype=np.float64)))
         return self._spec[1]
 
-    def _unit_members(self, span: int, units: int) -> tuple[np.ndarray, ...]:
-        key = (span, units)
-        if key not in self._members:
-            N = self.agents_per_run
-            members = np.array([r * N + u * span + i for r in range(self.runs)
-                                for u in range(units) for i in range(span)], dtype=np.int64)
-            offsets = np.arange(0, self.runs * units * span + 1, span, dtype=np.int64)
-            unit_run = np.repeat(np.arange(self.runs, dtype=np.int64), units)
-            self._members[key] = (members, offsets, unit_run)
-        return self._members[key]
-
     def controller_values(self, name: str, span: int, units: int) -> np.ndarray:
         code = CONTROLLER_CODES.get(name)
         if code is None:
             raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
-        members, offsets, unit_run = self._unit_members(span, units)
+        self.geometry()
         out = np.zeros(self.runs * units)
-        k.controller_values(code, members, offsets, unit_run, self.boxes, self.attached,
-                            self.position, self.box_size, self.box_position, self.box_radius,
-                            self.config.sight, out)
+        k.unit_values(code, self.runs, self.agents_per_run, self.boxes, span, units,
+                      self.attached, self.box_size, self._seen_start, self._seen_box,
+                      self._unit_counts, self._unit_held, out)
         return out
 
     def positions_all(self) -> np.ndarray:

@@ -43,15 +43,19 @@ def _cell(value, size, cells):
 
 @njit(cache=True)
 def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size, cells, reach,
-             cell_start, cell_boxes, nearest, nearest_edge):
+             sight, cell_start, cell_boxes, nearest, nearest_edge, seen_start, seen_box):
     """Per agent, the nearest box by edge distance (-1 and inf when none is within ``reach``,
     the farther of sight and grab) and that distance, floored at 0 (an agent inside a box).
 
     Each grid cell lists the boxes whose edge can be within ``reach`` of a point of the cell
     (the box's disc grown by ``reach`` meets the cell's square), so an agent looks at its own
     cell's list only: every box that can be its answer is there, and the answer is the one
-    numpy's argmin over all boxes picks."""
+    numpy's argmin over all boxes picks. Also lists, per agent, the boxes whose edge is within
+    ``sight`` (``seen_box[seen_start[a]:seen_start[a + 1]]``), for the controllers' features.
+    Returns -1, or the list size needed when ``cell_boxes`` or ``seen_box`` is too small."""
     n_cells = cells * cells
+    seen = 0
+    seen_start[0] = 0
     for run in range(runs):
         b0 = run * boxes
         start = cell_start[run]
@@ -92,8 +96,14 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
                 dx = x - box_position[b0 + b, 0]
                 dy = y - box_position[b0 + b, 1]
                 edge = np.sqrt(dx * dx + dy * dy) - box_radius[b]
+                if edge <= sight:
+                    if seen >= seen_box.shape[0]:
+                        return 2 * seen_box.shape[0] + 16
+                    seen_box[seen] = b
+                    seen += 1
                 if edge < best_edge or (edge == best_edge and b < best):
                     best, best_edge = b, edge
+            seen_start[a + 1] = seen
             if best >= 0 and best_edge <= reach:
                 nearest[a] = best
                 nearest_edge[a] = max(best_edge, 0.0)
@@ -374,3 +384,38 @@ def take_draws(chunk, used, agents, draw):
         for i in range(agents):
             draw[run * agents + i] = chunk[run, at + i]
         used[run] = at + agents
+
+
+@njit(cache=True)
+def unit_values(feature, runs, agents, boxes, span, units, attached, box_size, seen_start,
+                seen_box, counts, held, out):
+    """World-provided controller features of the units of one level, unit ``i`` of run ``r``
+    heading agents ``i * span .. (i + 1) * span - 1`` of the run: the same numbers as
+    :func:`controller_values`, from the boxes each agent sees (geometry's lists) instead of
+    every member against every held box."""
+    for run in range(runs):
+        for u in range(units):
+            for b in range(boxes):
+                held[b] = False
+                counts[b] = 0
+            first = run * agents + u * span
+            any_held = False
+            for a in range(first, first + span):
+                if attached[a] >= 0:
+                    held[attached[a]] = True
+                    any_held = True
+            value = 0.0
+            if feature == 0:  # NeedsHelp
+                for b in range(boxes):
+                    if held[b] and box_size[b] > span:
+                        value = 1.0
+            elif any_held:  # ShareAtHeldBox
+                for a in range(first, first + span):
+                    for j in range(seen_start[a], seen_start[a + 1]):
+                        counts[seen_box[j]] += 1
+                best = 0
+                for b in range(boxes):
+                    if held[b] and counts[b] > best:
+                        best = counts[b]
+                value = best / span
+            out[run * units + u] = value

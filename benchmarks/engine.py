@@ -1,0 +1,265 @@
+"""The batched engine's speed: per tick, against the reference interpreter and against Mesa.
+
+    .venv/bin/python benchmarks/engine.py              # everything (about 10 minutes)
+    .venv/bin/python benchmarks/engine.py --quick      # fewer ticks and repeats
+    .venv/bin/python benchmarks/engine.py --only exp3 mesa
+
+Prints, in one process on this machine (medians over repeated runs, wall time):
+
+- ``exp3``: a tick of experiment 3 (625 agents) under FourLevel625, hand-coded and trained,
+  and under Swarm625: world and engine together. Target: at most 0.3 ms.
+- ``exp1``: 100 runs of experiment 1 in one batch, Groups10x5 and Swarm50: a tick per run.
+  Target: at most 0.03 ms.
+- ``reference``: the reference interpreter on the same work, and the ratio.
+- ``mesa``: agent-steps per second of benchmarks/mesa_forage.py (the same world and hand-coded
+  Forage in Mesa 3) against the engine's, alone and in a batch. Target: at least 150x.
+- ``scaling``: cost per agent-step at 625, 2,500 and 10,000 agents (arena and boxes scaled
+  with the agents; FourLevel layouts with 1, 4 and 16 roots, and Forage alone). Target: the
+  10,000-agent figure within 1.5x of the 625-agent one.
+- ``memory``: the engine's and the world's arrays per agent.
+- ``compile``: the first call's compile time (a fresh kernel cache, in a subprocess), and
+  loading the cached kernels.
+
+Nothing here asserts a time: the figures go into benchmarks/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from hitab_dsl.engine import BatchedEngine  # noqa: E402
+from hitab_dsl.engine.check import trained_stand_ins  # noqa: E402
+from hitab_dsl.engine.simulation import Simulation, run_seeds  # noqa: E402
+from hitab_dsl.model import load_library  # noqa: E402
+from hitab_dsl.runtime.hierarchy import HierarchyInterpreter  # noqa: E402
+from hitab_dsl.runtime.interpreter import Program, ReferenceInterpreter  # noqa: E402
+from hitab_dsl.worlds.config import BoxKind, ForageConfig, load_config  # noqa: E402
+from hitab_dsl.worlds.forage import ForageRuns, ForageWorld  # noqa: E402
+
+LIBRARY = ROOT / "library" / "forage"
+WORLDS = LIBRARY / "worlds"
+SECTIONS = ("exp3", "exp1", "reference", "mesa", "scaling", "memory", "compile")
+
+
+def per_tick(sim: Simulation, ticks: int, warm: int = 50) -> float:
+    """Wall seconds per tick over ``ticks`` ticks, after ``warm`` ticks."""
+    sim.run(warm)
+    start = time.perf_counter()
+    sim.run(ticks)
+    return (time.perf_counter() - start) / ticks
+
+
+def median_per_tick(make, ticks: int, repeats: int) -> float:
+    return statistics.median(per_tick(make(), ticks) for _ in range(repeats))
+
+
+def exp3(library, args) -> dict[str, float]:
+    config = load_config(WORLDS / "exp3.toml")
+    trained = trained_stand_ins(library)
+    out = {}
+    for label, layout, substitute in (("FourLevel625 hand-coded", "FourLevel625", {}),
+                                      ("FourLevel625 trained", "FourLevel625", trained),
+                                      ("Swarm625 hand-coded", "Swarm625", {})):
+        t = median_per_tick(lambda: Simulation(library, config, layout=layout, seed=1,
+                                               substitute=substitute, engine="batched"),
+                            args.ticks, args.repeats)
+        out[label] = t
+        print(f"exp3 {label:24s} {t * 1e3:7.3f} ms per tick (target 0.3)", flush=True)
+    return out
+
+
+def exp1(library, args) -> dict[str, float]:
+    config = load_config(WORLDS / "exp1.toml")
+    out = {}
+    for layout in ("Groups10x5", "Swarm50"):
+        t = median_per_tick(lambda: Simulation(library, config, layout=layout, seed=1, runs=100,
+                                               engine="batched"),
+                            max(args.ticks // 4, 50), args.repeats)
+        out[layout] = t / 100
+        print(f"exp1 {layout:12s} 100 runs: {t * 1e3:7.3f} ms per tick, {t / 100 * 1e3:7.4f} "
+              f"ms per tick per run (target 0.03)", flush=True)
+    return out
+
+
+def reference(library, args, fast: dict[str, float]) -> None:
+    for experiment, layout, ticks in (("exp3", "FourLevel625", 60), ("exp1", "Groups10x5", 400)):
+        config = load_config(WORLDS / f"{experiment}.toml")
+        engine = Simulation(library, config, layout=layout, seed=1, engine="batched")
+        slow = Simulation(library, config, layout=layout, seed=1, engine="reference")
+        t_ref = per_tick(slow, ticks, warm=5)
+        t_eng = per_tick(engine, max(ticks, 500), warm=5)
+        print(f"reference {experiment} {layout}: {t_ref * 1e3:8.2f} ms per tick; batched "
+              f"{t_eng * 1e3:7.3f} ms: {t_ref / t_eng:6.0f}x", flush=True)
+        if experiment == "exp1" and "Groups10x5" in fast:
+            print(f"reference exp1 Groups10x5 against a batch of 100: {t_ref * 1e3:.2f} ms per "
+                  f"run-tick vs {fast['Groups10x5'] * 1e3:.4f} ms: "
+                  f"{t_ref / fast['Groups10x5']:,.0f}x", flush=True)
+
+
+def mesa(library, args) -> None:
+    try:
+        import mesa_forage
+    except SystemExit as missing:
+        print(f"mesa: {missing}")
+        return
+    config = load_config(WORLDS / "exp3.toml")
+    rates = [mesa_forage.agent_steps_per_second(config, max(args.ticks // 5, 100))[0]
+             for _ in range(args.repeats)]
+    theirs = statistics.median(rates)
+    print(f"mesa {mesa_forage.mesa.__version__} exp3 Forage, 625 agents: {theirs:12,.0f} "
+          f"agent-steps/s", flush=True)
+    for runs in (1, 20):
+        t = median_per_tick(lambda: Simulation(library, config, hfa="Forage", seed=1, runs=runs,
+                                               engine="batched"),
+                            max(args.ticks // max(runs // 4, 1), 50), args.repeats)
+        ours = config.agents * runs / t
+        print(f"batched exp3 Forage, {runs:3d} run(s) ({config.agents * runs} agents): "
+              f"{ours:12,.0f} agent-steps/s: {ours / theirs:5.0f}x Mesa (target 150)",
+              flush=True)
+
+
+FOUR_LEVELS = """
+import "layouts.hfa";
+layout FourLevel2500 {
+    roots 4;
+    level 4: ForageLN runs ControlForage over 5;
+    level 3: ForageLN runs ControlForage over 5;
+    level 2: ForageLN runs ControlForage over 5;
+    level 1: ForageL1 runs ControlForage over 5;
+    level 0: Forager runs Forage;
+}
+layout FourLevel10000 {
+    roots 16;
+    level 4: ForageLN runs ControlForage over 5;
+    level 3: ForageLN runs ControlForage over 5;
+    level 2: ForageLN runs ControlForage over 5;
+    level 1: ForageL1 runs ControlForage over 5;
+    level 0: Forager runs Forage;
+}
+"""
+
+
+def scaled(agents: int) -> ForageConfig:
+    """exp3's world grown to ``agents``: the same density of agents and boxes."""
+    base = load_config(WORLDS / "exp3.toml")
+    factor = agents / base.agents
+    return ForageConfig(name=f"exp3x{factor:g}", arena=base.arena * factor ** 0.5,
+                        agents=agents, boxes=tuple(BoxKind(k.size, round(k.count * factor))
+                                                   for k in base.boxes))
+
+
+def scaling(args) -> None:
+    folder = Path(tempfile.mkdtemp()) / "forage"
+    shutil.copytree(LIBRARY, folder)
+    (folder / "scaled.hfa").write_text(FOUR_LEVELS, encoding="utf-8")
+    library = load_library(folder)
+    layouts = {625: "FourLevel625", 2500: "FourLevel2500", 10000: "FourLevel10000"}
+    for what in ("layout", "Forage"):
+        first = None
+        for agents in (625, 2500, 10000):
+            config = scaled(agents)
+            kwargs = {"layout": layouts[agents]} if what == "layout" else {"hfa": "Forage"}
+            ticks = max(args.ticks * 625 // agents, 40)
+            t = median_per_tick(lambda: Simulation(library, config, seed=1, engine="batched",
+                                                   **kwargs), ticks, args.repeats)
+            cost = t / agents
+            first = first or cost
+            name = layouts[agents] if what == "layout" else "Forage"
+            print(f"scaling {name:15s} {agents:6d} agents: {t * 1e3:7.3f} ms per tick, "
+                  f"{cost * 1e9:6.0f} ns per agent-step ({cost / first:4.2f}x the 625 figure)",
+                  flush=True)
+
+
+def memory(library, args) -> None:
+    config = scaled(10000)
+    (world_seed, decisions), = run_seeds(1, 1)
+    world = ForageRuns(config, [world_seed])
+    engine = BatchedEngine(library, world, hfa="Forage", seeds=[decisions])
+    engine.run(5)
+
+    def nbytes(obj) -> int:
+        return sum(v.nbytes for v in vars(obj).values() if isinstance(v, np.ndarray))
+
+    e, w = nbytes(engine), nbytes(world)
+    print(f"memory, 10,000 agents running Forage: engine arrays {e / 1e6:.2f} MB "
+          f"({e / config.agents:.0f} bytes per agent), world arrays {w / 1e6:.2f} MB "
+          f"({w / config.agents:.0f} bytes per agent)", flush=True)
+
+
+COMPILE = """
+import time
+start = time.perf_counter()
+from hitab_dsl.engine.simulation import Simulation
+from hitab_dsl.model import load_library
+from hitab_dsl.worlds.config import load_config
+library = load_library("library/forage")
+imported = time.perf_counter()
+sim = Simulation(library, load_config("library/forage/worlds/exp1.toml"), layout="Groups10x5",
+                 engine="batched")
+sim.step()
+first = time.perf_counter()
+sim.run(100)
+print(f"{imported - start:.2f} {first - imported:.2f} {(time.perf_counter() - first) / 100:.6f}")
+"""
+
+
+def compile_time() -> None:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("fresh cache (compiles)", "warm cache (loads)"):
+            out = subprocess.run([sys.executable, "-c", COMPILE], cwd=ROOT, env=env,
+                                 capture_output=True, text=True, check=True).stdout.split()
+            print(f"compile, {label:24s}: import and load the library {out[0]} s, build and "
+                  f"first tick {out[1]} s, then {float(out[2]) * 1e3:.3f} ms per tick",
+                  flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer ticks and repeats")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
+    parser.add_argument("--ticks", type=int, default=None)
+    parser.add_argument("--repeats", type=int, default=None)
+    args = parser.parse_args(argv)
+    args.ticks = args.ticks or (400 if args.quick else 2000)
+    args.repeats = args.repeats or (1 if args.quick else 5)
+    sys.path.insert(0, str(Path(__file__).parent))
+    library = load_library(LIBRARY)
+    import platform
+
+    print(f"# {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, numpy {np.__version__}; medians of {args.repeats}",
+          flush=True)
+    fast: dict[str, float] = {}
+    if "exp3" in args.only:
+        exp3(library, args)
+    if "exp1" in args.only:
+        fast.update(exp1(library, args))
+    if "reference" in args.only:
+        reference(library, args, fast)
+    if "mesa" in args.only:
+        mesa(library, args)
+    if "scaling" in args.only:
+        scaling(args)
+    if "memory" in args.only:
+        memory(library, args)
+    if "compile" in args.only:
+        compile_time()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
