@@ -9,6 +9,7 @@ The public API, one name per stage of the pipeline::
     g = hd.hfa_graph(lib, "Goto")                # networkx MultiDiGraph of states
     hd.show(lib, "ReturnWithBox", expand=True)   # a diagram (SVG in Jupyter)
     text = hd.bundle_json(lib)                   # the deterministic compiled bundle
+    sim = hd.Simulation(lib, config, layout="Groups10x5", runs=10)  # run it (docs/engine.md)
 """
 
 from __future__ import annotations
@@ -30,10 +31,14 @@ def __getattr__(name: str) -> object:
         from hitab_dsl.viz.render import show
 
         return show
+    if name == "Simulation":  # the engines load numba: only when asked for
+        from hitab_dsl.engine.simulation import Simulation
+
+        return Simulation
     raise AttributeError(f"module 'hitab_dsl' has no attribute {name!r}")
 
 __all__ = [
     "Diagnostic", "HitabError", "Library", "Severity", "bundle", "bundle_json", "format_text",
     "hfa_graph", "layout_tree", "load_libraries", "load_library", "parse_file", "parse_text",
-    "show", "uses_graph",
+    "Simulation", "show", "uses_graph",
 ]

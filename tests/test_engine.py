@@ -325,3 +325,30 @@ def test_stack_names_the_states_top_to_leaf() -> None:
     reference.run(5)
     assert [engine.stack(a) for a in range(6)] == [reference.stack(a) for a in range(6)]
     assert all(len(engine.stack(a)) >= 2 for a in range(6))
+
+
+# ---- the docs' examples run ------------------------------------------------------------------
+
+
+def _python_blocks(path: Path, containing: str) -> list[str]:
+    import re
+
+    text = path.read_text(encoding="utf-8")
+    return [b for b in re.findall(r"^```python\n(.*?)^```", text, re.M | re.S) if containing in b]
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/engine.md"])
+def test_the_docs_simulation_examples_run(doc, monkeypatch) -> None:
+    """The Python examples of the engine in the README and docs/engine.md run as written
+    (with each run shortened to 30 ticks)."""
+    blocks = _python_blocks(ROOT / doc, "Simulation")
+    assert blocks, doc
+    run = Simulation.run
+    monkeypatch.setattr(Simulation, "run", lambda self, ticks, *a, **k: run(self, min(ticks, 30),
+                                                                           *a, **k))
+    monkeypatch.chdir(ROOT)
+    for block in blocks:
+        scope: dict = {}
+        exec(compile(block, doc, "exec"), scope)
+        sim = scope["sim"]
+        assert sim.engine == "batched" and sim.tick == 30 and sim.metric().shape[1] == 30

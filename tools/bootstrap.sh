@@ -5,6 +5,8 @@
 #   bash tools/bootstrap.sh test [ARGS] run the test suite (ARGS go to pytest unchanged)
 #   bash tools/bootstrap.sh setup       only the set-up steps below
 #   bash tools/bootstrap.sh lab         start JupyterLab on the notebooks (set-up first)
+#   bash tools/bootstrap.sh bench [ARGS] install the benchmark extra (Mesa), run
+#                                       benchmarks/engine.py (ARGS go to it)
 #
 # Set-up, each step skipped when already done, so a re-run is fast:
 #   1. Graphviz's `dot` (apt-get as root; otherwise a hint, and rendering falls back to DOT text)
@@ -26,7 +28,7 @@ say() { printf '[bootstrap] %s\n' "$*" >&2; }
 die() { printf '[bootstrap] error: %s\n' "$*" >&2; exit 1; }
 
 usage() {
-    sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
+    sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
 }
 
 is_root() { [ "$(id -u)" -eq 0 ]; }
@@ -245,6 +247,12 @@ case "$command" in
         setup
         ensure_chromium
         say "ready: $VENV"
+        ;;
+    bench)
+        setup
+        say "pip install -e '.[bench]' (Mesa, for the comparison)"
+        "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[bench]"
+        exec "$VENV/bin/python" "$ROOT/benchmarks/engine.py" "$@"
         ;;
     lab)
         setup
