@@ -13,6 +13,7 @@ from hitab_dsl.cli import compile_cmd, fmt_cmd, render_cmd, validate_cmd
 from hitab_dsl.cli import traces_cmd
 from hitab_dsl.cli import train_cmd
 from hitab_dsl.cli import run_cmd
+from hitab_dsl.cli import experiment_cmd
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -28,6 +29,8 @@ cli.add_command(fmt_cmd.fmt)
 cli.add_command(traces_cmd.traces)
 cli.add_command(train_cmd.train)
 cli.add_command(run_cmd.run)
+cli.add_command(experiment_cmd.experiment)
+cli.add_command(experiment_cmd.report)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,13 +38,17 @@ from hitab_dsl.worlds.patrol import PatrolWorld
 ENGINES = ("auto", "batched", "reference")
 
 
-def run_seeds(master: int, runs: int | Sequence[int]) -> list[tuple[np.random.SeedSequence,
-                                                                     np.random.SeedSequence]]:
-    """(world seed, decisions seed) of each run: ``runs`` runs 0..n-1, or the given indices."""
+def run_seeds(master: int | np.random.SeedSequence, runs: int | Sequence[int]
+              ) -> list[tuple[np.random.SeedSequence, np.random.SeedSequence]]:
+    """(world seed, decisions seed) of each run: ``runs`` runs 0..n-1, or the given indices.
+    Run ``i`` of ``master`` (an int, or a sequence such as an experiment treatment's) is the
+    ``i``-th child ``master`` would spawn, spawned again into two."""
+    base = master if isinstance(master, np.random.SeedSequence) else np.random.SeedSequence(master)
     indices = list(range(runs)) if isinstance(runs, int) else [int(i) for i in runs]
     out = []
     for index in indices:
-        run = np.random.SeedSequence(master, spawn_key=(index,))
+        run = np.random.SeedSequence(base.entropy, spawn_key=(*base.spawn_key, index),
+                                     pool_size=base.pool_size)
         world, decisions = run.spawn(2)
         out.append((world, decisions))
     return out
@@ -56,7 +60,8 @@ class Simulation:
 
     def __init__(self, library: m.Library | Program, config: ForageConfig | PatrolConfig, *,
                  hfa: str | None = None, arguments: Mapping[str, str | float | bool] | None = None,
-                 layout: str | None = None, seed: int = 0, runs: int | Sequence[int] = 1,
+                 layout: str | None = None, seed: int | np.random.SeedSequence = 0,
+                 runs: int | Sequence[int] = 1,
                  engine: str = "auto", leaves: str = "sample",
                  substitute: Mapping[str, str] | None = None):
         if engine not in ENGINES:

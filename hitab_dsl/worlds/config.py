@@ -650,3 +650,9 @@ def load_patrol_config(path: str | Path) -> PatrolConfig:
 def load_world_config(path: str | Path) -> WorldConfig:
     """Read a config of any world (its ``world`` key, default forage); raises HitabError."""
     return _read(Path(path), check_world_config)
+
+
+# For other TOML files checked the same way (experiment files, hitab_dsl.experiments): the
+# key-path line finder and typed reads, and the parse that turns a syntax error into C100.
+TomlChecker = _Checker
+parse_toml = _parse

@@ -1,0 +1,331 @@
+"""Experiment files: the paper's experiments as data (TOML), checked strictly.
+
+::
+
+    name = "exp1"
+    title = "Experiment 1: 1-level hierarchies against a swarm"
+    library = ".."               # the library folder, relative to this file
+    runs = 100                   # per treatment
+    steps = 100000               # ticks per run
+    seed = 2015                  # the master seed
+    sample_every = 1000          # ticks between samples of the metric (the last tick always)
+    batch = 25                   # runs per task: one batched engine runs them together
+
+    [[treatments]]
+    name = "groups-trained"      # a short name: file names, comparisons
+    label = "Groups10x5, trained"
+    world = "../worlds/exp1.toml"
+    layout = "Groups10x5"        # or hfa = "Forage" (and arguments = { X = "Deposit" })
+    behaviors = "trained"        # "hand-coded" (default) or "trained": every trained HFA stands
+                                 # in for the one it was trained from
+
+    [[comparisons]]              # the pairwise tests the report makes at the final tick
+    a = "groups-trained"
+    b = "swarm-trained"
+    claim = "the hierarchy beats the swarm (trained)"
+
+Every problem comes back at once as a :class:`~hitab_dsl.diagnostics.Diagnostic` with its line
+(codes ``X1xx``, the same checks world configs get): ``X100`` TOML syntax or an unreadable file,
+``X101`` unknown key (with close matches), ``X102`` wrong type, ``X104`` a count that is not a
+positive integer, ``X107`` a bad seed, ``X110`` a treatment that names no world, both or neither
+of ``hfa`` and ``layout``, an unknown HFA or layout, a world whose agent count is not the
+layout's, or duplicate names, ``X111`` a comparison naming an unknown treatment, ``X112`` no
+treatment, ``X113`` a library that does not load cleanly, ``X114`` a world config with errors
+(its own diagnostics follow).
+
+A treatment's runs are seeded from the master seed, the treatment's name and the run's index
+(:meth:`Experiment.seed_of`), so any run can be rerun alone and gives the same series, and two
+treatments never share a run's numbers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
+from hitab_dsl.model import load_library
+from hitab_dsl.model import model as m
+from hitab_dsl.worlds.config import (PatrolConfig, TomlChecker, WorldConfig, check_world_config,
+                                     parse_toml)
+
+_TOP = ("name", "title", "library", "runs", "steps", "seed", "sample_every", "batch", "metric",
+        "treatments", "comparisons")
+_TREATMENT = ("name", "label", "world", "layout", "hfa", "arguments", "behaviors")
+_COMPARISON = ("a", "b", "claim")
+BEHAVIORS = ("hand-coded", "trained")
+METRICS = {"forage": "collected", "patrol": "captured"}
+
+
+@dataclass(frozen=True)
+class Treatment:
+    name: str
+    label: str
+    world: Path
+    world_text: str
+    config: WorldConfig
+    layout: str | None = None
+    hfa: str | None = None
+    arguments: dict[str, Any] = field(default_factory=dict)
+    behaviors: str = "hand-coded"
+
+    @property
+    def agents(self) -> int:
+        return self.config.robots if isinstance(self.config, PatrolConfig) else self.config.agents
+
+    @property
+    def what(self) -> str:
+        return f"layout {self.layout}" if self.layout else f"HFA {self.hfa}"
+
+    def digest(self) -> str:
+        """What the treatment's results depend on (besides the library): its definition and its
+        world's config text."""
+        text = repr((self.name, self.layout, self.hfa, sorted(self.arguments.items()),
+                     self.behaviors)) + "\n" + self.world_text
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Comparison:
+    a: str
+    b: str
+    claim: str = ""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    path: Path
+    text: str
+    name: str
+    title: str
+    library_path: Path
+    library: m.Library
+    runs: int
+    steps: int
+    seed: int
+    sample_every: int
+    batch: int
+    metric: str
+    treatments: tuple[Treatment, ...]
+    comparisons: tuple[Comparison, ...]
+
+    def with_sizes(self, runs: int | None = None, steps: int | None = None) -> "Experiment":
+        """The same experiment with fewer or more runs or steps (``--runs``, ``--steps``)."""
+        return replace(self, runs=runs or self.runs, steps=steps or self.steps)
+
+    def treatment(self, name: str) -> Treatment:
+        return next(t for t in self.treatments if t.name == name)
+
+    def sample_ticks(self) -> list[int]:
+        """The ticks the metric is sampled at: every ``sample_every``, and the last."""
+        ticks = list(range(self.sample_every, self.steps + 1, self.sample_every))
+        if not ticks or ticks[-1] != self.steps:
+            ticks.append(self.steps)
+        return ticks
+
+    def treatment_seed(self, treatment: str) -> np.random.SeedSequence:
+        """The sequence a treatment's runs are spawned from: the master seed and a number made
+        from the treatment's name (not its position in the file)."""
+        key = int.from_bytes(hashlib.sha256(treatment.encode()).digest()[:4], "big")
+        return np.random.SeedSequence(self.seed, spawn_key=(key,))
+
+    def seed_of(self, treatment: str, run: int) -> tuple[int, tuple[int, ...]]:
+        """(entropy, spawn key) of one run: ``SeedSequence(entropy, spawn_key=key)``."""
+        base = self.treatment_seed(treatment)
+        return int(self.seed), (*base.spawn_key, run)
+
+    def library_hash(self) -> str:
+        return library_hash(self.library, self.library_path)
+
+    def file_hash(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+
+def library_hash(library: m.Library, root: Path) -> str:
+    """A hash of every file of a library: its path below ``root`` and its text."""
+    h = hashlib.sha256()
+    for path in sorted(library.files, key=lambda p: str(Path(p).resolve())):
+        resolved = Path(path).resolve()
+        name = resolved.relative_to(root) if resolved.is_relative_to(root) else resolved.name
+        h.update(str(name).encode() + b"\0" + library.files[path].encode() + b"\0")
+    return h.hexdigest()
+
+
+def library_texts(library: m.Library, root: Path) -> dict[str, str]:
+    """The library's files as {path below ``root``: text}: what a task ships to a worker."""
+    out = {}
+    for path, text in library.files.items():
+        resolved = Path(path).resolve()
+        out[str(resolved.relative_to(root) if resolved.is_relative_to(root)
+                else resolved.name)] = text
+    return out
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    """Read and check an experiment file; raises HitabError carrying every diagnostic."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise HitabError([Diagnostic("X100", f"cannot read the experiment file: {error}",
+                                     str(path))]) from None
+    experiment, diagnostics = check_experiment(text, path)
+    if experiment is None:
+        raise HitabError(diagnostics)
+    return experiment
+
+
+def check_experiment(text: str, path: Path) -> tuple[Experiment | None, list[Diagnostic]]:
+    data, diagnostics = parse_toml(text, str(path))
+    if data is None:
+        return None, [Diagnostic("X100", d.message, d.path, d.span, d.hint) for d in diagnostics]
+    checker = TomlChecker(text, str(path))
+    checker.unknown(data, _TOP, ())
+    name = _string(checker, data, "name", path.stem)
+    title = _string(checker, data, "title", name)
+    runs = checker.positive_int(data, "runs", 100)
+    steps = checker.positive_int(data, "steps", 100_000)
+    sample_every = checker.positive_int(data, "sample_every", 1000)
+    batch = checker.positive_int(data, "batch", 25)
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        checker.error("C107", ("seed",), f"must be a non-negative integer, not {seed!r}")
+        seed = 0
+    library_path = (path.parent / _string(checker, data, "library", ".")).resolve()
+    library = load_library(library_path)
+    if not library.ok:
+        first = library.errors[0]
+        checker.error("X113", ("library",), f"the library {library_path} has "
+                      f"{len(library.errors)} error(s); first: {first.location()}: "
+                      f"{first.message}", "run `hitab validate` on it")
+    treatments = _treatments(checker, data, path, library)
+    names = [t.name for t in treatments]
+    comparisons = []
+    raw = data.get("comparisons", [])
+    if not isinstance(raw, list):
+        checker.error("C102", ("comparisons",), "must be an array of tables: [[comparisons]]")
+        raw = []
+    for index, entry in enumerate(raw):
+        if not isinstance(entry, dict):
+            checker.error("C102", ("comparisons", index), f"must be a table, not {entry!r}")
+            continue
+        checker.unknown(entry, _COMPARISON, ("comparisons", index))
+        a = _string(checker, entry, "a", "", ("comparisons", index))
+        b = _string(checker, entry, "b", "", ("comparisons", index))
+        for key, value in (("a", a), ("b", b)):
+            if value not in names:
+                checker.error("X111", ("comparisons", index, key), f"no treatment `{value}`",
+                              did_you_mean(value, names) or "treatments: " + ", ".join(names))
+        comparisons.append(Comparison(a, b, _string(checker, entry, "claim", "",
+                                                    ("comparisons", index))))
+    metric = data.get("metric")
+    worlds = {type(t.config).__name__ for t in treatments}
+    expected = {"PatrolConfig": "captured"}.get(next(iter(worlds), ""), "collected")
+    if metric is None:
+        metric = expected
+    elif metric not in METRICS.values() or (treatments and metric != expected):
+        checker.error("X102", ("metric",), f"the worlds of this experiment count `{expected}`, "
+                      f"not {metric!r}", f'write metric = "{expected}" or leave it out')
+    if len(worlds) > 1:
+        checker.error("X110", ("treatments",), "treatments of one experiment run in one kind "
+                      "of world", "split the file")
+    diagnostics = [_recode(d) for d in checker.items]
+    if diagnostics:
+        return None, diagnostics
+    return Experiment(path, text, name, title, library_path, library, runs, steps, seed,
+                      sample_every, batch, metric, tuple(treatments), tuple(comparisons)), []
+
+
+def _recode(d: Diagnostic) -> Diagnostic:
+    """The shared checker speaks in world-config codes; experiment files use X1xx."""
+    code = "X" + d.code[1:] if d.code.startswith("C") else d.code
+    return Diagnostic(code, d.message, d.path, d.span, d.hint)
+
+
+def _string(checker, table: dict, key: str, default: str, prefix: tuple = ()) -> str:
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        checker.error("C102", (*prefix, key), f"must be a string, not {value!r}")
+        return default
+    return value
+
+
+def _treatments(checker, data: dict, path: Path, library: m.Library) -> list[Treatment]:
+    raw = data.get("treatments", [])
+    if not isinstance(raw, list):
+        checker.error("C102", ("treatments",), "must be an array of tables: [[treatments]]")
+        raw = []
+    if not raw:
+        checker.error("X112", ("treatments",) if "treatments" in data else (),
+                      "an experiment needs at least one treatment",
+                      '[[treatments]] name = "swarm", world = "...", layout = "Swarm50"')
+    out: list[Treatment] = []
+    seen: set[str] = set()
+    for index, entry in enumerate(raw):
+        where = ("treatments", index)
+        if not isinstance(entry, dict):
+            checker.error("C102", where, f"must be a table, not {entry!r}")
+            continue
+        checker.unknown(entry, _TREATMENT, where)
+        name = _string(checker, entry, "name", f"treatment-{index}", where)
+        if name in seen:
+            checker.error("X110", (*where, "name"), f"a second treatment named `{name}`",
+                          "give each treatment its own name")
+        seen.add(name)
+        behaviors = _string(checker, entry, "behaviors", "hand-coded", where)
+        if behaviors not in BEHAVIORS:
+            checker.error("X110", (*where, "behaviors"), f"must be one of {', '.join(BEHAVIORS)}"
+                          f", not {behaviors!r}", did_you_mean(behaviors, BEHAVIORS))
+        layout, hfa = entry.get("layout"), entry.get("hfa")
+        if (layout is None) == (hfa is None):
+            checker.error("X110", where, "give exactly one of `layout` and `hfa`")
+        for key, known in (("layout", library.layouts), ("hfa", library.all_hfas())):
+            value = entry.get(key)
+            if value is not None and (not isinstance(value, str) or value not in known):
+                checker.error("X110", (*where, key), f"the library has no {key} `{value}`",
+                              did_you_mean(str(value), known))
+        arguments = entry.get("arguments", {})
+        if not isinstance(arguments, dict):
+            checker.error("C102", (*where, "arguments"), "must be a table: { X = \"Deposit\" }")
+            arguments = {}
+        if isinstance(hfa, str) and hfa in library.all_hfas() and library.ok:
+            from hitab_dsl.runtime.interpreter import Program, RuntimeFault, top_bindings
+
+            try:
+                top_bindings(Program(library), library.hfa(hfa), arguments)
+            except RuntimeFault as fault:
+                checker.error("X110", (*where, "arguments"), str(fault))
+        world_name = entry.get("world")
+        if not isinstance(world_name, str):
+            checker.error("X110", (*where, "world"), "needs a world config file",
+                          'world = "../worlds/exp1.toml"')
+            continue
+        world = (path.parent / world_name).resolve()
+        try:
+            world_text = world.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as error:
+            checker.error("X114", (*where, "world"), f"cannot read {world}: {error}")
+            continue
+        config, problems = check_world_config(world_text, str(world))
+        if config is None:
+            checker.error("X114", (*where, "world"), f"{world} has {len(problems)} error(s); "
+                          f"first: {problems[0].location()}: {problems[0].message}",
+                          "`hitab run` on it shows them all")
+            continue
+        agents = config.robots if isinstance(config, PatrolConfig) else config.agents
+        if isinstance(layout, str) and layout in library.layouts and \
+                library.layouts[layout].agents != agents:
+            checker.error("X110", (*where, "layout"), f"layout `{layout}` has "
+                          f"{library.layouts[layout].agents} agents; {world.name} has {agents}")
+        out.append(Treatment(name, _string(checker, entry, "label", name, where), world,
+                             world_text, config, layout if isinstance(layout, str) else None,
+                             hfa if isinstance(hfa, str) else None, dict(arguments), behaviors))
+    return out
+
+
+__all__ = ["BEHAVIORS", "Comparison", "Experiment", "Treatment", "check_experiment",
+           "library_hash", "library_texts", "load_experiment"]
