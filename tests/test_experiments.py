@@ -222,9 +222,43 @@ def test_a_folder_of_other_results_is_refused_and_resume_says_what_changed(tmp_p
     from hitab_dsl.experiments.run import manifest_of
 
     stored = manifest_of(experiment)
-    Store(out).write_manifest({**stored, "library_hash": "changed", "steps": 99})
-    with pytest.raises(ExperimentError, match="library .* changed.*steps was 99"):
+    changed = {**stored["treatments"], "groups": {**stored["treatments"]["groups"],
+                                                 "digest": "before"}}
+    Store(out).write_manifest({**stored, "treatments": changed, "steps": 99})
+    with pytest.raises(ExperimentError, match="steps was 99.*treatment `groups` changed"):
         run_experiment(experiment, out, resume=True)
+    # An edit that does not touch what ran is noted, not refused; --redo forgets a treatment.
+    from hitab_dsl.experiments.run import changes
+
+    matters, noted = changes({**stored, "library_hash": "other"}, stored)
+    assert not matters and "library" in noted[0]
+    with pytest.raises(ExperimentError, match="no treatment `grups`"):
+        run_experiment(experiment, out, resume=True, redo=("grups",))
+
+
+def test_what_a_treatment_runs_is_its_plan(tmp_path) -> None:
+    """A treatment's digest changes with the HFAs it runs, not with the rest of the library."""
+    import shutil
+
+    folder = tmp_path / "forage"
+    shutil.copytree(LIBRARY, folder)
+    path = small(tmp_path)
+    path.write_text(path.read_text(encoding="utf-8").replace(str(LIBRARY), str(folder)),
+                    encoding="utf-8")
+    before = {t.name: t.digest() for t in load_experiment(path).treatments}
+    # A comment, and a new HFA nobody runs: nothing changes.
+    with open(folder / "forager.hfa", "a", encoding="utf-8") as handle:
+        handle.write("\n// a comment\nhfa Unused {\n    start state S: Forward;\n}\n")
+    assert {t.name: t.digest() for t in load_experiment(path).treatments} == before
+    # The trained Goto's threshold: the trained treatment changes, the hand-coded one does not.
+    text = (folder / "goto_trained.hfa").read_text(encoding="utf-8")
+    import re
+
+    first = re.search(r"<= (-?[0-9.e-]+)", text)
+    (folder / "goto_trained.hfa").write_text(text.replace(first.group(0), "<= 0.123", 1),
+                                             encoding="utf-8")
+    after = {t.name: t.digest() for t in load_experiment(path).treatments}
+    assert after["swarm"] == before["swarm"] and after["groups"] != before["groups"]
 
 
 def _free_port() -> int:

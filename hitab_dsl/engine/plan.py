@@ -191,6 +191,23 @@ class Plan:
         """Controller units per run."""
         return sum(level.units for level in self.levels)
 
+    def digest(self) -> str:
+        """A hash of everything the kernels run: every table and every name. Two plans with
+        the same digest make the same runs from the same seeds in the same world (an
+        experiment's results stay valid when unrelated parts of a library change)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for array in (*self.tables, *self.controller, self.agent_params):
+            h.update(str(array.shape).encode() + np.ascontiguousarray(array).tobytes())
+        names = (self.targets, self.flags, self.behaviors, self.behavior_kinds, self.slots,
+                 self.node_names, self.node_wrappers, self.node_patterns, self.state_names,
+                 [(lv.number, lv.kind, lv.units, lv.group, lv.span, lv.root) for lv in
+                  self.levels], self.agent_root, self.agent_depth, self.world_controller_features)
+        h.update(repr(names).encode())
+        h.update(repr(self.program.stack_depths()).encode())  # S9's block
+        return h.hexdigest()
+
 
 class _Builder:
     def __init__(self, program: Program):

@@ -170,25 +170,30 @@ def manifest_of(experiment: Experiment) -> dict[str, Any]:
             "versions": versions()}
 
 
-def changes(stored: dict[str, Any], now: dict[str, Any]) -> list[str]:
-    """What differs between stored results' manifest and this experiment's, in words."""
-    out = []
-    if stored.get("experiment_hash") != now["experiment_hash"]:
-        out.append(f"the experiment file {now['file']} changed")
-    if stored.get("library_hash") != now["library_hash"]:
-        out.append(f"the library {now['library']} changed")
+def changes(stored: dict[str, Any], now: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """(what changed that the stored results depend on, what changed that they do not), in
+    words: the sizes, the seed, or what a stored treatment runs (its definition, its world,
+    the program compiled for it) against the experiment file's or the library's text."""
+    matters, noted = [], []
     for key in ("steps", "sample_every", "seed"):
         if stored.get(key) != now[key]:
-            out.append(f"{key} was {stored.get(key)}, is now {now[key]}")
+            matters.append(f"{key} was {stored.get(key)}, is now {now[key]}")
     for name, treatment in now["treatments"].items():
         before = stored.get("treatments", {}).get(name)
         if before is not None and before.get("digest") != treatment["digest"]:
-            out.append(f"treatment `{name}` (or its world config) changed")
-    return out
+            matters.append(f"treatment `{name}` changed (its definition, its world config or "
+                           "the HFAs it runs)")
+    if stored.get("experiment_hash") != now["experiment_hash"] and not matters:
+        noted.append(f"the experiment file {now['file']} changed, but not what the stored "
+                     "runs ran")
+    if stored.get("library_hash") != now["library_hash"] and not matters:
+        noted.append(f"the library {now['library']} changed, but not what the stored runs ran")
+    return matters, noted
 
 
 def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str | None = None,
                    workers: int | None = None, resume: bool = False, fresh: bool = False,
+                   redo: tuple[str, ...] = (),
                    progress: Callable[[int, int, float], None] | None = None,
                    note: Callable[[str], None] | None = None) -> Summary:
     """Run every run of ``experiment`` not stored yet in ``folder`` (see the module doc).
@@ -209,10 +214,19 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
         if stored is not None and stored.get("experiment") != experiment.name:
             raise ExperimentError(f"{store.folder} holds experiment `{stored.get('experiment')}`"
                                   f", not `{experiment.name}`: choose another --out, or --fresh")
-        what = changes(stored or {}, manifest)
-        if what:
-            raise ExperimentError("cannot resume: " + "; ".join(what) + " since these results "
-                                  "were stored (--fresh to start over)")
+        for name in redo:  # run these treatments again: forget their stored runs
+            if name not in manifest["treatments"]:
+                raise ExperimentError(f"--redo {name}: the experiment has no treatment "
+                                      f"`{name}` ({', '.join(manifest['treatments'])})")
+            store.clear_treatment(name)
+            (stored or {}).get("treatments", {}).pop(name, None)
+        matters, noted = changes(stored or {}, manifest)
+        if matters:
+            raise ExperimentError("cannot resume: " + "; ".join(matters) + " since these "
+                                  "results were stored (--redo TREATMENT runs one again, "
+                                  "--fresh starts over)")
+        for text in noted:
+            note(f"note: {text}")
         store.clear_failed()
     store.write_manifest(manifest)
     done = store.done() if resume and not fresh else set()

@@ -81,11 +81,14 @@ class Treatment:
     def what(self) -> str:
         return f"layout {self.layout}" if self.layout else f"HFA {self.hfa}"
 
+    program_digest: str = ""  # what runs: the compiled plan's digest (see digest())
+
     def digest(self) -> str:
-        """What the treatment's results depend on (besides the library): its definition and its
-        world's config text."""
+        """What the treatment's results depend on: its definition, its world's config text and
+        the program it runs (the batched engine's plan, compiled from the library with the
+        stand-ins it asks for), so an edit elsewhere in the library leaves it unchanged."""
         text = repr((self.name, self.layout, self.hfa, sorted(self.arguments.items()),
-                     self.behaviors)) + "\n" + self.world_text
+                     self.behaviors)) + "\n" + self.world_text + "\n" + self.program_digest
         return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -321,10 +324,31 @@ def _treatments(checker, data: dict, path: Path, library: m.Library) -> list[Tre
                 library.layouts[layout].agents != agents:
             checker.error("X110", (*where, "layout"), f"layout `{layout}` has "
                           f"{library.layouts[layout].agents} agents; {world.name} has {agents}")
-        out.append(Treatment(name, _string(checker, entry, "label", name, where), world,
-                             world_text, config, layout if isinstance(layout, str) else None,
-                             hfa if isinstance(hfa, str) else None, dict(arguments), behaviors))
+        treatment = Treatment(name, _string(checker, entry, "label", name, where), world,
+                              world_text, config, layout if isinstance(layout, str) else None,
+                              hfa if isinstance(hfa, str) else None, dict(arguments), behaviors)
+        if not checker.items and library.ok:
+            treatment = replace(treatment, program_digest=program_digest(library, treatment))
+        out.append(treatment)
     return out
+
+
+def program_digest(library: m.Library, treatment: Treatment) -> str:
+    """The digest of what a treatment runs: its batched-engine plan, or, where the batched
+    engine cannot run it, the whole library's files."""
+    from hitab_dsl.engine.check import trained_stand_ins
+    from hitab_dsl.engine.plan import build_plan
+    from hitab_dsl.runtime.interpreter import Program, RuntimeFault
+
+    substitute = trained_stand_ins(library) if treatment.behaviors == "trained" else {}
+    try:
+        plan = build_plan(Program(library, substitute=substitute), treatment.agents,
+                          hfa=treatment.hfa, arguments=treatment.arguments,
+                          layout=treatment.layout)
+    except RuntimeFault:
+        return "library:" + hashlib.sha256(repr(sorted(library.files.items())).encode()) \
+            .hexdigest()
+    return plan.digest()
 
 
 __all__ = ["BEHAVIORS", "Comparison", "Experiment", "Treatment", "check_experiment",

@@ -73,6 +73,13 @@ class Store:
         if self.manifest_path.exists():
             self.manifest_path.unlink()
 
+    def clear_treatment(self, treatment: str) -> None:
+        """Forget one treatment's runs (``--redo``)."""
+        for folder in (self.parts, self.failed):
+            for path in folder.glob("*.parquet"):
+                if path.name.rsplit("-", 2)[0] == treatment:
+                    path.unlink()
+
     def clear_failed(self) -> None:
         """Failed runs are run again on resume: their records go."""
         if self.failed.exists():
