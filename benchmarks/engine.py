@@ -4,7 +4,8 @@
     .venv/bin/python benchmarks/engine.py --quick      # fewer ticks and repeats
     .venv/bin/python benchmarks/engine.py --only exp3 mesa
 
-Prints, in one process on this machine (medians over repeated runs, wall time):
+Prints, in one process on this machine (medians over repeated runs; CPU time of the process,
+which is what one core spends):
 
 - ``exp3``: a tick of experiment 3 (625 agents) under FourLevel625, hand-coded and trained,
   and under Swarm625: world and engine together. Target: at most 0.3 ms.
@@ -55,11 +56,12 @@ SECTIONS = ("exp3", "exp1", "reference", "mesa", "scaling", "memory", "compile")
 
 
 def per_tick(sim: Simulation, ticks: int, warm: int = 50) -> float:
-    """Wall seconds per tick over ``ticks`` ticks, after ``warm`` ticks."""
+    """CPU seconds of this process per tick over ``ticks`` ticks, after ``warm`` ticks (CPU
+    time, not wall time: the figure stays put when other work shares the machine)."""
     sim.run(warm)
-    start = time.perf_counter()
+    start = time.process_time()
     sim.run(ticks)
-    return (time.perf_counter() - start) / ticks
+    return (time.process_time() - start) / ticks
 
 
 def median_per_tick(make, ticks: int, repeats: int) -> float:

@@ -237,10 +237,10 @@ def agent_steps_per_second(config, steps: int, seed: int = 0) -> tuple[float, in
     model = ForageModel(config, seed=seed)
     for _ in range(20):
         model.step()
-    start = time.perf_counter()
+    start = time.process_time()  # CPU time: the same clock as benchmarks/engine.py
     for _ in range(steps):
         model.step()
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     return config.agents * steps / elapsed, model.collected
 
 

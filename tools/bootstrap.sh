@@ -205,6 +205,24 @@ demo() {
         summary+=("out/patrol.gif: four robots under the patrol controller, 1,000 steps")
     fi
 
+    # Retrain the forage behaviors from the shipped traces (agents bottom-up, then the two
+    # controllers), in a copy of the library, and compare with the shipped trained files.
+    if [ -d library/forage/traces ]; then
+        retrain_forage "$out/retrained/forage"
+        summary+=("out/retrained/forage: the forage library retrained from its shipped traces ($retrained)")
+    fi
+
+    # A reduced experiment 1 (10 runs x 10,000 steps per treatment) on the embedded Dask
+    # cluster, with its figure and t-test table; the full reproduction is in docs/experiments.md.
+    if [ -f library/forage/experiments/exp1.toml ]; then
+        say "hitab experiment library/forage/experiments/exp1.toml --runs 10 --steps 10000 -> out/exp1"
+        "$hitab" experiment library/forage/experiments/exp1.toml --runs 10 --steps 10000 \
+            --out "$out/exp1" --fresh
+        "$hitab" report "$out/exp1" >/dev/null
+        summary+=("out/exp1/: a reduced experiment 1 (10 runs x 10,000 steps): exp1.png, report.md")
+        summary+=("the full reproduction (100 runs x 100,000 steps): docs/experiments.md, library/forage/experiments/results/")
+    fi
+
     local svg dots
     svg="$(find "$out" -name '*.svg' -type f | wc -l)"
     dots="$(find "$out" -name '*.dot' -type f | wc -l)"
@@ -215,6 +233,43 @@ demo() {
         echo "  $line"
     done
     echo "  ($svg .svg and $dots .dot file(s) in out/ in all)"
+}
+
+retrain_forage() {
+    # retrain_forage COPY: train the forage HFAs from library/forage/traces into a copy of the
+    # library, in dependency order (as tools/make_trained_library.py does), then compare.
+    local copy="$1" hitab="$VENV/bin/hitab" traces="$ROOT/library/forage/traces"
+    rm -rf "$copy"
+    mkdir -p "$(dirname "$copy")"
+    cp -r library/forage "$copy"
+    rm -rf "$copy/experiments"
+    rm -f "$copy"/goto_trained.hfa "$copy"/wander_trained.hfa "$copy"/return_with_box_trained.hfa \
+        "$copy"/forage_trained.hfa
+    say "hitab train: Goto, Wander, ReturnWithBox, Forage, then the controllers -> ${copy#"$ROOT"/} (warnings in train.log)"
+    exec 3>&2 2>"$copy/train.log"
+    "$hitab" train "$copy" --hfa Goto --traces "$traces/goto.jsonl" \
+        -o "$copy/goto_trained.hfa" --name GotoTrained >/dev/null
+    "$hitab" train "$copy" --hfa Wander --traces "$traces/wander.jsonl" \
+        -o "$copy/wander_trained.hfa" --name WanderTrained >/dev/null
+    "$hitab" train "$copy" --hfa ReturnWithBox --traces "$traces/return_with_box.jsonl" \
+        -o "$copy/return_with_box_trained.hfa" --name ReturnWithBoxTrained --use Goto=GotoTrained \
+        >/dev/null
+    "$hitab" train "$copy" --hfa Forage --traces "$traces/forage.jsonl" \
+        -o "$copy/forage_trained.hfa" --name ForageTrained --use Wander=WanderTrained \
+        --use ReturnWithBox=ReturnWithBoxTrained >/dev/null
+    "$hitab" train "$copy" --hfa ForageL1.ControlForage --traces "$traces/control_forage_l1.jsonl" \
+        --name ControlForageTrained >/dev/null
+    "$hitab" train "$copy" --hfa ForageLN.ControlForage --traces "$traces/control_forage_ln.jsonl" \
+        --name ControlForageTrained >/dev/null
+    exec 2>&3 3>&-
+    local file same=0 total=0
+    for file in goto_trained.hfa wander_trained.hfa return_with_box_trained.hfa forage_trained.hfa \
+        controllers.hfa; do
+        total=$((total + 1))
+        cmp -s "$copy/$file" "library/forage/$file" && same=$((same + 1))
+    done
+    retrained="$same of $total files identical to the shipped ones"
+    say "retrained: $retrained"
 }
 
 render() {

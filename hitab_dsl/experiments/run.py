@@ -305,10 +305,16 @@ def _client(scheduler: str | None, workers: int | None, note: Callable[[str], No
             return Client(scheduler, timeout="20s"), None
         except (OSError, TimeoutError) as error:
             raise ExperimentError(f"cannot reach the scheduler at {scheduler}: {error}") from None
+    import warnings
+
     count = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    with warnings.catch_warnings():
+        # The scheduler's small HTTP server moves to a free port when 8787 is taken (another
+        # cluster on this machine) and warns: nothing to act on.
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
+        cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
