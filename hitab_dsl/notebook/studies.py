@@ -4,17 +4,10 @@ and t-tests, animations of hierarchies, and the patrol finding of section 4.
 The notebooks only call these functions and show what they return, so everything a notebook
 shows is package code, tested.
 
-**The experiments (notebook 04).** :data:`EXPERIMENTS` lists the treatments of section 5.1;
-:func:`run_experiment` runs each treatment's runs with
-:class:`~hitab_dsl.engine.simulation.Simulation` — the batched engine, which gives the
-reference interpreter's numbers tick for tick — at a size of :data:`SIZES` (``small`` by
-default: 10 runs x 10,000 steps per treatment, a minute or two once the engine's kernels are
-compiled; ``paper`` is section 5.1's 100 runs x 100,000 steps). :func:`collected_figure` draws
-the mean boxes collected over time with a 95% band (the paper's Figures 5-7),
-:func:`final_tests` the Bonferroni-corrected two-tailed Welch t-tests at the final step. This
-stands in for the experiments runner (``hitab experiment`` / ``hitab report``, on Dask, results
-in Parquet) that arrives later: the notebook then calls that API instead, with the same
-treatments.
+**The experiments (notebook 04).** :func:`run_experiment` runs one of the paper's experiment
+files (library/forage/experiments/) through the experiments runner — what ``hitab experiment``
+and ``hitab report`` do — at a size of :data:`SIZES` (``small`` by default: 10 runs x 10,000
+steps per treatment, a minute or two; ``paper`` is section 5.1's 100 runs x 100,000 steps).
 
 **Hierarchies (notebooks 03, 05).** :func:`record_run` runs a layout and records frames for an
 animation (:func:`hitab_dsl.viz.world_plot.to_html`).
@@ -27,7 +20,6 @@ the intruder, who joined the attack, who kept searching after the capture and wh
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -74,192 +66,34 @@ def default_size() -> str:
     return name
 
 
-@dataclass(frozen=True)
-class Treatment:
-    """One structure of an experiment, hand-coded or trained."""
-
-    experiment: str  # "exp1": library/forage/worlds/exp1.toml
-    layout: str
-    trained: bool = False
-
-    @property
-    def label(self) -> str:
-        return f"{self.layout} ({'trained' if self.trained else 'hand-coded'})"
-
-
-def _both(experiment: str, *layouts: str) -> tuple[Treatment, ...]:
-    return tuple(Treatment(experiment, layout, trained) for trained in (False, True)
-                 for layout in layouts)
-
-
-#: The treatments of section 5.1, and the pairs each experiment compares at the final step.
-EXPERIMENTS: dict[str, tuple[Treatment, ...]] = {
-    "exp1": _both("exp1", "Swarm50", "Groups10x5"),
-    "exp2": _both("exp2", "Groups10x5", "TwoLevel2x5x5"),
-    "exp3": _both("exp3", "Swarm625", "FourLevel625"),
-}
-
-
-def comparisons(experiment: str) -> list[tuple[Treatment, Treatment]]:
-    """The pairs the paper compares: each structure against the other (hand-coded, trained),
-    and each structure hand-coded against trained."""
-    treatments = EXPERIMENTS[experiment]
-    layouts = list(dict.fromkeys(t.layout for t in treatments))
-    pairs = []
-    for trained in (False, True):
-        pairs.append((Treatment(experiment, layouts[0], trained),
-                      Treatment(experiment, layouts[1], trained)))
-    for layout in layouts:
-        pairs.append((Treatment(experiment, layout, False), Treatment(experiment, layout, True)))
-    return pairs
-
-
-@dataclass(frozen=True)
-class ExperimentResult:
-    """Boxes collected over time: ``collected[treatment]`` is (runs, steps), tick 1 first."""
-
-    experiment: str
-    size: Size
-    seed: int
-    collected: dict[Treatment, np.ndarray]
-    engines: dict[Treatment, str] = field(default_factory=dict)  # which engine ran each
-
-    def final(self, treatment: Treatment) -> np.ndarray:
-        return self.collected[treatment][:, -1]
-
-
-def run_experiment(experiment: str, size: str | Size = "small", *, seed: int = 0,
-                   library: str | Path | None = None, engine: str = "auto",
-                   progress: Callable[[str], None] | None = None) -> ExperimentResult:
-    """Every treatment of ``experiment`` (``"exp1"``...), ``size.runs`` runs of
-    ``size.steps`` steps each, with :class:`~hitab_dsl.engine.simulation.Simulation`
-    (``engine="auto"``: the batched engine, or the reference interpreter where it cannot run a
-    library). Treatment ``i`` runs the run indices ``i * runs`` to ``(i + 1) * runs - 1`` of
-    master seed ``seed``, so treatments never share a run's seeds and any run can be rerun
-    alone from ``(seed, index)``."""
-    from hitab_dsl.engine.simulation import Simulation
+def run_experiment(experiment: str, size: str | Size = "small", *,
+                   out: str | Path | None = None, workers: int | None = None,
+                   progress: Callable[[str], None] | None = None):
+    """Run ``library/forage/experiments/<experiment>.toml`` at ``size`` with the experiments
+    runner (:mod:`hitab_dsl.experiments`: an embedded Dask cluster, batches of runs on the
+    batched engine, results stored as Parquet in ``out``, by default
+    ``out/notebooks/<experiment>-<size>`` of the repository, started afresh), and return its
+    :class:`~hitab_dsl.experiments.report.ExperimentReport`: the series the figure draws
+    (:func:`hitab_dsl.experiments.report.figure`) and the file's comparisons as the paper
+    tests them (:func:`hitab_dsl.experiments.report.markdown`)."""
+    from hitab_dsl.experiments import load_experiment
+    from hitab_dsl.experiments import report
+    from hitab_dsl.experiments.run import run_experiment as run
     from hitab_dsl.notebook.where import library_folder
 
     chosen = SIZES[size] if isinstance(size, str) else size
-    folder = Path(library) if library is not None else library_folder("forage")
-    lib = load_library(folder)
-    config = load_world_config(folder / "worlds" / f"{experiment}.toml")
-    collected, engines = {}, {}
-    for index, treatment in enumerate(EXPERIMENTS[experiment]):
-        runs = list(range(index * chosen.runs, (index + 1) * chosen.runs))
-        simulation = Simulation(lib, config, layout=treatment.layout, seed=seed, runs=runs,
-                                engine=engine,
-                                substitute=TRAINED_FORAGE if treatment.trained else None)
-        simulation.run(chosen.steps)
-        collected[treatment] = simulation.metric()
-        engines[treatment] = simulation.engine
+    label = size if isinstance(size, str) else f"{chosen.runs}x{chosen.steps}"
+    spec = load_experiment(library_folder("forage") / "experiments" / f"{experiment}.toml") \
+        .with_sizes(chosen.runs, chosen.steps)
+    folder = Path(out) if out is not None else \
+        library_folder("forage").parents[1] / "out" / "notebooks" / f"{experiment}-{label}"
+
+    def tell(done: int, total: int, elapsed: float) -> None:
         if progress is not None:
-            progress(f"{experiment} {treatment.label} ({simulation.engine} engine): final "
-                     f"{collected[treatment][:, -1].tolist()}")
-    return ExperimentResult(experiment, chosen, seed, collected, engines)
+            progress(f"{experiment}: {done}/{total} runs, {elapsed:.0f} s")
 
-
-@dataclass(frozen=True)
-class TTest:
-    """A two-tailed Welch t-test at the final step, Bonferroni-corrected over its family."""
-
-    a: Treatment
-    b: Treatment
-    n_a: int
-    n_b: int
-    mean_a: float
-    mean_b: float
-    t: float  # nan when both samples are constant
-    p: float
-    p_corrected: float  # min(1, p * family size)
-    significant: bool  # p_corrected < alpha
-    effect: float  # Cohen's d (pooled standard deviation); nan when it is 0
-    difference_ci: tuple[float, float]  # 95% CI of mean_b - mean_a (Welch)
-
-
-def final_tests(result: ExperimentResult, alpha: float = 0.05) -> list[TTest]:
-    """The paper's tests for ``result.experiment`` (:func:`comparisons`), at its final step."""
-    from scipy import stats
-
-    pairs = [p for p in comparisons(result.experiment) if p[0] in result.collected
-             and p[1] in result.collected]
-    out = []
-    for a, b in pairs:
-        x, y = result.final(a).astype(float), result.final(b).astype(float)
-        if np.ptp(x) == 0 and np.ptp(y) == 0:  # no spread: equal means differ by nothing,
-            t = math.nan if x[0] == y[0] else math.copysign(math.inf, x[0] - y[0])
-            p = math.nan if x[0] == y[0] else 0.0  # unequal ones for certain
-        else:
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # one constant sample is fine
-                test = stats.ttest_ind(x, y, equal_var=False)
-            t, p = float(test.statistic), float(test.pvalue)
-        corrected = min(1.0, p * len(pairs)) if not math.isnan(p) else math.nan
-        pooled = math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2) if len(x) > 1 and len(y) > 1 \
-            else math.nan
-        effect = (y.mean() - x.mean()) / pooled if pooled and not math.isnan(pooled) \
-            else math.nan
-        low, high = _welch_ci(x, y)
-        out.append(TTest(a, b, len(x), len(y), float(x.mean()), float(y.mean()), t, p,
-                         corrected, bool(corrected < alpha) if not math.isnan(corrected)
-                         else False, float(effect), (low, high)))
-    return out
-
-
-def _welch_ci(x: np.ndarray, y: np.ndarray, level: float = 0.95) -> tuple[float, float]:
-    from scipy import stats
-
-    if len(x) < 2 or len(y) < 2:
-        return math.nan, math.nan
-    vx, vy = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
-    diff = float(y.mean() - x.mean())
-    if vx + vy == 0:
-        return diff, diff
-    dof = (vx + vy) ** 2 / (vx ** 2 / (len(x) - 1) + vy ** 2 / (len(y) - 1))
-    half = float(stats.t.ppf(0.5 + level / 2, dof) * math.sqrt(vx + vy))
-    return diff - half, diff + half
-
-
-def tests_table(tests: Sequence[TTest]) -> str:
-    """The t-tests as an HTML table (what the notebook shows)."""
-    def number(value: float, digits: int = 3) -> str:
-        return "&ndash;" if math.isnan(value) else f"{value:.{digits}g}"
-
-    rows = ["<tr><th>A</th><th>B</th><th>n</th><th>mean A</th><th>mean B</th><th>t</th>"
-            "<th>p</th><th>p (Bonferroni)</th><th>d</th><th>95% CI of B &minus; A</th>"
-            "<th>significant</th></tr>"]
-    for s in tests:
-        rows.append(f"<tr><td>{s.a.label}</td><td>{s.b.label}</td><td>{s.n_a}/{s.n_b}</td>"
-                    f"<td>{s.mean_a:.2f}</td><td>{s.mean_b:.2f}</td><td>{number(s.t)}</td>"
-                    f"<td>{number(s.p)}</td><td>{number(s.p_corrected)}</td>"
-                    f"<td>{number(s.effect)}</td><td>{number(s.difference_ci[0])} .. "
-                    f"{number(s.difference_ci[1])}</td>"
-                    f"<td>{'yes' if s.significant else 'no'}</td></tr>")
-    return "<table>" + "".join(rows) + "</table>"
-
-
-def collected_figure(result: ExperimentResult, ax: Any = None) -> Any:
-    """Mean boxes collected over time per treatment, with a 95% band over runs (the paper's
-    Figures 5-7); a matplotlib Figure (no pyplot)."""
-    from matplotlib.figure import Figure
-
-    if ax is None:
-        ax = Figure(figsize=(7, 4), layout="constrained").add_subplot()
-    for treatment, runs in result.collected.items():
-        ticks = np.arange(1, runs.shape[1] + 1)
-        mean = runs.mean(axis=0)
-        line, = ax.plot(ticks, mean, label=treatment.label,
-                        linestyle="--" if treatment.trained else "-")
-        if runs.shape[0] > 1:
-            half = 1.96 * runs.std(axis=0, ddof=1) / math.sqrt(runs.shape[0])
-            ax.fill_between(ticks, mean - half, mean + half, color=line.get_color(),
-                            alpha=0.15, linewidth=0)
-    ax.set_xlabel("step")
-    ax.set_ylabel("boxes collected (mean)")
-    ax.set_title(f"{result.experiment}: {result.size.runs} runs x {result.size.steps} steps per "
-                 "treatment")
-    ax.legend(fontsize=8)
-    return ax.figure
+    run(spec, folder, fresh=True, workers=workers, progress=tell)
+    return report.summarize(folder)
 
 
 # ---- hierarchies in motion -------------------------------------------------------------------
