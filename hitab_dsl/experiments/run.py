@@ -54,14 +54,13 @@ class Summary:
 def versions() -> dict[str, str]:
     """The versions a result depends on."""
     import platform
+    from importlib.metadata import version
 
     import numba
     import pymunk
     import sklearn
 
-    import hitab_dsl
-
-    return {"hitab_dsl": hitab_dsl.__version__, "python": platform.python_version(),
+    return {"hitab_dsl": version("hitab_dsl"), "python": platform.python_version(),
             "numpy": np.__version__, "numba": numba.__version__, "pymunk": pymunk.version,
             "scikit-learn": sklearn.__version__}
 
