@@ -144,6 +144,14 @@ class BatchedEngine:
                       level.root, before)
             first += R * level.units
             before += level.units
+        # World-provided controller features, as one request per (level, feature) for worlds
+        # that answer them all at once (controller_table), else one call each.
+        self._world_table = None
+        if plan.world_controller_features and hasattr(world, "controller_table"):
+            rows = [(name, int(self.levels[li, 2]), int(self.levels[li, 0]),
+                     int(self.levels[li, 3]), fi)
+                    for li, fi, name in plan.world_controller_features]
+            self._world_table = tuple(list(column) for column in zip(*rows))
         # The agent features controllers read (aggregates, derived targets): every agent's.
         slots = np.unique([ref for kind, ref in plan.controller.refs if kind == 0]).astype(np.int64)
         self._controller_slots = slots
@@ -237,10 +245,13 @@ class BatchedEngine:
         tick = self.tick
         offset = self._draw_offset()
         if plan.levels:
-            for li, fi, name in plan.world_controller_features:
-                row = self.levels[li]
-                values = world.controller_values(name, int(row[2]), int(row[0]))
-                self.cfeat[row[3]:row[3] + R * row[0], fi] = values
+            if self._world_table is not None:  # every level's world features in one call
+                world.controller_table(*self._world_table, self.cfeat)  # type: ignore
+            else:
+                for li, fi, name in plan.world_controller_features:
+                    row = self.levels[li]
+                    values = world.controller_values(name, int(row[2]), int(row[0]))
+                    self.cfeat[row[3]:row[3] + R * row[0], fi] = values
             if len(self._controller_slots):
                 world.feature_pairs(plan.slots, self._controller_rows,
                                     self._controller_pair_slots, self.params, self.features)

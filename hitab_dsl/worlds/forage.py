@@ -154,6 +154,7 @@ class ForageRuns:
         self._velocity = np.zeros((R * B, 2))
         self._pulling = np.zeros(R * B, dtype=np.int64)
         self._active = np.zeros(R, dtype=bool)
+        self._stepping = np.zeros(R, dtype=bool)
         self._dirty = np.ones(R * B, dtype=bool)  # a body's velocity may not be zero
         self._pending = np.zeros(R * B, dtype=bool)  # moved by hand: read after the next step
         self._write = np.zeros(R * B, dtype=bool)
@@ -163,6 +164,7 @@ class ForageRuns:
         self._values_tick = -1
         self._rows = np.arange(R * N, dtype=np.int64)
         self._spec: tuple | None = None  # the engine's slots as feature codes
+        self._controller_codes: dict[tuple[str, ...], np.ndarray] = {}
         self._target_kind = np.zeros(0, dtype=np.int64)
         self._named = 0
         self._behavior_codes = np.zeros(0, dtype=np.int64)
@@ -173,6 +175,7 @@ class ForageRuns:
             self._build_space(run)
         # pymunk forgets a contact after this many steps without it (collision_persistence).
         self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
+        self._refill()  # RandomDraw's numbers for the first ticks
 
     def world(self, run: int) -> "ForageWorld":
         """Run ``run`` as a protocol world; its arrays are views into this batch's."""
@@ -357,15 +360,28 @@ class ForageRuns:
         return self._spec[1]
 
     def controller_values(self, name: str, span: int, units: int) -> np.ndarray:
-        code = CONTROLLER_CODES.get(name)
-        if code is None:
-            raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+        out = np.zeros((self.runs * units, 1))
+        self.controller_table([name], [span], [units], [0], [0], out)
+        return out[:, 0]
+
+    def controller_table(self, names, spans, units, firsts, columns, out) -> None:
+        """Several levels' world-provided controller features at once: feature ``names[q]``
+        of the ``units[q]`` units per run heading ``spans[q]`` agents each, into
+        ``out[firsts[q] + run * units[q] + unit, columns[q]]`` (the batch interface's
+        ``controller_values``, in one pass)."""
+        key = tuple(names)
+        codes = self._controller_codes.get(key)
+        if codes is None:
+            for name in names:
+                if name not in CONTROLLER_CODES:
+                    raise UnknownPrimitive("controller feature", name, self.CONTROLLER_FEATURES)
+            codes = self._controller_codes[key] = np.array([CONTROLLER_CODES[n] for n in names],
+                                                           dtype=np.int64)
         self.geometry()
-        out = np.zeros(self.runs * units)
-        k.unit_values(code, self.runs, self.agents_per_run, self.boxes, span, units,
-                      self.attached, self.box_size, self._seen_start, self._seen_box,
-                      self._unit_counts, self._unit_held, out)
-        return out
+        k.unit_values(codes, np.asarray(spans, dtype=np.int64), np.asarray(units, dtype=np.int64),
+                      np.asarray(firsts, dtype=np.int64), np.asarray(columns, dtype=np.int64),
+                      self.runs, self.agents_per_run, self.boxes, self.attached, self.box_size,
+                      self._seen_start, self._seen_box, self._unit_counts, self._unit_held, out)
 
     def positions_all(self) -> np.ndarray:
         return self.position
@@ -386,44 +402,49 @@ class ForageRuns:
         """One fixed time step of every run."""
         c = self.config
         R, N, B = self.runs, self.agents_per_run, self.boxes
-        k.move_agents(self.heading, self.turn, self.forward, self.attached, self.position,
-                      c.speed, c.arena)
-        if B:
-            k.box_velocities(R, N, B, self.attached, self.forward, self.position, self.box_size,
-                             self.box_position, self.box_radius, self.arrived, self.deposit,
-                             c.speed, c.dt, c.arena, self._velocity, self._pulling,
-                             CONTACT_MARGIN, self._dirty, self._pending, self._write,
-                             self._read, self._active)
+        stepping = k.prepare_step(self.heading, self.turn, self.forward, self.attached,
+                                  self.position, c.speed, c.arena, R, N, B, self.box_size,
+                                  self.box_position, self.box_radius, self.arrived,
+                                  self.deposit, c.dt, self._velocity, self._pulling,
+                                  CONTACT_MARGIN, self._dirty, self._pending, self._write,
+                                  self._read, self._active, self._idle, self._idle_steps,
+                                  self._stepping)
+        new_position = self.box_position
+        if stepping:
             new_position = self.box_position.copy()
-            for run in range(R):
-                if self._active[run]:
-                    self._idle[run] = 0
-                elif self._idle[run] >= self._idle_steps:
-                    continue  # nothing can move and pymunk holds no contact: the identity
-                else:
-                    self._idle[run] += 1
-                self._physics(run, new_position)
-            k.follow_boxes(R, N, B, self.attached, self.position, self.box_position,
-                           new_position, c.arena)
-            for index in np.flatnonzero(self.arrived):  # a few per run: box by box is fine
-                self._collect(int(index) // B, int(index) % B)
-            k.mark_arrivals(R, N, B, self.attached, self.position, self.deposit,
-                            c.deposit_radius, self.arrived)
+            for run in np.flatnonzero(self._stepping):
+                self._physics(int(run), new_position)
         if self.tick >= self._history.shape[1]:
             grown = np.zeros((R, 2 * self._history.shape[1]), dtype=np.int64)
             grown[:, :self._history.shape[1]] = self._history
             self._history = grown
-        self._history[:, self.tick] = self.collected
-        self.forward[:] = False
-        self.turn[:] = 0.0
+        due = np.flatnonzero(self.arrived) if B else ()
+        if len(due):  # boxes that arrived last tick: collected between following and arriving
+            k.finish_step(R, N, B, self.attached, self.position, self.box_position,
+                          new_position, c.arena, self.deposit, c.deposit_radius, self.arrived,
+                          self.forward, self.turn, self._chunk, self._chunk_used, self.draw,
+                          self._history, self.tick, self.collected, True, False)
+            for index in due:  # a few per run: box by box is fine
+                self._collect(int(index) // B, int(index) % B)
+            self._refill()  # placing a box put its run's generator back: new numbers
+        refill = k.finish_step(R, N, B, self.attached, self.position, self.box_position,
+                               new_position, c.arena, self.deposit, c.deposit_radius,
+                               self.arrived, self.forward, self.turn, self._chunk,
+                               self._chunk_used, self.draw, self._history, self.tick,
+                               self.collected, not len(due), True)
+        if refill:
+            self._refill()
+        self.tick += 1
+        self.invalidate()
+
+    def _refill(self) -> None:
+        """The runs whose RandomDraw numbers run out next tick get the next chunk."""
+        N = self.agents_per_run
         for run in np.flatnonzero(self._chunk_used + N > self._chunk.shape[1]):
             self._sync_rng(run)
             self._chunk_state[run] = self.rngs[run].bit_generator.state
             self._chunk[run] = self.rngs[run].random(self._chunk.shape[1])
             self._chunk_used[run] = 0
-        k.take_draws(self._chunk, self._chunk_used, N, self.draw)
-        self.tick += 1
-        self.invalidate()
 
     def _sync_rng(self, run: int) -> None:
         """Put run ``run``'s generator where drawing one tick at a time would have left it

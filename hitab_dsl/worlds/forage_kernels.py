@@ -387,6 +387,57 @@ def take_draws(chunk, used, agents, draw):
 
 
 @njit(cache=True)
+def unit_values(features, spans, units, firsts, columns, runs, agents, boxes, attached,
+                box_size, seen_start, seen_box, counts, held, out):
+    """World-provided controller features, for every request ``q`` at once: feature
+    ``features[q]`` (0: NeedsHelp, some agent holds a box needing more agents than the unit
+    has; 1: ShareAtHeldBox, the largest share of the agents within sight of the edge of one box
+    one of them holds, 0 when none holds one) of the ``units[q]`` units of a level, unit ``i``
+    of run ``r`` heading agents ``i * spans[q] ..`` of that run, into
+    ``out[firsts[q] + r * units[q] + i, columns[q]]``. The same numbers as
+    :func:`controller_values`, from the boxes each agent sees (geometry's lists) instead of every
+    member against every held box."""
+    for q in range(features.shape[0]):
+        feature, span, count = features[q], spans[q], units[q]
+        for run in range(runs):
+            for u in range(count):
+                for b in range(boxes):
+                    held[b] = False
+                    counts[b] = 0
+                first = run * agents + u * span
+                any_held = False
+                for a in range(first, first + span):
+                    if attached[a] >= 0:
+                        held[attached[a]] = True
+                        any_held = True
+                value = 0.0
+                if feature == 0:  # NeedsHelp
+                    for b in range(boxes):
+                        if held[b] and box_size[b] > span:
+                            value = 1.0
+                elif any_held:  # ShareAtHeldBox
+                    for a in range(first, first + span):
+                        for j in range(seen_start[a], seen_start[a + 1]):
+                            counts[seen_box[j]] += 1
+                    best = 0
+                    for b in range(boxes):
+                        if held[b] and counts[b] > best:
+                            best = counts[b]
+                    value = best / span
+                out[firsts[q] + run * count + u, columns[q]] = value
+
+
+@njit(cache=True)
+def take_draws(chunk, used, agents, draw):
+    """Every run's next ``agents`` numbers from its chunk of its generator's stream."""
+    for run in range(chunk.shape[0]):
+        at = used[run]
+        for i in range(agents):
+            draw[run * agents + i] = chunk[run, at + i]
+        used[run] = at + agents
+
+
+@njit(cache=True)
 def unit_values(feature, runs, agents, boxes, span, units, attached, box_size, seen_start,
                 seen_box, counts, held, out):
     """World-provided controller features of the units of one level, unit ``i`` of run ``r``
@@ -419,3 +470,60 @@ def unit_values(feature, runs, agents, boxes, span, units, attached, box_size, s
                         best = counts[b]
                 value = best / span
             out[run * units + u] = value
+
+
+@njit(cache=True)
+def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
+                 box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
+                 contact_margin, dirty, pending, write, read, active, idle, idle_steps,
+                 stepping):
+    """The step's first half for every run: agents turn and walk (move_agents), boxes get
+    their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
+    its pymunk step can change anything (something to write or read, or pymunk not yet clear of
+    old contacts: ``idle`` counts the idle steps taken). Returns how many runs step."""
+    move_agents(heading, turn, forward, attached, position, speed, arena)
+    if boxes == 0:
+        return 0
+    box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
+                   box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
+                   contact_margin, dirty, pending, write, read, active)
+    count = 0
+    for run in range(runs):
+        if active[run]:
+            idle[run] = 0
+            stepping[run] = True
+        elif idle[run] >= idle_steps:
+            stepping[run] = False  # nothing can move and pymunk holds no contact
+        else:
+            idle[run] += 1
+            stepping[run] = True
+        if stepping[run]:
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def finish_step(runs, agents, boxes, attached, position, box_position, new_position, arena,
+                deposit, deposit_radius, arrived, forward, turn, chunk, chunk_used, draw,
+                history, tick, collected, follow, arrive):
+    """The step's second half: holders move with their boxes (``follow``), arrivals are
+    marked (``arrive``; the caller collects last tick's arrivals between the two when there
+    are any), the metric is recorded, the agents' behaviors are cleared and RandomDraw's next
+    numbers taken. Returns how many runs need their chunk of numbers refilled for next tick."""
+    if boxes > 0 and follow:
+        follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena)
+    if boxes > 0 and arrive:
+        mark_arrivals(runs, agents, boxes, attached, position, deposit, deposit_radius, arrived)
+    if not arrive:
+        return -1
+    for run in range(runs):
+        history[run, tick] = collected[run]
+    for a in range(forward.shape[0]):
+        forward[a] = False
+        turn[a] = 0.0
+    take_draws(chunk, chunk_used, agents, draw)
+    refill = 0
+    for run in range(runs):
+        if chunk_used[run] + agents > chunk.shape[1]:
+            refill += 1
+    return refill
