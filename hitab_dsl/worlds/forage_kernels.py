@@ -428,51 +428,6 @@ def unit_values(features, spans, units, firsts, columns, runs, agents, boxes, at
 
 
 @njit(cache=True)
-def take_draws(chunk, used, agents, draw):
-    """Every run's next ``agents`` numbers from its chunk of its generator's stream."""
-    for run in range(chunk.shape[0]):
-        at = used[run]
-        for i in range(agents):
-            draw[run * agents + i] = chunk[run, at + i]
-        used[run] = at + agents
-
-
-@njit(cache=True)
-def unit_values(feature, runs, agents, boxes, span, units, attached, box_size, seen_start,
-                seen_box, counts, held, out):
-    """World-provided controller features of the units of one level, unit ``i`` of run ``r``
-    heading agents ``i * span .. (i + 1) * span - 1`` of the run: the same numbers as
-    :func:`controller_values`, from the boxes each agent sees (geometry's lists) instead of
-    every member against every held box."""
-    for run in range(runs):
-        for u in range(units):
-            for b in range(boxes):
-                held[b] = False
-                counts[b] = 0
-            first = run * agents + u * span
-            any_held = False
-            for a in range(first, first + span):
-                if attached[a] >= 0:
-                    held[attached[a]] = True
-                    any_held = True
-            value = 0.0
-            if feature == 0:  # NeedsHelp
-                for b in range(boxes):
-                    if held[b] and box_size[b] > span:
-                        value = 1.0
-            elif any_held:  # ShareAtHeldBox
-                for a in range(first, first + span):
-                    for j in range(seen_start[a], seen_start[a + 1]):
-                        counts[seen_box[j]] += 1
-                best = 0
-                for b in range(boxes):
-                    if held[b] and counts[b] > best:
-                        best = counts[b]
-                value = best / span
-            out[run * units + u] = value
-
-
-@njit(cache=True)
 def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
