@@ -301,8 +301,7 @@ class _Builder:
         self.t.index[key] = node_id
         for column in hfa.columns:
             node.columns.append(self.column_ref(hfa, column, pattern, controller, level))
-        x_refs = node.columns
-        node.any_rules = [self.rule(hfa, rule, x_refs, controller) for rule in hfa.any_rules]
+        node.any_rules = [self.rule(hfa, rule) for rule in hfa.any_rules]
         order = list(hfa.states)
         # A node's states are consecutive rows (the kernels index first row + state), so the
         # rows are taken before the children, which take rows of their own, are built.
@@ -393,23 +392,22 @@ class _Builder:
                 raise RuntimeFault(f"{where} directs subordinates, but runs on an agent")
             row[S_KIND] = KIND_DIRECT
             row[S_CHILD] = self.directive(state, pattern, level, below, where)
-        x_refs = self.t.nodes[node_id].columns
         rules = hfa.rules.get(state.name, [])
         row[S_RULES] = len(self.t.rules)
         row[S_NRULES] = len(rules)
         # Rules are appended contiguously for this state (the any block's are the node's).
         for rule in rules:
-            self.rule(hfa, rule, x_refs, controller)
+            self.rule(hfa, rule)
         tree = code.trees.get(state.name)
         row[S_TREE] = self.tree(tree, len(order)) if tree is not None else -1
         return row
 
     # ---- rules and conditions ----------------------------------------------------------------
 
-    def rule(self, hfa: m.HfaDef, rule: m.RuleDef, refs: list[tuple[int, int]],
-             controller: bool) -> int:
+    def rule(self, hfa: m.HfaDef, rule: m.RuleDef) -> int:
+        """A rule over the HFA's feature vector: its condition's code and its target state."""
         start = len(self.t.code)
-        self.condition(rule.condition, lambda call: self.hfa_column(hfa, call), hfa)
+        self.condition(rule.condition, lambda call: self.hfa_column(hfa, call))
         order = list(hfa.states)
         self.t.rules.append((start, len(self.t.code) - start, order.index(rule.target)))
         return len(self.t.rules) - 1
@@ -420,17 +418,17 @@ class _Builder:
         assert column is not None  # resolved when the library loaded
         return column.index, column
 
-    def condition(self, expr: ast.Expr, locate, where_hfa: m.HfaDef | None) -> None:
+    def condition(self, expr: ast.Expr, locate) -> None:
         """Append ``expr`` as postfix code; ``locate(call)`` gives (x index, Column-like)."""
         code = self.t.code
         if isinstance(expr, (ast.Or, ast.And)):
             for operand in expr.operands:
-                self.condition(operand, locate, where_hfa)
+                self.condition(operand, locate)
             code.append((OP_OR if isinstance(expr, ast.Or) else OP_AND, len(expr.operands), 0,
                          0.0))
             return
         if isinstance(expr, ast.Not):
-            self.condition(expr.operand, locate, where_hfa)
+            self.condition(expr.operand, locate)
             code.append((OP_NOT, 0, 0, 0.0))
             return
         if isinstance(expr, ast.Constant):
@@ -585,7 +583,7 @@ class _Builder:
             return refs.index(ref), column
 
         start = len(self.t.code)
-        self.condition(expr, locate, None)
+        self.condition(expr, locate)
         return (start, len(self.t.code) - start, refs)
 
 
