@@ -10,32 +10,64 @@ The public API, one name per stage of the pipeline::
     hd.show(lib, "ReturnWithBox", expand=True)   # a diagram (SVG in Jupyter)
     text = hd.bundle_json(lib)                   # the deterministic compiled bundle
     sim = hd.Simulation(lib, config, layout="Groups10x5", runs=10)  # run it (docs/engine.md)
+
+Each name is imported when it is first used (PEP 562), so ``import hitab_dsl`` and the
+``hitab`` command start fast: validating a file never loads networkx, numpy or Graphviz.
 """
 
 from __future__ import annotations
 
-from hitab_dsl.bundle.compile import bundle, bundle_json
-from hitab_dsl.diagnostics import Diagnostic, HitabError, Severity
-from hitab_dsl.graphs.build import hfa_graph, layout_tree, uses_graph
-from hitab_dsl.language.fmt import format_text
-from hitab_dsl.language.parser import parse_file, parse_text
-from hitab_dsl.model import load_libraries, load_library
-from hitab_dsl.model.model import Library
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
+#: Public name -> the module that defines it.
+_EXPORTS = {
+    "bundle": "hitab_dsl.bundle.compile",
+    "bundle_json": "hitab_dsl.bundle.compile",
+    "Diagnostic": "hitab_dsl.diagnostics",
+    "HitabError": "hitab_dsl.diagnostics",
+    "Severity": "hitab_dsl.diagnostics",
+    "hfa_graph": "hitab_dsl.graphs.build",
+    "layout_tree": "hitab_dsl.graphs.build",
+    "uses_graph": "hitab_dsl.graphs.build",
+    "format_text": "hitab_dsl.language.fmt",
+    "parse_file": "hitab_dsl.language.parser",
+    "parse_text": "hitab_dsl.language.parser",
+    "load_libraries": "hitab_dsl.model",
+    "load_library": "hitab_dsl.model",
+    "Library": "hitab_dsl.model.model",
+    # Drawing is a leaf: Graphviz is loaded only when a diagram is asked for.
+    "show": "hitab_dsl.viz.render",
+    # The engines load numba: only when asked for.
+    "Simulation": "hitab_dsl.engine.simulation",
+}
+
+if TYPE_CHECKING:  # for type checkers and editors: the same names, imported eagerly
+    from hitab_dsl.bundle.compile import bundle, bundle_json
+    from hitab_dsl.diagnostics import Diagnostic, HitabError, Severity
+    from hitab_dsl.graphs.build import hfa_graph, layout_tree, uses_graph
+    from hitab_dsl.language.fmt import format_text
+    from hitab_dsl.language.parser import parse_file, parse_text
+    from hitab_dsl.model import load_libraries, load_library
+    from hitab_dsl.model.model import Library
+    from hitab_dsl.viz.render import show
+    from hitab_dsl.engine.simulation import Simulation
+
 
 def __getattr__(name: str) -> object:
-    # Drawing is a leaf: importing the package must not load Graphviz until a diagram is asked for.
-    if name == "show":
-        from hitab_dsl.viz.render import show
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'hitab_dsl' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # looked up once
+    return value
 
-        return show
-    if name == "Simulation":  # the engines load numba: only when asked for
-        from hitab_dsl.engine.simulation import Simulation
 
-        return Simulation
-    raise AttributeError(f"module 'hitab_dsl' has no attribute {name!r}")
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])
+
 
 __all__ = [
     "Diagnostic", "HitabError", "Library", "Severity", "bundle", "bundle_json", "format_text",

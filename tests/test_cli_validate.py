@@ -208,4 +208,5 @@ def test_writes_keep_permissions_and_report_bad_paths(tmp_path, capsys) -> None:
     capsys.readouterr()
     assert hitab(["compile", str(source), "-o", str(tmp_path / "missing" / "b.json")]) == 1
     err = capsys.readouterr().err
-    assert "cannot access" in err and "Traceback" not in err
+    assert "cannot write" in err and "missing/b.json" in err and "does not exist" in err
+    assert "Traceback" not in err

@@ -26,6 +26,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1] / PACKAGE
 STAGES: dict[str, int] = {
     "diagnostics": 0,
     "atomic": 0,  # the shared atomic file writer: every stage that saves uses it
+    "reading": 0,  # the shared reader of input files: regular files only, capped
+    "outputs": 0,  # which existing files an output option may replace
     "language": 10,
     "model": 20,
     "graphs": 30,

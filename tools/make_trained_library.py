@@ -96,7 +96,7 @@ def _demonstrate_and_train(folder: Path, hfa: str, stem: str, demonstrate, seed:
     kwargs = {"substitute": substitute} if substitute else {}
     demo = demonstrate(library, seed=seed, **kwargs)
     trace = folder / "traces" / f"{stem}.jsonl"
-    demo.session.write_trace(trace)
+    demo.session.write_trace(trace, overwrite=True)  # regenerating: the trace is an output
     kinds = {k: sum(e.kind is k for e in demo.session.examples) for k in ExampleKind}
     print(f"{hfa}: seed {seed}, {demo.session.tick} ticks, "
           + ", ".join(f"{n} {k.value}" for k, n in kinds.items())

@@ -8,8 +8,8 @@ compare equal exactly when they say the same thing (the ``hitab fmt`` round-trip
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Iterator, Union
+from dataclasses import dataclass, field, fields
+from typing import Any, Iterator, TypeVar, Union
 
 from hitab_dsl.diagnostics import NOWHERE, Span
 
@@ -18,8 +18,42 @@ def _span() -> Span:
     return field(default=NOWHERE, compare=False, repr=False)  # type: ignore[return-value]
 
 
-@dataclass(frozen=True, slots=True)
-class Name:
+class Node:
+    """What every node shares: equality, hashing and repr over the fields that take part
+    (``span`` and comments do not), written once here rather than generated per class. The
+    dataclass machinery compiles each generated method separately, and for fifty node classes
+    that was a fifth of the ``hitab validate`` start-up."""
+
+    __slots__ = ()
+    _compared: tuple[str, ...] = ()
+    _shown: tuple[str, ...] = ()
+
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is not self.__class__:
+            return NotImplemented
+        return all(getattr(self, n) == getattr(other, n) for n in self._compared)
+
+    def __hash__(self) -> int:
+        return hash((self.__class__.__name__, *(getattr(self, n) for n in self._compared)))
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{n}={getattr(self, n)!r}" for n in self._shown)
+        return f"{self.__class__.__qualname__}({shown})"
+
+
+_N = TypeVar("_N", bound=type)
+
+
+def node(cls: _N) -> _N:
+    """``@dataclass(frozen=True, slots=True)`` with :class:`Node`'s equality, hash and repr."""
+    made: Any = dataclass(frozen=True, slots=True, eq=False, repr=False)(cls)
+    made._compared = tuple(f.name for f in fields(made) if f.compare)
+    made._shown = tuple(f.name for f in fields(made) if f.repr)
+    return made  # type: ignore[no-any-return]
+
+
+@node
+class Name(Node):
     """An identifier as written, with its place."""
 
     text: str
@@ -32,15 +66,15 @@ class Name:
 # ---- values and calls ---------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class NumberValue:
+@node
+class NumberValue(Node):
     text: str  # as written, so formatting keeps it and overflow can point at it
     value: float
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class NameValue:
+@node
+class NameValue(Node):
     name: Name
     span: Span = _span()
 
@@ -48,8 +82,8 @@ class NameValue:
 Value = Union[NumberValue, "Constant", NameValue]
 
 
-@dataclass(frozen=True, slots=True)
-class Argument:
+@node
+class Argument(Node):
     """``value`` or ``name = value`` in a call."""
 
     value: Value
@@ -57,8 +91,8 @@ class Argument:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Call:
+@node
+class Call(Node):
     """``Name`` or ``Name(arguments)``: a behavior, feature or HFA reference."""
 
     name: Name
@@ -70,24 +104,24 @@ class Call:
 # ---- expressions --------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class FeatureTest:
+@node
+class FeatureTest(Node):
     """A boolean feature used as a condition: ``ICanSeeABox``."""
 
     feature: Call
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Comparison:
+@node
+class Comparison(Node):
     feature: Call
     operator: str
     value: Value
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Membership:
+@node
+class Membership(Node):
     """``Feature in {a, b}`` for categorical features."""
 
     feature: Call
@@ -95,34 +129,34 @@ class Membership:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Raised:
+@node
+class Raised(Node):
     """``raised(flag)``: the current sub-behavior raised ``flag`` on the previous tick."""
 
     flag: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Constant:
+@node
+class Constant(Node):
     value: bool
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Not:
+@node
+class Not(Node):
     operand: "Expr"
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class And:
+@node
+class And(Node):
     operands: tuple["Expr", ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Or:
+@node
+class Or(Node):
     operands: tuple["Expr", ...]
     span: Span = _span()
 
@@ -133,15 +167,15 @@ Expr = Union[FeatureTest, Comparison, Membership, Raised, Constant, Not, And, Or
 # ---- declarations -------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class Range:
+@node
+class Range(Node):
     low: NumberValue
     high: NumberValue
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class ParamType:
+@node
+class ParamType(Node):
     """``target``, ``int [lo, hi]``, ``float [lo, hi]`` or ``bool``."""
 
     kind: str
@@ -149,15 +183,15 @@ class ParamType:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Param:
+@node
+class Param(Node):
     name: Name
     type: ParamType
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FeatureType:
+@node
+class FeatureType(Node):
     """``boolean``, ``categorical {values}``, ``continuous [lo, hi]`` or ``angle``."""
 
     kind: str
@@ -166,16 +200,16 @@ class FeatureType:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FlagSource:
+@node
+class FlagSource(Node):
     """``= raised(flag)``: a feature that reads a flag of the current sub-behavior."""
 
     flag: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class AggregateSource:
+@node
+class AggregateSource(Node):
     """``= any(expr) within N``: a controller feature computed over its subordinates."""
 
     function: Name
@@ -187,41 +221,41 @@ class AggregateSource:
 FeatureSource = Union[FlagSource, AggregateSource]
 
 
-@dataclass(frozen=True, slots=True)
-class FormatDecl:
+@node
+class FormatDecl(Node):
     """``format N;``: the version of the .hfa format a file is written in."""
 
     version: int
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Import:
+@node
+class Import(Node):
     path: str
     path_span: Span = _span()
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class WorldDecl:
+@node
+class WorldDecl(Node):
     name: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class AgentDecl:
+@node
+class AgentDecl(Node):
     name: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FlagDecl:
+@node
+class FlagDecl(Node):
     names: tuple[Name, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Derivation:
+@node
+class Derivation(Node):
     """``closest(cond)``, ``argmax(feature)`` ...: a controller target picked among subordinates."""
 
     function: Name
@@ -229,15 +263,15 @@ class Derivation:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class TargetDecl:
+@node
+class TargetDecl(Node):
     name: Name
     derivation: Derivation | None = None
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class BehaviorDecl:
+@node
+class BehaviorDecl(Node):
     name: Name
     params: tuple[Param, ...] = ()
     once: bool = False
@@ -245,8 +279,8 @@ class BehaviorDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FeatureDecl:
+@node
+class FeatureDecl(Node):
     name: Name
     params: tuple[Param, ...] = ()
     type: FeatureType | None = None
@@ -254,8 +288,8 @@ class FeatureDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FeatureUse:
+@node
+class FeatureUse(Node):
     """One column of an HFA's feature vector: ``[alias =] Feature(args)``."""
 
     call: Call
@@ -263,14 +297,14 @@ class FeatureUse:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class FeaturesDecl:
+@node
+class FeaturesDecl(Node):
     uses: tuple[FeatureUse, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Binding:
+@node
+class Binding(Node):
     """What a state runs: a behavior or HFA call; ``direct`` marks a subordinate behavior."""
 
     call: Call
@@ -278,8 +312,8 @@ class Binding:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class StateDecl:
+@node
+class StateDecl(Node):
     name: Name
     binding: Binding
     start: bool = False
@@ -287,28 +321,28 @@ class StateDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Rule:
+@node
+class Rule(Node):
     condition: Expr
     target: Name
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class AnyBlock:
+@node
+class AnyBlock(Node):
     rules: tuple[Rule, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class RulesBlock:
+@node
+class RulesBlock(Node):
     state: Name
     rules: tuple[Rule, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class StringLiteral:
+@node
+class StringLiteral(Node):
     value: str
     span: Span = _span()
 
@@ -316,30 +350,30 @@ class StringLiteral:
 Literal = Union[StringLiteral, NumberValue, NameValue]
 
 
-@dataclass(frozen=True, slots=True)
-class ProvenanceEntry:
+@node
+class ProvenanceEntry(Node):
     key: Name
     values: tuple[Literal, ...]
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Probability:
+@node
+class Probability(Node):
     state: Name
     probability: NumberValue
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Leaf:
+@node
+class Leaf(Node):
     distribution: tuple[Probability, ...]
     single: bool = False  # written ``-> S`` rather than ``-> {S: 1}``
     samples: int | None = None
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class Split:
+@node
+class Split(Node):
     """``if feature <= threshold { left } else { right }`` (scikit-learn's convention)."""
 
     feature: Call
@@ -352,8 +386,8 @@ class Split:
 TreeNode = Union[Split, Leaf]
 
 
-@dataclass(frozen=True, slots=True)
-class LearnedBlock:
+@node
+class LearnedBlock(Node):
     state: Name
     provenance: tuple[ProvenanceEntry, ...]
     tree: TreeNode
@@ -363,8 +397,8 @@ class LearnedBlock:
 HfaItem = Union[FeaturesDecl, StateDecl, AnyBlock, RulesBlock, LearnedBlock]
 
 
-@dataclass(frozen=True, slots=True)
-class HfaDecl:
+@node
+class HfaDecl(Node):
     name: Name
     params: tuple[Param, ...] = ()
     items: tuple[HfaItem, ...] = ()
@@ -374,23 +408,23 @@ class HfaDecl:
 ControllerItem = Union[FeatureDecl, TargetDecl, HfaDecl]
 
 
-@dataclass(frozen=True, slots=True)
-class ControllerDecl:
+@node
+class ControllerDecl(Node):
     name: Name
     subordinates: tuple[Name, ...]
     items: tuple[ControllerItem, ...] = ()
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class RootsDecl:
+@node
+class RootsDecl(Node):
     count: int
     count_span: Span = _span()
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class CountDecl:
+@node
+class CountDecl(Node):
     """``agents N;`` or ``controllers N;``: a total the layout must add up to."""
 
     kind: str
@@ -399,8 +433,8 @@ class CountDecl:
     span: Span = _span()
 
 
-@dataclass(frozen=True, slots=True)
-class LevelDecl:
+@node
+class LevelDecl(Node):
     level: int
     kind: Name
     runs: Call
@@ -413,8 +447,8 @@ class LevelDecl:
 LayoutItem = Union[RootsDecl, CountDecl, LevelDecl]
 
 
-@dataclass(frozen=True, slots=True)
-class LayoutDecl:
+@node
+class LayoutDecl(Node):
     name: Name
     items: tuple[LayoutItem, ...] = ()
     span: Span = _span()
@@ -426,16 +460,16 @@ Item = Union[
 ]
 
 
-@dataclass(frozen=True, slots=True)
-class Comment:
+@node
+class Comment(Node):
     """A comment, kept so that ``hitab fmt`` can put it back."""
 
     text: str
     span: Span
 
 
-@dataclass(frozen=True, slots=True)
-class FileAst:
+@node
+class FileAst(Node):
     items: tuple[Item, ...]
     comments: tuple[Comment, ...] = field(default=(), compare=False)
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -51,7 +50,8 @@ from hitab_dsl.language.transformer import RESERVED_WORDS
 from hitab_dsl.learning.fit import StateTrees, corrections
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
-from hitab_dsl.model.loader import SUPPORTED_FORMAT
+from hitab_dsl.outputs import TRAINED_HFA, TRAINED_MARKER, check_output
+from hitab_dsl.model.loader import SUPPORTED_FORMAT, display_path
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 LEAF = -1
@@ -161,6 +161,14 @@ class TrainedHfa:
     diagnostics: tuple[Diagnostic, ...] = ()  # warnings of the written file, when loaded
     reads_flags: tuple[str, ...] = ()  # flags its kept columns and rules read (raised(...))
     substitute: tuple[tuple[str, str], ...] = ()  # (original, substitute) the states now run
+
+    def __repr__(self) -> str:
+        # Short: the text and the declaration are long; they are attributes, not the summary.
+        where = f" -> {self.path}" if self.path is not None else ""
+        learned = ", ".join(self.learned) or "none"
+        return (f"<TrainedHfa {self.name}{where}: {len(self.states)} states, learned "
+                f"{learned}" + (f"; {len(self.diagnostics)} warning(s)" if self.diagnostics
+                                else "") + ">")
 
 
 def find_decl(file_ast: ast.FileAst, hfa: m.HfaDef) -> ast.HfaDecl:
@@ -474,6 +482,9 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
         name = new_name or f"{hfa.name}Trained"
         _check_name(library, name, target)
         _check_not_a_library_file(library, name, target)
+        # Any other existing file there is replaced only when it is an earlier training
+        # output; a symlink is written through (its target is checked and written).
+        target = check_output(out_path, TRAINED_HFA, reading=library.files)
         built = trained_hfa(library, hfa.qualified, trees, name=name, trim=trim, traces=traces,
                             substitute=substitute)
         imports = [_relative(hfa.path, target)]
@@ -486,7 +497,7 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
         rebound = "".join(f"// States running `{old}` run `{new}` (substituted when saved).\n"
                           for old, new in built.substitute)
         text = (f"// {name}: `{hfa.qualified}` with transitions learned from demonstration.\n"
-                + rebound + "// Written by hitab_dsl training; edit with care (provenance "
+                + rebound + f"{TRAINED_MARKER}; edit with care (provenance "
                 "records what it came from).\n\n" + format_ast(file_ast))
     diagnostics = _check_loads(text, target)
     atomic_write(target, text)
@@ -643,18 +654,14 @@ def _check_not_a_library_file(library: m.Library, name: str, target: Path) -> No
 
 
 def _check_loads(text: str, target: Path) -> list[Diagnostic]:
-    """Load the text as it will be (next to ``target``, so imports resolve); raise on errors."""
+    """Load the text as it will be (at ``target``, so imports resolve); raise on errors. The
+    text is read from memory: no temporary file is made, so an interrupted save leaves nothing
+    behind that a library would load."""
     if not target.parent.is_dir():  # a mistyped -o is an error, not a new directory tree
         raise FileNotFoundError(2, "no such directory", str(target.parent))
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=".check.hfa")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        loaded = load_library(tmp)
-    finally:
-        os.unlink(tmp)
-    shown = Path(tmp).name
-    mine = [d for d in loaded.diagnostics if Path(d.path).name == shown]
+    loaded = load_library(target, unsaved={target: text})
+    shown = display_path(target)
+    mine = [d for d in loaded.diagnostics if d.path == shown]
     if not loaded.ok:
         raise HitabError([Diagnostic(d.code, d.message, str(target) if d in mine else d.path,
                                      d.span, d.hint, d.related) for d in loaded.errors])

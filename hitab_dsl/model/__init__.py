@@ -3,24 +3,26 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Mapping
 
 from hitab_dsl.model.loader import discover, load_files
 from hitab_dsl.model.model import Library
 from hitab_dsl.model.resolve import resolve
 
 
-def load_library(path: str | Path) -> Library:
+def load_library(path: str | Path, *, unsaved: Mapping[Path, str] | None = None) -> Library:
     """Load one library: a directory of .hfa files, or a single file with what it imports.
 
     Never raises for a mistake in the library: look at ``library.diagnostics`` (or ``.ok``).
     A directory that holds no .hfa file of its own but several library folders is refused:
-    use :func:`load_libraries` for it.
+    use :func:`load_libraries` for it. ``unsaved`` maps paths to texts read in place of those
+    files (or as files that do not exist yet): how a file is checked before it is written.
     """
     groups = discover([path])
     if len(groups) != 1:
         raise ValueError(f"{path} holds {len(groups)} libraries; use load_libraries()")
     root, starts = groups[0]
-    return resolve(load_files(root, starts))
+    return resolve(load_files(root, starts, unsaved))
 
 
 def load_libraries(paths: list[str | Path]) -> list[Library]:

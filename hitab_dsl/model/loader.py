@@ -3,6 +3,12 @@
 A library is a directory of ``.hfa`` files. ``discover`` turns the paths a user gives into
 libraries: a file is a library of itself plus what it imports; a directory holding ``.hfa``
 files is one library; a directory holding none stands for every directory below it that does.
+Hidden files and folders (a name starting with ``.``: editor backups, temporary files of an
+interrupted write) are never part of a library.
+
+Imports stay inside the library: an import is a relative path to a ``.hfa`` file, and in a
+library folder it may not leave that folder, symlinks resolved (E409). Nothing outside is
+opened, so no content of a foreign file is ever shown.
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 from hitab_dsl.diagnostics import Diagnostic, Span
 from hitab_dsl.language import ast
@@ -49,16 +56,25 @@ def display_path(path: Path) -> str:
         return str(resolved)
 
 
+def _hidden(path: Path, below: Path) -> bool:
+    return any(part.startswith(".") for part in path.relative_to(below).parts)
+
+
+def hfa_files(directory: Path) -> list[Path]:
+    """The ``.hfa`` files of a library folder (not below it), hidden ones left out, sorted."""
+    return sorted(p for p in directory.glob("*.hfa") if not p.name.startswith("."))
+
+
 def discover(paths: list[str | Path]) -> list[tuple[Path | None, list[Path]]]:
     """Group the given paths into libraries: (library directory or None, its starting files)."""
     groups: list[tuple[Path | None, list[Path]]] = []
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            dirs = sorted({p.parent for p in path.rglob("*.hfa")}) if not any(path.glob("*.hfa")) \
-                else [path]
+            dirs = [path] if hfa_files(path) else sorted(
+                {p.parent for p in path.rglob("*.hfa") if not _hidden(p, path)})
             for directory in dirs:
-                groups.append((directory, sorted(directory.glob("*.hfa"))))
+                groups.append((directory, hfa_files(directory)))
             if not dirs:
                 groups.append((path, []))
         else:
@@ -66,13 +82,19 @@ def discover(paths: list[str | Path]) -> list[tuple[Path | None, list[Path]]]:
     return groups
 
 
-def load_files(root: Path | None, starts: list[Path]) -> LoadedFiles:
+def load_files(root: Path | None, starts: list[Path],
+               unsaved: Mapping[Path, str] | None = None) -> LoadedFiles:
+    """Parse ``starts`` and everything they import. ``unsaved`` maps paths to texts parsed in
+    place of the files (a file about to be written is checked this way, with no temporary
+    file in the library)."""
     loaded = LoadedFiles(root)
     if root is not None and not starts:
         loaded.diagnostics.append(Diagnostic(
             "E408", "no .hfa files in this directory", display_path(root),
             hint="a library is a directory of .hfa files"))
         return loaded
+    texts = {Path(p).resolve(): t for p, t in (unsaved or {}).items()}
+    real_root = root.resolve() if root is not None else None
     if root is not None:
         _refuse_unsafe_files(root, loaded.diagnostics)
     queue = list(starts)
@@ -81,7 +103,13 @@ def load_files(root: Path | None, starts: list[Path]) -> LoadedFiles:
         shown = display_path(path)
         if shown in loaded.parsed:
             continue
-        result = parse_file(path)
+        if real_root is not None and not _inside(path, real_root):
+            loaded.diagnostics.append(Diagnostic(
+                "E409", f"`{shown}` is a symlink to a file outside the library folder "
+                f"`{display_path(root)}`; it is not read", shown,  # type: ignore[arg-type]
+                hint="a library's files stay inside its folder: copy the file in instead"))
+            continue
+        result = parse_file(path, text=texts.get(path.resolve()))
         loaded.parsed[shown] = result
         loaded.diagnostics.extend(result.diagnostics)
         loaded.imports[shown] = []
@@ -91,18 +119,51 @@ def load_files(root: Path | None, starts: list[Path]) -> LoadedFiles:
         for item in result.ast.items:
             if not isinstance(item, ast.Import):
                 continue
+            refusal = _refused_import(item.path, path, real_root, root)
+            if refusal is not None:
+                loaded.diagnostics.append(Diagnostic("E409", refusal[0], shown, item.path_span,
+                                                     refusal[1]))
+                continue
             target = (path.parent / item.path)
-            if not target.is_file():
-                near = sorted(p.name for p in path.parent.glob("*.hfa"))
+            if not target.is_file() and target.resolve() not in texts:
+                near = [p.name for p in hfa_files(path.parent)]
                 hint = "imports are paths relative to the importing file"
                 if near:
                     hint += "; files here: " + ", ".join(near)
+                exists = os.path.lexists(target)
                 loaded.diagnostics.append(Diagnostic(
-                    "E403", f"imported file `{item.path}` not found", shown, item.path_span, hint))
+                    "E403", f"imported file `{item.path}` "
+                    + ("is not a regular file" if exists else "not found"), shown,
+                    item.path_span, hint))
                 continue
             loaded.imports[shown].append(display_path(target))
             queue.append(target)
     return loaded
+
+
+def _inside(path: Path, real_root: Path) -> bool:
+    try:
+        return path.resolve().is_relative_to(real_root)
+    except (OSError, RuntimeError):  # a symlink loop: reported when the file is read
+        return True
+
+
+def _refused_import(written: str, importer: Path, real_root: Path | None,
+                    root: Path | None) -> tuple[str, str] | None:
+    """Why an import is not followed (message, hint), or None. Decided from the path alone,
+    before anything is opened."""
+    if Path(written).is_absolute() or written.startswith("~"):
+        return (f"import `{written}` is an absolute path; imports are relative to the "
+                "importing file", "write the path relative to this file")
+    if not written.endswith(".hfa"):
+        return (f"import `{written}` does not name a .hfa file; only .hfa files are imported",
+                "imports name other .hfa files of the library")
+    if real_root is not None and not _inside(importer.parent / written, real_root):
+        return (f"import `{written}` leaves the library folder `{display_path(root)}`"  # type: ignore[arg-type]
+                " (symlinks resolved); it is not read",
+                "imports stay inside the library: move the file into it, or load a folder "
+                "that holds both")
+    return None
 
 
 def _check_format(file_ast: ast.FileAst, path: str, out: list[Diagnostic]) -> None:

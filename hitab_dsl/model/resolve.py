@@ -12,11 +12,10 @@ ignoring case.
 
 from __future__ import annotations
 
+import graphlib
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable
-
-import networkx as nx
 
 from hitab_dsl.diagnostics import NOWHERE, Diagnostic, DiagnosticSink, Related, Span, did_you_mean
 from hitab_dsl.language import ast
@@ -1067,8 +1066,18 @@ class _Resolver:
     # ---- whole-HFA checks --------------------------------------------------------------------
 
     def _check_recursion(self) -> None:
-        graph = nx.DiGraph()
         every = self.library.all_hfas()
+        uses = {hfa.qualified: [s.behavior for s in hfa.states.values()
+                                if s.behavior_kind == "hfa" and s.behavior in every]
+                for hfa in every.values()}
+        try:  # the common case, no cycle: the standard library says so without networkx
+            graphlib.TopologicalSorter(uses).prepare()
+            return
+        except graphlib.CycleError:
+            pass
+        import networkx as nx  # every cycle, to report each one: networkx enumerates them
+
+        graph = nx.DiGraph()
         for hfa in every.values():
             graph.add_node(hfa.qualified)
             for state in hfa.states.values():

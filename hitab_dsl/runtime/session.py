@@ -10,8 +10,8 @@
     session.step("Ahead")         # a correction: recorded, back to training mode
     session.testing()             # relearn only the states the correction touched
     session.unlearn(ticks=(40, 60))
-    session.save("seek_trained.hfa")
-    session.write_trace("seek.jsonl")
+    session.save("out/seek_trained.hfa")     # never replaces a file it did not write,
+    session.write_trace("out/seek.jsonl")     # unless overwrite=True
 
 Training mode (section 3 of the paper): the agent performs exactly the behaviors the
 demonstrator directs; each change records the switch ⟨S_t, f_t, S_t+1⟩ and, unless S_t+1 runs
@@ -36,11 +36,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import errno
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from hitab_dsl.atomic import WriteError
 from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.learning import export, traces
 from hitab_dsl.learning.examples import Example
@@ -106,6 +109,7 @@ class TrainingSession:
         self._arrays: dict[str, tuple[object, TreeArrays]] = {}
         self._dirty: set[str] = set()  # states whose examples changed since the last (re)fit
         self._written: tuple[tuple[int, ...], str] | None = None  # (example ids, file hash)
+        self._created: set[Path] = set()  # files this session wrote: saving again replaces them
 
     def _make_program(self) -> Program:
         return Program(self.library)
@@ -320,17 +324,35 @@ class TrainingSession:
 
     # ---- saving --------------------------------------------------------------------------
 
-    def save(self, path: str | Path | None = None, **kwargs: Any) -> export.TrainedHfa:
+    def save(self, path: str | Path | None = None, *, overwrite: bool = False,
+             **kwargs: Any) -> export.TrainedHfa:
         """Learn what is pending, then write the trained HFA
         (:func:`~hitab_dsl.learning.export.save_trained_hfa`; ``new_name``, ``trim``,
         ``replace`` pass through). Provenance names the trace file written by
-        :meth:`write_trace` when the examples have not changed since, else the session."""
+        :meth:`write_trace` when the examples have not changed since, else the session.
+
+        A file at ``path`` that this session did not write is not replaced unless
+        ``overwrite=True`` (:class:`~hitab_dsl.atomic.WriteError` naming it): saving a
+        session twice to one path is fine, clobbering a shipped file is not."""
+        if path is not None:
+            self._may_write(path, overwrite, "save")
         self._bring_up_to_date()
         kwargs.setdefault("traces", [self.trace_id()])
         if self.substitute:
             kwargs.setdefault("substitute", self.substitute)
-        return export.save_trained_hfa(self.library, self.hfa.qualified, self.estimator, path,
-                                       **kwargs)
+        saved = export.save_trained_hfa(self.library, self.hfa.qualified, self.estimator, path,
+                                        **kwargs)
+        if saved.path is not None:
+            self._created.add(Path(saved.path).resolve())
+        return saved
+
+    def _may_write(self, path: str | Path, overwrite: bool, method: str) -> None:
+        target = Path(path)
+        if overwrite or not os.path.lexists(target) or target.resolve() in self._created:
+            return
+        raise WriteError(target, "the file exists and this session did not write it; it was "
+                         "left as it is", f"pass overwrite=True to {method}() to replace it, "
+                         "or choose another path", errno.EEXIST)
 
     def trace_header(self, notes: str | None = None) -> traces.TraceHeader:
         if notes is None and self.substitute:
@@ -339,9 +361,13 @@ class TrainingSession:
         return traces.make_header(self.library, self.hfa, seed=self.seed,
                                   world=getattr(self.world, "name", None), notes=notes)
 
-    def write_trace(self, path: str | Path, notes: str | None = None) -> None:
-        """Write the current examples as a JSON Lines trace (atomically)."""
+    def write_trace(self, path: str | Path, notes: str | None = None, *,
+                    overwrite: bool = False) -> None:
+        """Write the current examples as a JSON Lines trace (atomically). Like :meth:`save`,
+        a file this session did not write is replaced only with ``overwrite=True``."""
+        self._may_write(path, overwrite, "write_trace")
         traces.write_trace(path, self.trace_header(notes), self.examples)
+        self._created.add(Path(path).resolve())
         digest = export.trace_hash(Path(path).read_bytes())
         self._written = (tuple(e.id for e in self.examples), digest)
 
