@@ -64,10 +64,18 @@ def main(argv: list[str] | None = None) -> int:
                 medians[layout] = statistics.median(counts)
                 print(f"{experiment} {label:10s} {layout:14s} boxes {counts} median "
                       f"{medians[layout]:g} ({time.perf_counter() - start:.0f} s)", flush=True)
-            swarm = medians[TREATMENTS[experiment][0]]
-            ratios = ", ".join(f"{k} {v / swarm:.2f}" for k, v in medians.items() if swarm)
-            print(f"{experiment} {label:10s} median ratio to the swarm: {ratios}", flush=True)
+            print(f"{experiment} {label:10s} median ratio to the swarm: "
+                  f"{ratios_to_swarm(medians, TREATMENTS[experiment][0])}", flush=True)
     return 0
+
+
+def ratios_to_swarm(medians: dict[str, float], swarm: str) -> str:
+    """``Groups10x5 2.00, ...``; a swarm that collected nothing gives no ratio, and says so."""
+    base = medians[swarm]
+    if not base:
+        return (f"none: the swarm ({swarm}) collected 0 boxes (medians: "
+                + ", ".join(f"{k} {v:g}" for k, v in medians.items()) + ")")
+    return ", ".join(f"{k} {v / base:.2f}" for k, v in medians.items())
 
 
 if __name__ == "__main__":

@@ -18,7 +18,11 @@ Each name is imported when it is first used (PEP 562), so ``import hitab_dsl`` a
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
+
+# Not `from typing import TYPE_CHECKING`: this file runs before the `hitab` command guards
+# Ctrl-C (hitab_dsl/cli/entry.py), so it imports as little as it can. Type checkers treat a
+# name TYPE_CHECKING as true.
+TYPE_CHECKING = False
 
 __version__ = "0.1.0"
 

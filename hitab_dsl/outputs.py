@@ -66,9 +66,28 @@ class OutputKind:
     owns: Callable[[Path], bool]
 
     @staticmethod
-    def by_suffix(name: str, suffixes: Iterable[str]) -> "OutputKind":
+    def by_signature(name: str, suffixes: Iterable[str]) -> "OutputKind":
+        """A kind of file recognized by its suffix *and* its first bytes (a ``.png`` that is a
+        PNG, an ``.svg`` that is SVG): a trace or a note renamed ``.png`` is not one."""
         wanted = frozenset(s.lower() for s in suffixes)
-        return OutputKind(name, lambda path: path.suffix.lower() in wanted)
+
+        def owns(path: Path) -> bool:
+            suffix = path.suffix.lower()
+            check = SIGNATURES.get(suffix)
+            return suffix in wanted and check is not None and check(_head(path))
+
+        return OutputKind(name, owns)
+
+
+#: How the first bytes of each picture, animation or diagram format begin.
+SIGNATURES: dict[str, Callable[[bytes], bool]] = {
+    ".png": lambda head: head.startswith(b"\x89PNG\r\n\x1a\n"),
+    ".gif": lambda head: head.startswith((b"GIF87a", b"GIF89a")),
+    ".mp4": lambda head: head[4:8] == b"ftyp",
+    ".pdf": lambda head: head.startswith(b"%PDF-"),
+    ".svg": lambda head: b"<svg" in head,
+    ".dot": lambda head: head.lstrip().startswith((b"digraph", b"graph", b"strict", b"//")),
+}
 
 
 BUNDLE = OutputKind("bundle", is_bundle)

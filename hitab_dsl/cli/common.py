@@ -1,4 +1,5 @@
-"""What the subcommands share: printing diagnostics, loading one library, atomic writes."""
+"""What the subcommands share: printing diagnostics, loading one library (or finding the one a
+config or trace sits in), atomic writes."""
 
 from __future__ import annotations
 
@@ -47,3 +48,19 @@ def load_usable_library(path: str, refusal: str, *, show_warnings: bool = True) 
                    "(hitab validate)", err=True)
         return 1
     return library
+
+
+def library_around(path: str, levels: int = 3) -> str | None:
+    """The library folder a config or a trace sits in: the nearest of its folder and the
+    ``levels - 1`` folders above that holds .hfa files (``library/forage`` for
+    ``library/forage/worlds/exp1.toml`` and ``library/forage/traces/goto.jsonl``)."""
+    from hitab_dsl.model.loader import display_path, hfa_files
+
+    folder = Path(path).resolve().parent
+    for _ in range(levels):
+        if hfa_files(folder):
+            return display_path(folder)
+        if folder.parent == folder:
+            break
+        folder = folder.parent
+    return None

@@ -6,6 +6,7 @@ import click
 
 from hitab_dsl.bundle.compile import bundle_json
 from hitab_dsl.cli.common import atomic_write, load_usable_library
+from hitab_dsl.outputs import BUNDLE, check_output
 
 
 @click.command("compile")
@@ -21,6 +22,7 @@ def compile_library(library: str, output: str) -> int:
     if output == "-":
         click.echo(text, nl=False)
     else:
-        atomic_write(output, text)
+        # Never over a .hfa file, a trace or a library's file, unless it is an earlier bundle.
+        atomic_write(check_output(output, BUNDLE, reading=lib.files), text)
         click.echo(f"wrote {output}", err=True)
     return 0

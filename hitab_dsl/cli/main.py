@@ -89,9 +89,9 @@ def _main(argv: list[str] | None) -> int:
         result = cli.main(args=argv, prog_name="hitab", standalone_mode=False)
     except click.exceptions.Exit as done:
         return done.exit_code
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
-        return 2
+    except click.exceptions.Abort:  # click's name for a KeyboardInterrupt it caught
+        _say("interrupted")
+        return 130
     except click.ClickException as error:  # usage errors and bad options
         error.show()
         return 2 if isinstance(error, click.UsageError) else 1

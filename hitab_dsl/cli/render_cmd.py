@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from hitab_dsl.cli.common import atomic_write, load_usable_library
+from hitab_dsl.outputs import OutputKind, check_output
 from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, render_to
 
 
@@ -50,6 +51,12 @@ def render(library: str, hfa_name: str | None, layout_name: str | None, expand: 
     except KeyError as error:
         click.echo(f"error: {error.args[0] if error.args else error}", err=True)
         return 2
-    rendered = render_to(dot, output, write=atomic_write)
+    kind = OutputKind.by_signature("diagram", FORMATS)
+
+    def write(path: Path, data: bytes) -> None:
+        # Never over a .hfa file, a trace or a library's file, unless it is a diagram.
+        atomic_write(check_output(path, kind, reading=lib.files), data)
+
+    rendered = render_to(dot, output, write=write)
     click.echo(rendered.message, err=True)
     return 0

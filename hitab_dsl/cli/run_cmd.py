@@ -31,7 +31,7 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import library_around, load_usable_library, print_diagnostics
 
 RENDER_FORMATS = (".png", ".gif", ".mp4")
 DEFAULT_STEPS = 1000
@@ -45,8 +45,10 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 
 @click.command("run")
 @click.argument("config_path", metavar="CONFIG", type=click.Path(exists=True, dir_okay=False))
-@click.option("--library", "library_path", required=True, type=click.Path(exists=True),
-              metavar="LIB", help="The behavior library (a folder or .hfa file).")
+@click.option("--library", "library_path", default=None, type=click.Path(exists=True),
+              metavar="LIB", help="The behavior library (a folder or .hfa file); default: the "
+              "library folder the config is in (library/forage for "
+              "library/forage/worlds/exp1.toml).")
 @click.option("--hfa", "hfa_name", default=None, metavar="NAME",
               help="The agent HFA every agent runs on its own (`Forage`).")
 @click.option("--layout", "layout_name", default=None, metavar="NAME",
@@ -114,9 +116,20 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
         click.echo(f"not run: {len(error.diagnostics)} error(s) in the config", err=True)
         return 1
 
+    if library_path is None:
+        library_path = library_around(config_path)
+        if library_path is None:
+            raise click.UsageError(f"{config_path} is not inside a library folder: give the "
+                                   "library with --library LIB")
+        click.echo(f"library: {library_path} (the folder the config is in; --library to "
+                   "choose another)", err=True)
     lib = load_usable_library(library_path, "not run")
     if isinstance(lib, int):
         return lib
+    if render_path:
+        refused = _refuse_render_target(render_path, lib, config_path)
+        if refused:
+            return refused
     if layout_name is not None:
         if layout_name not in lib.layouts:
             hint = did_you_mean(layout_name, lib.layouts)
@@ -197,7 +210,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
 
         try:
             if animate:
-                animate_forage(frames, render_path, rays=rays)
+                animate_forage(frames, render_path, rays=rays,
+                               progress=encoding_progress(render_path, len(frames)))
                 click.echo(f"wrote {render_path} ({len(frames)} frames)", err=True)
             else:
                 import io
@@ -217,6 +231,36 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: cannot write {render_path}: {error}", err=True)
             return 1
     return 0
+
+
+def _refuse_render_target(render_path: str, lib, config_path: str) -> int:  # type: ignore[no-untyped-def]
+    """1 (with the message) when ``--render`` would replace a file it must not (a .hfa
+    file, a trace, a non-picture file of the library or beside the config); checked before
+    the run, not after it."""
+    from hitab_dsl.atomic import WriteError
+    from hitab_dsl.outputs import OutputKind, check_output
+
+    try:
+        check_output(render_path, OutputKind.by_signature("picture or animation", RENDER_FORMATS),
+                     reading=[*lib.files, config_path])
+    except WriteError as error:
+        click.echo(f"error: {error}", err=True)
+        return 1
+    return 0
+
+
+def encoding_progress(path: str, total: int):  # type: ignore[no-untyped-def]
+    """A progress callback for encoding an animation: a line every 10% of the frames (the
+    drawing and encoding of a long run take tens of seconds)."""
+    tenth = max(1, total // 10)
+    click.echo(f"encoding {path}: {total} frames", err=True)
+
+    def report(frame: int, frames: int) -> None:
+        done = frame + 1
+        if done % tenth == 0 or done == frames:
+            click.echo(f"  frame {done}/{frames} ({100 * done // frames}%)", err=True)
+
+    return report
 
 
 def _patrol_metric(world, steps: int, what: str, seed: int) -> None:

@@ -11,7 +11,7 @@ import json
 
 import click
 
-from hitab_dsl.cli.common import load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import library_around, load_usable_library, print_diagnostics
 from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.learning.traces import Report, analyse, read_trace
@@ -24,8 +24,10 @@ def traces() -> None:
 
 @traces.command("check")
 @click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
-@click.option("--library", "library_path", required=True, type=click.Path(exists=True),
-              help="The behavior library the traces were recorded against.")
+@click.option("--library", "library_path", default=None, type=click.Path(exists=True),
+              help="The behavior library the traces were recorded against; default: the "
+              "library folder the traces are in (library/forage for "
+              "library/forage/traces/goto.jsonl).")
 @click.option("--hfa", "hfa_name", default=None,
               help="Require every trace to record this HFA.")
 @click.option("--drop-truncated", is_flag=True,
@@ -40,6 +42,14 @@ def check(files: tuple[str, ...], library_path: str, hfa_name: str | None, drop_
           allow_stale: bool, min_examples: int, output: str) -> int:
     """Check traces against a library and report, per state of each HFA: examples by kind,
     contradictions, leave-one-out accuracy of a decision tree, thin states, constant features."""
+    if library_path is None:
+        found = {library_around(path) for path in files}
+        if None in found or len(found) != 1:
+            raise click.UsageError("give the library with --library LIB (the traces are not all "
+                                   "inside one library folder)")
+        library_path = found.pop()
+        click.echo(f"library: {library_path} (the folder the traces are in; --library to "
+                   "choose another)", err=True)
     library = load_usable_library(library_path, f"{library_path}: not checked",
                                   show_warnings=False)
     if isinstance(library, int):

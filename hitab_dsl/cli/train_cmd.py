@@ -34,8 +34,10 @@ from hitab_dsl.diagnostics import Diagnostic
 @click.option("--traces", "trace_files", multiple=True, metavar="FILE...",
               type=click.Path(exists=True, dir_okay=False),
               help="Trace files (JSON Lines) recording demonstrations of the HFA.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False),
-              help="The .hfa file to write (imports the original file).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), metavar="OUT.hfa",
+              help="The .hfa file to write (it imports the original file). Required, unless "
+              "--replace is given or the HFA belongs to a controller (then the trained HFA is "
+              "saved beside it).")
 @click.option("--name", "new_name", metavar="NEW",
               help="Name of the trained HFA (default: <NAME>Trained).")
 @click.option("--replace", is_flag=True,
@@ -62,7 +64,9 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
           replace: bool, random_state: int, max_depth: int | None, min_samples_leaf: int,
           criterion: str, no_trim: bool, drop_truncated: bool, uses: tuple[str, ...],
           allow_stale: bool) -> int:
-    """Learn an HFA's transitions from demonstration traces and write the trained HFA."""
+    """Learn an HFA's transitions from demonstration traces and write the trained HFA: to -o
+    OUT.hfa, or with --replace into the HFA's own file (an HFA of a controller: beside the
+    original when -o is not given)."""
     # scikit-learn is imported here, not at start-up: the other subcommands do not need it.
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.learning.export import save_trained_hfa, trace_hash

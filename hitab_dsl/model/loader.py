@@ -100,14 +100,15 @@ def load_files(root: Path | None, starts: list[Path],
     queue = list(starts)
     while queue:
         path = queue.pop(0)
+        if real_root is not None and not _inside(path, real_root):
+            link = display_path(path.parent) + "/" + path.name  # the link, not where it goes
+            loaded.diagnostics.append(Diagnostic(
+                "E409", f"`{link}` is a symlink to a file outside the library folder "
+                f"`{display_path(root)}`; it is not read", link,  # type: ignore[arg-type]
+                hint="a library's files stay inside its folder: copy the file in instead"))
+            continue
         shown = display_path(path)
         if shown in loaded.parsed:
-            continue
-        if real_root is not None and not _inside(path, real_root):
-            loaded.diagnostics.append(Diagnostic(
-                "E409", f"`{shown}` is a symlink to a file outside the library folder "
-                f"`{display_path(root)}`; it is not read", shown,  # type: ignore[arg-type]
-                hint="a library's files stay inside its folder: copy the file in instead"))
             continue
         result = parse_file(path, text=texts.get(path.resolve()))
         loaded.parsed[shown] = result
@@ -161,8 +162,7 @@ def _refused_import(written: str, importer: Path, real_root: Path | None,
     if real_root is not None and not _inside(importer.parent / written, real_root):
         return (f"import `{written}` leaves the library folder `{display_path(root)}`"  # type: ignore[arg-type]
                 " (symlinks resolved); it is not read",
-                "imports stay inside the library: move the file into it, or load a folder "
-                "that holds both")
+                "imports stay inside the library folder: copy the file into it")
     return None
 
 

@@ -28,7 +28,7 @@ import math
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -270,10 +270,12 @@ def _animation(frames: Sequence[Frame], fps: int, rays: bool, dpi: float | None 
 
 
 def animate_forage(frames: Sequence["Frame | PatrolFrame"], path: str | Path, fps: int = 20, *,
-                   rays: bool = False, dpi: float = 80) -> Path:
+                   rays: bool = False, dpi: float = 80,
+                   progress: Callable[[int, int], None] | None = None) -> Path:
     """Write ``frames`` as an animation; the suffix of ``path`` picks GIF or MP4. Patrol
     frames (:class:`PatrolFrame`) are drawn by :func:`draw_patrol`, ``rays`` then showing the
-    sonar rays and camera fields of view.
+    sonar rays and camera fields of view. ``progress(frame, total)`` is called as each frame
+    is encoded (drawing and encoding take most of a long run's ``--render``).
 
     ``.gif`` uses Pillow (always available); ``.mp4`` needs the ffmpeg program
     (:class:`FFmpegMissing` otherwise, checked before any drawing). The file is written to a
@@ -294,7 +296,7 @@ def animate_forage(frames: Sequence["Frame | PatrolFrame"], path: str | Path, fp
     writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
     # The writers pick the format from the name: the temporary file keeps the suffix.
     with replacing(target, suffix=suffix) as tmp:
-        animation.save(str(tmp), writer=writer, dpi=dpi)
+        animation.save(str(tmp), writer=writer, dpi=dpi, progress_callback=progress)
     return target
 
 
