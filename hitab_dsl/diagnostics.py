@@ -141,6 +141,17 @@ def did_you_mean(word: str, candidates: Iterable[str]) -> str | None:
     return "did you mean " + ", ".join(f"`{m}`" for m in matches[:-1]) + f" or `{matches[-1]}`?"
 
 
+SHOWN_LINE = 100
+"""Longer source lines are shown as a window of this many characters around the caret."""
+
+
+def shorten(text: str, limit: int = 40) -> str:
+    """``text`` for a message: at most ``limit`` characters, the length said when cut."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit - 12]}... ({len(text):,} characters)"
+
+
 def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = None) -> str:
     """gcc-style text: ``file:line:col: error[E123]: message``, the source line, a caret, a hint."""
     out = [f"{diagnostic.location()}: {diagnostic.severity.value}[{diagnostic.code}]: "
@@ -151,8 +162,15 @@ def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = Non
         width = 1
         if span.end_line == span.line and span.end_column > span.column:
             width = span.end_column - span.column
+        column = span.column
+        if len(line) > SHOWN_LINE:  # a window around the place, not thousands of characters
+            start = max(0, min(column - 1 - SHOWN_LINE // 3, len(line) - SHOWN_LINE))
+            line = ("..." if start else "") + line[start:start + SHOWN_LINE] + (
+                "..." if start + SHOWN_LINE < len(line) else "")
+            column = column - start + (3 if start else 0)
+            width = max(1, min(width, SHOWN_LINE - (column - 1) + 3))
         out.append(f"  {span.line:>4} | {line}")
-        out.append("       | " + " " * (span.column - 1) + "^" + "~" * (width - 1))
+        out.append("       | " + " " * (column - 1) + "^" + "~" * (width - 1))
     for related in diagnostic.related:
         where = related.path if related.span.line == 0 else (
             f"{related.path}:{related.span.line}:{related.span.column}")

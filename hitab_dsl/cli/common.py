@@ -3,6 +3,8 @@ config or trace sits in), atomic writes."""
 
 from __future__ import annotations
 
+import errno
+import os
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -13,11 +15,31 @@ from hitab_dsl.diagnostics import Diagnostic, format_text
 from hitab_dsl.model.model import Library
 
 
+class InputPath(click.Path):
+    """``click.Path`` that names a symlink loop as such (click's own message would say the
+    path "does not exist")."""
+
+    def convert(self, value, param, ctx):  # type: ignore[no-untyped-def]
+        if isinstance(value, str) and os.path.islink(value):
+            try:
+                os.stat(value)
+            except OSError as error:
+                if error.errno == errno.ELOOP:
+                    self.fail(f"{value!r} is a symlink loop (too many levels of symbolic links)",
+                              param, ctx)
+        return super().convert(value, param, ctx)
+
+
 def print_diagnostics(diagnostics: Iterable[Diagnostic], texts: Mapping[str, str]) -> None:
+    lines: dict[str, list[str] | None] = {}  # split once per file, not once per diagnostic
+    out = []
     for diagnostic in diagnostics:
-        text = texts.get(diagnostic.path)
-        lines = text.split("\n") if text else None
-        click.echo(format_text(diagnostic, lines), err=True)
+        if diagnostic.path not in lines:
+            text = texts.get(diagnostic.path)
+            lines[diagnostic.path] = text.split("\n") if text else None
+        out.append(format_text(diagnostic, lines[diagnostic.path]))
+    if out:
+        click.echo("\n".join(out), err=True)
 
 
 def load_one_library(path: str) -> "Library | None":

@@ -5,12 +5,12 @@ from __future__ import annotations
 import click
 
 from hitab_dsl.bundle.compile import bundle_json
-from hitab_dsl.cli.common import atomic_write, load_usable_library
+from hitab_dsl.cli.common import InputPath, atomic_write, load_usable_library
 from hitab_dsl.outputs import BUNDLE, check_output
 
 
 @click.command("compile")
-@click.argument("library", type=click.Path(exists=True))
+@click.argument("library", type=InputPath(exists=True))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, allow_dash=True),
               help="Where to write the bundle (`-` for standard output).")
 def compile_library(library: str, output: str) -> int:

@@ -13,14 +13,14 @@ from pathlib import Path
 import click
 
 from hitab_dsl.atomic import WriteError
-from hitab_dsl.cli.common import atomic_write, print_diagnostics
+from hitab_dsl.cli.common import InputPath, atomic_write, print_diagnostics
 from hitab_dsl.language.fmt import format_ast
 from hitab_dsl.language.parser import parse_file
 from hitab_dsl.model.loader import display_path
 
 
 @click.command()
-@click.argument("paths", nargs=-1, required=True, type=click.Path(exists=True))
+@click.argument("paths", nargs=-1, required=True, type=InputPath(exists=True))
 @click.option("--check", is_flag=True, help="Change nothing; exit 1 if a file would change.")
 @click.option("--diff", "show_diff", is_flag=True,
               help="Change nothing; print what would change as a unified diff.")

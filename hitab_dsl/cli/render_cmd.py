@@ -12,13 +12,13 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import atomic_write, load_usable_library
+from hitab_dsl.cli.common import InputPath, atomic_write, load_usable_library
 from hitab_dsl.outputs import OutputKind, check_output
 from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, render_to
 
 
 @click.command("render")
-@click.argument("library", metavar="FILE|LIBRARY", type=click.Path(exists=True))
+@click.argument("library", metavar="FILE|LIBRARY", type=InputPath(exists=True))
 @click.option("--hfa", "hfa_name", metavar="NAME",
               help="Draw this HFA as a state machine (`Goto`, `ForageL1.ControlForage`).")
 @click.option("--layout", "layout_name", metavar="NAME", help="Draw this hierarchy layout.")

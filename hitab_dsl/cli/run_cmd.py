@@ -31,7 +31,8 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import library_around, load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import (InputPath, library_around, load_usable_library,
+                                  print_diagnostics)
 
 RENDER_FORMATS = (".png", ".gif", ".mp4")
 DEFAULT_STEPS = 1000
@@ -44,8 +45,8 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 
 
 @click.command("run")
-@click.argument("config_path", metavar="CONFIG", type=click.Path(exists=True, dir_okay=False))
-@click.option("--library", "library_path", default=None, type=click.Path(exists=True),
+@click.argument("config_path", metavar="CONFIG", type=InputPath(exists=True, dir_okay=False))
+@click.option("--library", "library_path", default=None, type=InputPath(exists=True),
               metavar="LIB", help="The behavior library (a folder or .hfa file); default: the "
               "library folder the config is in (library/forage for "
               "library/forage/worlds/exp1.toml).")
@@ -83,7 +84,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     from hitab_dsl.runtime.interpreter import RuntimeFault
     from hitab_dsl.runtime.protocol import UnknownPrimitive
     from hitab_dsl.worlds import patrol
-    from hitab_dsl.worlds.config import PatrolConfig, load_world_config
+    from hitab_dsl.reading import read_capped
+    from hitab_dsl.worlds.config import MAX_CONFIG_BYTES, PatrolConfig, load_world_config
     from hitab_dsl.worlds.forage import PlacementError
 
     if (hfa_name is None) == (layout_name is None):
@@ -108,8 +110,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     try:
         config = load_world_config(config_path)
     except HitabError as error:
-        try:
-            text = Path(config_path).read_text(encoding="utf-8")
+        try:  # the text, to show the lines in error: never a FIFO's or a device's
+            text = read_capped(config_path, MAX_CONFIG_BYTES).decode("utf-8")
         except (OSError, UnicodeDecodeError):
             text = ""
         print_diagnostics(error.diagnostics, {config_path: text})

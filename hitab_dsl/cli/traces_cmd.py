@@ -11,7 +11,8 @@ import json
 
 import click
 
-from hitab_dsl.cli.common import library_around, load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import (InputPath, library_around, load_usable_library,
+                                  print_diagnostics)
 from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.learning.traces import Report, analyse, read_trace
@@ -23,8 +24,8 @@ def traces() -> None:
 
 
 @traces.command("check")
-@click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
-@click.option("--library", "library_path", default=None, type=click.Path(exists=True),
+@click.argument("files", nargs=-1, required=True, type=InputPath(exists=True, dir_okay=False))
+@click.option("--library", "library_path", default=None, type=InputPath(exists=True),
               help="The behavior library the traces were recorded against; default: the "
               "library folder the traces are in (library/forage for "
               "library/forage/traces/goto.jsonl).")

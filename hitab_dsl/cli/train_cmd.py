@@ -21,18 +21,18 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import InputPath, load_usable_library, print_diagnostics
 from hitab_dsl.diagnostics import Diagnostic
 
 
 @click.command("train")
-@click.argument("library", type=click.Path(exists=True))
-@click.argument("more_traces", nargs=-1, type=click.Path(exists=True, dir_okay=False),
+@click.argument("library", type=InputPath(exists=True))
+@click.argument("more_traces", nargs=-1, type=InputPath(exists=True, dir_okay=False),
                 metavar="[TRACE]...")
 @click.option("--hfa", "hfa_name", required=True, metavar="NAME",
               help="The HFA to train (`Goto`, `ForageL1.ControlForage`).")
 @click.option("--traces", "trace_files", multiple=True, metavar="FILE...",
-              type=click.Path(exists=True, dir_okay=False),
+              type=InputPath(exists=True, dir_okay=False),
               help="Trace files (JSON Lines) recording demonstrations of the HFA.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), metavar="OUT.hfa",
               help="The .hfa file to write (it imports the original file). Required, unless "

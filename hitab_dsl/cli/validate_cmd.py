@@ -6,13 +6,13 @@ import json
 
 import click
 
-from hitab_dsl.cli.common import print_diagnostics
+from hitab_dsl.cli.common import InputPath, print_diagnostics
 from hitab_dsl.model import load_libraries
 from hitab_dsl.worlds.registry import check_library
 
 
 @click.command()
-@click.argument("paths", nargs=-1, required=True, type=click.Path(exists=True))
+@click.argument("paths", nargs=-1, required=True, type=InputPath(exists=True))
 @click.option("--format", "output", type=click.Choice(["text", "json"]), default="text",
               show_default=True, help="Text for people, JSON for tools.")
 @click.option("--strict", is_flag=True, help="Treat warnings as errors.")

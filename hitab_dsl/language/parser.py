@@ -17,6 +17,7 @@ import re
 import threading
 import unicodedata
 from dataclasses import dataclass
+from typing import Any, Iterator
 from pathlib import Path
 
 from lark import __version__ as lark_version
@@ -88,6 +89,11 @@ def _building_parser() -> tuple[Lark, AstBuilder]:
     if tables is not None:
         return Lark._load_from_dict(tables.DATA, tables.MEMO, **options), builder
     return Lark(grammar_text(), **_TABLE_OPTIONS, **options), builder
+
+
+@functools.lru_cache(maxsize=1)
+def _lexer_for(parser: Lark) -> "_Lexer | None":
+    return _Lexer.build(parser)
 
 
 def _current_tables():  # type: ignore[no-untyped-def]
@@ -208,6 +214,12 @@ def parse_file(path: str | Path, *, text: str | None = None) -> ParseResult:
     a hang or a traceback."""
     display = str(path)
     if text is not None:
+        size = len(text.encode("utf-8"))
+        if size > MAX_FILE_BYTES:  # the limit a file on disk would meet
+            return _failed(display, "", _diag(
+                "E108", f"file would be {size} bytes; .hfa files may be at most "
+                f"{MAX_FILE_BYTES} bytes", display, Span(1, 1, 1, 1),
+                "split the library into several files"))
         return parse_text(text, display)
     try:
         data = read_capped(path, MAX_FILE_BYTES)
@@ -271,7 +283,8 @@ def parse_text(text: str, path: str = "<text>") -> ParseResult:
         collecting = gc.isenabled()
         gc.disable()
         try:
-            file_ast = parser.parse(text)
+            lexer = _lexer_for(parser)
+            file_ast = lexer.parse(parser, text) if lexer is not None else parser.parse(text)
         except UnexpectedInput as error:
             return _failed(path, text, _syntax_diagnostic(error, text, path))
         finally:
@@ -284,6 +297,108 @@ def parse_text(text: str, path: str = "<text>") -> ParseResult:
     diagnostics = tuple(_diag(code, message, path, span, hint)
                         for code, message, span, hint in problems)
     return ParseResult(path, text, file_ast, diagnostics)
+
+
+# ---- the lexer -------------------------------------------------------------------------------
+
+
+class _Lexer:
+    """The grammar's terminals matched by one regular expression per token, then typed by the
+    parser's state: lark's contextual lexer, for this grammar, in about half the time.
+
+    Contextual lexing decides what lark's per-state scanners decide: a word is a keyword when
+    the state accepts that keyword, else a NAME when it accepts a name (``state`` is a name
+    after ``hfa``); digits are an INT where one is accepted, else a SIGNED_NUMBER; otherwise
+    the word or number keeps the type lark's global lexer would give it, and the parser reports
+    the unexpected token as lark would. Built from the parser's terminals, and only when every
+    terminal is one of the kinds below (:meth:`build` returns None otherwise: lark's own lexer
+    is used then, so a grammar change can cost speed, never correctness).
+    """
+
+    _TOKEN = re.compile(
+        r"(?P<ws>[ \t\n]+)|(?P<line_comment>//[^\n]*)|(?P<block_comment>/\*(?:.|\n)*?\*/)"
+        r"|(?P<word>[A-Za-z_][A-Za-z0-9_]*)|(?P<op><=|>=|==|!=|->|[<>(),:;=\[\]{}|])"
+        r"|(?P<number>-?[0-9]+(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)"
+        r'|(?P<string>"(?:[^"\\\n]|\\[nt"\\])*")')
+    #: The grammar's terminals the expression above stands for, by their patterns.
+    _REGEX_TERMINALS = {  # as lark holds them (escapes resolved: "\n" is a newline)
+        "NAME": "[A-Za-z_][A-Za-z0-9_]*", "INT": "[0-9]+",
+        "SIGNED_NUMBER": "-?[0-9]+(\\.[0-9]+)?([eE][+-]?[0-9]+)?",
+        "STRING": '"([^"\\\\\n]|\\\\[nt"\\\\])*"', "COMPARE": "(?:<=|>=|==|!=|<|>)",
+        "COUNT_KIND": "(?:controllers|agents)", "WS": "[ \t\n]+",
+        "LINE_COMMENT": "\\/\\/[^\n]*", "BLOCK_COMMENT": "\\/\\*(.|\n)*?\\*\\/"}
+    _OPERATORS = frozenset("( ) , -> : ; = [ ] { } |".split())
+
+    def __init__(self, keywords: dict[str, str], operators: dict[str, str]):
+        self.keywords, self.operators = keywords, operators
+
+    @classmethod
+    def build(cls, parser: Lark) -> "_Lexer | None":
+        keywords: dict[str, str] = {"agents": "COUNT_KIND", "controllers": "COUNT_KIND"}
+        operators = {op: "COMPARE" for op in ("<=", ">=", "==", "!=", "<", ">")}
+        for terminal in parser.terminals:
+            pattern = terminal.pattern
+            if pattern.type == "re":
+                if cls._REGEX_TERMINALS.get(terminal.name) != pattern.value:
+                    return None
+            elif re.fullmatch(r"[a-z]+", pattern.value):
+                keywords[pattern.value] = terminal.name
+            elif pattern.value in cls._OPERATORS:
+                operators[pattern.value] = terminal.name
+            else:
+                return None
+        return cls(keywords, operators)
+
+    def parse(self, parser: Lark, text: str) -> Any:
+        """What ``parser.parse(text)`` returns, and the same exceptions."""
+        return parser.parser.parser.parse(_LexerRun(self, text), "start")
+
+
+class _LexerRun:
+    """One text being lexed; lark's LALR driver calls :meth:`lex` with its parser state."""
+
+    def __init__(self, lexer: _Lexer, text: str):
+        self.lexer, self.text = lexer, text
+
+    def lex(self, parser_state: Any) -> Iterator[Token]:
+        text, keywords, operators = self.text, self.lexer.keywords, self.lexer.operators
+        states, stack = parser_state.parse_conf.states, parser_state.state_stack
+        match = _Lexer._TOKEN.match
+        pos, end_of_text, line, line_start = 0, len(text), 1, 0
+        while pos < end_of_text:
+            found = match(text, pos)
+            if found is None:
+                raise UnexpectedCharacters(text, pos, line, pos - line_start + 1,
+                                           allowed={t for t in states[stack[-1]] if t.isupper()})
+            kind, value, end = found.lastgroup, found.group(), found.end()
+            column = pos - line_start + 1
+            if kind == "ws" or kind == "line_comment" or kind == "block_comment":
+                newlines = value.count("\n")
+                if kind != "ws":
+                    last = pos + value.rfind("\n") + 1 if newlines else line_start
+                    _keep_comment(Token(kind.upper(), value, pos, line, column, line + newlines,
+                                        end - last + 1, end))
+                if newlines:
+                    line, line_start = line + newlines, pos + value.rfind("\n") + 1
+                pos = end
+                continue
+            accepted = states[stack[-1]]
+            if kind == "word":
+                keyword = keywords.get(value)
+                if keyword is not None and keyword in accepted:
+                    kind = keyword
+                elif "NAME" in accepted:
+                    kind = "NAME"
+                else:  # unexpected either way: typed as lark's global lexer types it
+                    kind = keyword or "NAME"
+            elif kind == "op":
+                kind = operators[value]
+            elif kind == "number":
+                kind = "INT" if "INT" in accepted and value.isdigit() else "SIGNED_NUMBER"
+            else:
+                kind = "STRING"
+            yield Token(kind, value, pos, line, column, line, column + len(value), end)
+            pos = end
 
 
 # ---- before parsing --------------------------------------------------------------------------

@@ -22,10 +22,14 @@ from typing import Callable
 
 from lark import Token
 
-from hitab_dsl.diagnostics import Span
+from hitab_dsl.diagnostics import Span, shorten
 from hitab_dsl.language import ast
 
 # Words of the language; lark may still hand one over as a NAME, so they are checked here.
+MAX_WHOLE_DIGITS = 18
+"""Whole numbers (format, roots, counts, levels, group sizes, samples) fit a signed 64-bit
+integer: more digits are E110, before Python's own limit on int() (4,300 digits) is reached."""
+
 RESERVED_WORDS = frozenset(
     """format import world agent flag target behavior once raises feature boolean categorical
     continuous angle within int float bool hfa features start state direct any from learned
@@ -136,8 +140,21 @@ class AstBuilder:
     def start(self, meta: Meta, children: list[Any]) -> ast.FileAst:
         return ast.FileAst(tuple(children))
 
+    def _whole(self, token: Token, instead: Any) -> Any:
+        """A whole number as written. One too long for a 64-bit integer is E110 and reads as
+        ``instead``: a value no later check complains about, so the one error is the only one
+        (and no check sees a number that Python's int() would refuse to convert)."""
+        text = str(token)
+        if len(text.lstrip("0")) <= MAX_WHOLE_DIGITS:
+            return int(text)
+        self.problems.append((
+            "E110", f"whole number `{shorten(text)}` is too large", span_of(token),
+            f"whole numbers in .hfa files have at most {MAX_WHOLE_DIGITS} digits",
+        ))
+        return instead
+
     def format_decl(self, meta: Meta, children: list[Any]) -> ast.FormatDecl:
-        return ast.FormatDecl(int(children[0]), span_of(meta))
+        return ast.FormatDecl(self._whole(children[0], 1), span_of(meta))
 
     def import_decl(self, meta: Meta, children: list[Any]) -> ast.Import:
         (token,) = children
@@ -328,8 +345,8 @@ class AstBuilder:
     def probability(self, meta: Meta, children: list[Any]) -> ast.Probability:
         return ast.Probability(_name(children[0]), children[1], span_of(meta))
 
-    def samples(self, meta: Meta, children: list[Any]) -> int:
-        return int(children[0])
+    def samples(self, meta: Meta, children: list[Any]) -> int | None:
+        return self._whole(children[0], None)
 
     # ---- expressions ---------------------------------------------------------------------
 
@@ -384,10 +401,11 @@ class AstBuilder:
 
     def number(self, meta: Meta, children: list[Any]) -> ast.NumberValue:
         (token,) = children
-        value = float(str(token))
+        value = float(str(token))  # any length: Python's float() has no digit limit
         if not math.isfinite(value):
             self.problems.append((
-                "E110", f"number `{token}` is too large to represent", span_of(token),
+                "E110", f"number `{shorten(str(token))}` is too large to represent",
+                span_of(token),
                 "numbers must be finite 64-bit floats (at most about 1.8e308)",
             ))
         return ast.NumberValue(str(token), value, span_of(token))
@@ -403,19 +421,24 @@ class AstBuilder:
 
     def layout_decl(self, meta: Meta, children: list[Any]) -> ast.LayoutDecl:
         self._check_name(children[0])
-        return ast.LayoutDecl(_name(children[0]), tuple(children[1:]), span_of(meta))
+        return ast.LayoutDecl(_name(children[0]), tuple(c for c in children[1:] if c is not None),
+                              span_of(meta))
 
     def roots_decl(self, meta: Meta, children: list[Any]) -> ast.RootsDecl:
-        return ast.RootsDecl(int(children[0]), span_of(children[0]), span_of(meta))
+        return ast.RootsDecl(self._whole(children[0], 1), span_of(children[0]), span_of(meta))
 
     def count_decl(self, meta: Meta, children: list[Any]) -> ast.CountDecl:
         kind, count = children
-        return ast.CountDecl(str(kind), int(count), span_of(count), span_of(meta))
+        value = self._whole(count, None)
+        if value is None:  # reported; an optional total left out
+            return None  # type: ignore[return-value]
+        return ast.CountDecl(str(kind), value, span_of(count), span_of(meta))
 
     def level_decl(self, meta: Meta, children: list[Any]) -> ast.LevelDecl:
         level, kind, runs, group = children[0], children[1], children[2], _optional(children, 3)
         return ast.LevelDecl(
-            int(level), _name(kind), runs, int(group) if group is not None else None,
+            self._whole(level, 0), _name(kind), runs,
+            self._whole(group, 1) if group is not None else None,
             span_of(level), span_of(group) if group is not None else ast.NOWHERE, span_of(meta),
         )
 

@@ -45,7 +45,7 @@ from hitab_dsl.atomic import atomic_write
 from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.language import ast
 from hitab_dsl.language.fmt import format_ast
-from hitab_dsl.language.parser import parse_text
+from hitab_dsl.language.parser import MAX_FILE_BYTES, parse_text
 from hitab_dsl.language.transformer import RESERVED_WORDS
 from hitab_dsl.learning.fit import StateTrees, corrections
 from hitab_dsl.model import load_library
@@ -499,6 +499,7 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
         text = (f"// {name}: `{hfa.qualified}` with transitions learned from demonstration.\n"
                 + rebound + f"{TRAINED_MARKER}; edit with care (provenance "
                 "records what it came from).\n\n" + format_ast(file_ast))
+    _check_size(text, target, trees)
     diagnostics = _check_loads(text, target)
     atomic_write(target, text)
     return TrainedHfa(built.name, built.decl, built.states, built.columns, built.dropped_states,
@@ -651,6 +652,22 @@ def _check_not_a_library_file(library: m.Library, name: str, target: Path) -> No
             "overwrite what it holds", path, hint="write to a new file (e.g. "
             f"`{Path(path).with_name(name.lower() + '.hfa').as_posix()}`), or use --replace to "
             "rewrite the HFA in its own file")])
+
+
+def _check_size(text: str, target: Path, trees: StateTrees) -> None:
+    """A trained file too large to load again (E108) is refused before it is written, with
+    what to change: the trees of many contradictory examples grow with the examples."""
+    size = len(text.encode("utf-8"))
+    if size <= MAX_FILE_BYTES:
+        return
+    nodes = sum(t.tree_.node_count for t in trees.trees_.values())
+    # Leaves, and so the text, shrink about in proportion to the examples a leaf must hold.
+    suggested = int(trees.min_samples_leaf * size / MAX_FILE_BYTES * 1.6) + 1
+    raise HitabError([Diagnostic(
+        "L119", f"the trained HFA would be {size / 2**20:.1f} MiB, more than a .hfa file may hold "
+        f"({MAX_FILE_BYTES / 2**20:.0f} MiB): its trees have {nodes:,} nodes", str(target),
+        hint=f"learn smaller trees: --min-samples-leaf {suggested} (min_samples_leaf="
+        f"{suggested}) or a smaller --max-depth")])
 
 
 def _check_loads(text: str, target: Path) -> list[Diagnostic]:

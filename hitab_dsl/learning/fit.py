@@ -57,6 +57,7 @@ from sklearn.base import BaseEstimator
 from sklearn.tree import DecisionTreeClassifier
 
 from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean
+from hitab_dsl.language.parser import MAX_NESTING
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.model import model as m
 
@@ -68,6 +69,12 @@ _PLAIN = frozenset({float, int, bool})  # fast path of the number check (ABC che
 
 class TrainingError(HitabError):
     """Training cannot go on: ``diagnostics`` holds every error found (and the warnings)."""
+
+
+MAX_TREE_DEPTH = MAX_NESTING - 4
+"""The deepest learned tree: written out, a tree of depth d nests d + 4 levels of braces in a
+controller's HFA (controller, hfa, from, the splits, a distribution leaf), and a .hfa file
+nests at most MAX_NESTING (E107)."""
 
 
 class StateTrees(BaseEstimator):
@@ -237,13 +244,24 @@ class StateTrees(BaseEstimator):
             # constant stand-in column, which no split can use and no export mentions).
             x = X[rows] if X.shape[1] else np.zeros((len(rows), 1))
             y = np.array([index[e.target] for e in mine], dtype=np.int64)
+            # Never deeper than a .hfa file can nest: the limit only stops splitting, so a tree
+            # that stays above it is exactly the tree an unlimited fit gives.
+            limit = MAX_TREE_DEPTH if self.max_depth is None else min(self.max_depth,
+                                                                      MAX_TREE_DEPTH)
             tree = DecisionTreeClassifier(random_state=self.random_state,
                                           criterion=self.criterion,
                                           min_samples_leaf=self.min_samples_leaf,
-                                          max_depth=self.max_depth)
+                                          max_depth=limit)
             tree.fit(x, y)
             trees[state] = tree
             used[state] = mine
+            capped = self.max_depth is None or self.max_depth > MAX_TREE_DEPTH
+            if capped and tree.get_depth() >= MAX_TREE_DEPTH:
+                found.append(Diagnostic(
+                    "WL138", f"the tree of state `{state}` reached depth {MAX_TREE_DEPTH}, the "
+                    "deepest a .hfa file holds; deeper splits were not learned", hfa.path,
+                    decl.span, hint="many contradictory examples make deep trees: give "
+                    "min_samples_leaf (--min-samples-leaf) or a smaller max_depth (--max-depth)"))
             found.extend(self._check_state(state, mine, x, y))
         return trees, used, diagnostics
 

@@ -55,6 +55,7 @@ from typing import IO, Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from hitab_dsl.atomic import atomic_write
+from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
 from hitab_dsl.diagnostics import Diagnostic, Related, Span, did_you_mean
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.model import model as m
@@ -498,29 +499,17 @@ class _Reader:
 
     def _bytes(self) -> bytes | None:
         try:
-            size = os.stat(self.path).st_size
-            if os.path.isdir(self.path):
-                self.add("T100", "is a directory, not a trace file")
-                return None
-        except OSError as error:
-            self.add("T100", f"cannot read the trace: {error.strerror or error}")
-            return None
-        if size > self.max_bytes:
-            self.add("T101", f"trace is {size:,} bytes, larger than the limit of "
+            return read_capped(self.path, self.max_bytes)
+        except InputTooLarge as error:
+            self.add("T101", f"trace is {error.size:,} bytes, larger than the limit of "
                      f"{self.max_bytes:,} bytes; not read",
                      hint="split the demonstration into several traces, or raise max_bytes")
-            return None
-        try:
-            with open(self.path, "rb") as handle:
-                data = handle.read(self.max_bytes + 1)
+        except UnreadableInput as error:
+            self.add("T100", f"cannot read the trace: it {error.reason}",
+                     hint="a trace is a regular JSON Lines file")
         except OSError as error:
             self.add("T100", f"cannot read the trace: {error.strerror or error}")
-            return None
-        if len(data) > self.max_bytes:  # grew while we looked
-            self.add("T101", f"trace is larger than the limit of {self.max_bytes:,} bytes; "
-                     "not read", hint="split the demonstration into several traces")
-            return None
-        return data
+        return None
 
     def _lines(self, data: bytes) -> list[tuple[int, bytes]]:
         """(line number, raw bytes) of every line worth parsing; handles a truncated end."""

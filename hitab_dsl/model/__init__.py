@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Mapping
+from typing import Iterator, Mapping
 
 from hitab_dsl.model.loader import discover, load_files
 from hitab_dsl.model.model import Library
@@ -22,12 +24,27 @@ def load_library(path: str | Path, *, unsaved: Mapping[Path, str] | None = None)
     if len(groups) != 1:
         raise ValueError(f"{path} holds {len(groups)} libraries; use load_libraries()")
     root, starts = groups[0]
-    return resolve(load_files(root, starts, unsaved))
+    with _collector_paused():
+        return resolve(load_files(root, starts, unsaved))
 
 
 def load_libraries(paths: list[str | Path]) -> list[Library]:
     """Every library among ``paths`` (see :func:`hitab_dsl.model.loader.discover`)."""
-    return [resolve(load_files(root, starts)) for root, starts in discover(list(paths))]
+    with _collector_paused():
+        return [resolve(load_files(root, starts)) for root, starts in discover(list(paths))]
+
+
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Loading builds a large, acyclic structure and frees almost nothing until it is done: the
+    cyclic garbage collector would only rescan the growing heap (a fifth of the time)."""
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
 
 
 __all__ = ["Library", "load_library", "load_libraries"]

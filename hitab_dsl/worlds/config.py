@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean
+from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean, shorten
+from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
 
 # Box radius in world units for a box needing ``size`` agents: BOX_RADIUS_SCALE * sqrt(size),
 # unless the config gives ``box_radius_scale``. Area grows with the number of pullers:
@@ -32,6 +33,28 @@ from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean
 BOX_RADIUS_SCALE = 1.0
 # Boxes together may cover at most this share of the arena (so that random placement works).
 MAX_BOX_COVER = 0.25
+
+#: The largest value each whole-number key accepts: a config asking for more is refused up
+#: front (C104, naming the limit), not a memory blow-up or a numpy overflow later. The paper's
+#: largest world has 625 agents and runs 100,000 steps; these leave room for far more.
+LIMITS = {
+    "agents": 100_000,
+    "robots": 1_000,
+    "size": 10_000,          # agents needed to pull one box
+    "count": 100_000,        # boxes of one size
+    "steps": 1_000_000_000,
+    "runs": 100_000,
+    "stay": 1_000_000_000,   # ticks the boss stays
+}
+MAX_BOXES = 100_000
+"""All boxes of a forage world together."""
+MAX_TICK = 1_000_000_000
+"""The latest tick a config may name (the boss's entrance)."""
+MAX_SEED = 2**63 - 1
+"""Seeds are stored with results as 64-bit integers."""
+MAX_NESTING = 32
+"""Deepest nesting of ``[...]`` and ``{...}`` in a config (C100): configs need three or four
+levels; without a limit, thousands would overflow the TOML reader's recursion."""
 
 
 @dataclass(frozen=True)
@@ -141,7 +164,14 @@ class _Checker:
             self.error("C102", (*prefix, key), f"must be a positive integer, not {value!r}")
             return default
         if value <= 0:
-            self.error("C104", (*prefix, key), f"must be a positive integer, got {value}")
+            self.error("C104", (*prefix, key), f"must be a positive integer, got "
+                       f"{shorten(str(value))}")
+            return default
+        limit = LIMITS.get(key, MAX_SEED)
+        if value > limit:
+            self.error("C104", (*prefix, key), f"must be at most {limit:,}, got "
+                       f"{shorten(str(value))}", "the limits are in hitab_dsl/worlds/config.py "
+                       "(LIMITS) and docs/worlds.md")
             return default
         return value
 
@@ -181,6 +211,11 @@ class _Checker:
 
 
 def _parse(text: str, path: str) -> tuple[dict[str, Any] | None, list[Diagnostic]]:
+    deep = _too_deep(text)
+    if deep is not None:
+        return None, [Diagnostic("C100", f"arrays or tables nested deeper than {MAX_NESTING} "
+                                 "levels", path, Span(*deep, *deep),
+                                 "a world config needs a few levels at most")]
     try:
         return tomllib.loads(text), []
     except tomllib.TOMLDecodeError as error:
@@ -188,6 +223,30 @@ def _parse(text: str, path: str) -> tuple[dict[str, Any] | None, list[Diagnostic
         span = Span(int(found[1]), int(found[2]), int(found[1]), int(found[2])) if found else \
             Span(0, 0, 0, 0)
         return None, [Diagnostic("C100", f"not valid TOML: {error}", path, span)]
+    except ValueError:  # Python's int() refuses integers of more than 4,300 digits
+        long = re.search(r"[0-9_]{4000,}", text)
+        line = text.count("\n", 0, long.start()) + 1 if long else 0
+        column = long.start() - text.rfind("\n", 0, long.start()) if long else 0
+        return None, [Diagnostic("C100", "a number with thousands of digits", path,
+                                 Span(line, column, line, column),
+                                 "whole numbers in configs fit in 64 bits")]
+
+
+_TOML_STRING_OR_COMMENT = re.compile(
+    r'"""(?:\\.|[^\\])*?"""' r"|'''[\s\S]*?'''" r'|"(?:\\.|[^"\\\n])*"' r"|'[^'\n]*'" r"|#[^\n]*")
+
+
+def _too_deep(text: str) -> tuple[int, int] | None:
+    """(line, column) where ``[``/``{`` nesting first exceeds MAX_NESTING, strings and
+    comments left out, or None."""
+    blanked = _TOML_STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text)
+    depth = 0
+    for match in re.finditer(r"[\[\]{}]", blanked):
+        depth += 1 if match.group() in "[{" else -1
+        if depth > MAX_NESTING:
+            offset = match.start()
+            return text.count("\n", 0, offset) + 1, offset - text.rfind("\n", 0, offset)
+    return None
 
 
 def check_config(text: str, path: str = "<config>") -> tuple[ForageConfig | None, list[Diagnostic]]:
@@ -210,8 +269,9 @@ def _check_forage(data: dict[str, Any],
     dt = checker.number(data, "dt", ForageConfig.dt, code="C103")
     agents = checker.positive_int(data, "agents", ForageConfig.agents)
     seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        checker.error("C107", ("seed",), f"must be a non-negative integer, not {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        checker.error("C107", ("seed",), f"must be an integer from 0 to {MAX_SEED:,}, not "
+                      f"{shorten(repr(seed))}")
         seed = 0
 
     deposit_table = checker.table(data, "deposit")
@@ -246,6 +306,9 @@ def _check_forage(data: dict[str, Any],
         checker.unknown(entry, _BOX_KEYS, ("boxes", index))
         kinds.append(BoxKind(checker.positive_int(entry, "size", 5, ("boxes", index)),
                              checker.positive_int(entry, "count", 10, ("boxes", index))))
+    if sum(kind.count for kind in kinds) > MAX_BOXES:
+        checker.error("C104", ("boxes",), f"{sum(k.count for k in kinds):,} boxes in all; at "
+                      f"most {MAX_BOXES:,}")
     sizes = [kind.size for kind in kinds]
     for size in sorted(set(sizes)):
         if sizes.count(size) > 1:
@@ -404,8 +467,9 @@ def _tick_range(checker: _Checker, table: dict[str, Any], key: str,
                       f"not {value!r}")
         return default
     low, high = value
-    if low < 0 or high < low:
-        checker.error("C104", (*prefix, key), f"must be ticks 0 <= low <= high, got {value!r}")
+    if low < 0 or high < low or high > MAX_TICK:
+        checker.error("C104", (*prefix, key), f"must be ticks 0 <= low <= high <= {MAX_TICK:,}, "
+                      f"got {shorten(repr(value))}")
         return default
     return (low, high)
 
@@ -424,8 +488,9 @@ def _check_patrol(data: dict[str, Any],
     robots = checker.positive_int(data, "robots", d.robots)
     dt = checker.number(data, "dt", d.dt, code="C103")
     seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        checker.error("C107", ("seed",), f"must be a non-negative integer, not {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        checker.error("C107", ("seed",), f"must be an integer from 0 to {MAX_SEED:,}, not "
+                      f"{shorten(repr(seed))}")
         seed = 0
 
     def section(key: str, keys: tuple[str, ...]) -> dict[str, Any]:
@@ -631,11 +696,27 @@ def check_world_config(text: str,
     return check(data, checker)
 
 
+MAX_CONFIG_BYTES = 1024 * 1024
+"""Larger config files are refused before they are read (a config is a few dozen lines)."""
+
+
 def _read(path: Path, check) -> Any:
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise HitabError([Diagnostic("C100", f"cannot read the config: {error}", str(path))])
+        text = read_capped(path, MAX_CONFIG_BYTES).decode("utf-8")
+    except InputTooLarge as error:
+        raise HitabError([Diagnostic("C100", f"the config is {error.size:,} bytes, more than "
+                                     f"the limit of {MAX_CONFIG_BYTES:,}; not read", str(path),
+                                     hint="a world config is a short TOML file")]) from None
+    except UnreadableInput as error:
+        raise HitabError([Diagnostic("C100", f"cannot read the config: it {error.reason}",
+                                     str(path), hint="a config is a regular TOML file")]) from None
+    except UnicodeDecodeError as error:
+        raise HitabError([Diagnostic("C100", f"cannot read the config: invalid UTF-8 at byte "
+                                     f"offset {error.start}", str(path),
+                                     hint="save the file as UTF-8")]) from None
+    except OSError as error:
+        raise HitabError([Diagnostic("C100", f"cannot read the config: "
+                                     f"{error.strerror or error}", str(path))]) from None
     config, diagnostics = check(text, str(path))
     if config is None:
         raise HitabError(diagnostics)
