@@ -141,6 +141,9 @@ def did_you_mean(word: str, candidates: Iterable[str]) -> str | None:
     return "did you mean " + ", ".join(f"`{m}`" for m in matches[:-1]) + f" or `{matches[-1]}`?"
 
 
+_CONTROL_PICTURES = {c: 0x2400 + c for c in range(32) if c != 9} | {127: 0x2421}
+"""Control characters in a shown source line become their Unicode pictures (one column each)."""
+
 SHOWN_LINE = 100
 """Longer source lines are shown as a window of this many characters around the caret."""
 
@@ -162,6 +165,7 @@ def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = Non
         width = 1
         if span.end_line == span.line and span.end_column > span.column:
             width = span.end_column - span.column
+        line = line.translate(_CONTROL_PICTURES)  # a CR or NUL shown, not obeyed
         column = span.column
         if len(line) > SHOWN_LINE:  # a window around the place, not thousands of characters
             start = max(0, min(column - 1 - SHOWN_LINE // 3, len(line) - SHOWN_LINE))

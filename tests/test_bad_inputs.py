@@ -92,7 +92,6 @@ def _tree(depth: int) -> str:
 ACCEPTED = [
     pytest.param(CLEAN, id="clean-sample"),
     pytest.param("\ufeffbehavior F;\r\nhfa H {\r\n  start state A: F;\r\n}\r\n", id="bom-and-crlf"),
-    pytest.param("behavior F;\rhfa H {\r  start state A: F;\r}\r", id="cr-line-ends"),
     pytest.param("behavior\tF;\t// tabs are whitespace\n", id="tabs"),
     pytest.param('// caf\u00e9 \u2014 d\u00e9j\u00e0 vu\n/* \u043e */\nbehavior F;\n',
                  id="non-ascii-in-comments"),
@@ -191,6 +190,9 @@ GRAMMAR = [
     case("control-character", b"behavior F;\x07\n", "E102", 1, 12, message=("U+0007",)),
     case("invalid-utf8", b"behavior F;\nbehavior G\xff;\n", "E101", 2, 11,
          message=("byte offset 22", "0xff")),
+    # docs/language.md allows LF and CRLF line ends only: a lone CR is reported, not read as one.
+    case("lone-cr-line-ends", "behavior F;\rhfa H {\r  start state A: F;\r}\r", "E102", 1, 12,
+         message=("lone CR is not a line end",), hint=("LF or CRLF",)),
     case("truncated-utf8", b"behavior F; // \xe2\x82", "E101", 1, 16,
          message=("byte offset 15",)),
     case("invalid-utf8-after-bom-and-crlf", b"\xef\xbb\xbfbehavior F;\r\nbehavior G\xc0;\r\n",
@@ -354,6 +356,16 @@ SEMANTICS = [
     case("rule-after-true", "behavior F;\nfeature Near: boolean;\nhfa H {\n  features Near;\n"
          "  start state A: F;\n  state B: F;\n  from A { true -> B; Near -> A; }\n"
          "  from B { true -> A; }\n}\n", "W219", 7, 23),
+    # docs/language.md: a rule is reported when an earlier rule always matches first, not only
+    # when it repeats it: a looser threshold on the same feature (hitab_dsl/model/implication.py).
+    case("rule-implied-by-a-looser-threshold", "behavior F;\nfeature Dist: continuous;\n"
+         "hfa H {\n  features Dist;\n  start state A: F;\n  state B: F;\n"
+         "  from A { Dist < 5 -> B; Dist < 3 -> A; }\n  from B { true -> A; }\n}\n",
+         "W219", 7, 27, related=("t.hfa", 7, 12)),
+    case("rule-implied-by-a-category-set", "behavior F;\nfeature C: categorical {r, g, b};\n"
+         "feature N: boolean;\nhfa H {\n  features C, N;\n  start state A: F;\n  state B: F;\n"
+         "  from A { C in {r, g} or N -> B; C == g and not N -> A; }\n"
+         "  from B { true -> A; }\n}\n", "W219", 8, 35),
     # 21. reachability and flags
     case("unreachable-state", "behavior F;\nhfa H {\n  start state A: F;\n  state B: F;\n"
          "  from A { true -> A; }\n  from B { true -> A; }\n}\n", "W221", 4, 9,
@@ -386,6 +398,10 @@ SEMANTICS = [
     case("aggregate-of-feature-subordinate-lacks", CTRL + "controller Boss over Ant {\n"
          "  feature N = any(Nearr);\n  hfa Lead { start state A: direct F; }\n}\n",
          "E240", 6, 19, message=("expose no feature `Nearr`",), hint=("`Near`",)),
+    # docs/language.md: mean/min/max aggregate numeric features only (fraction for booleans).
+    case("mean-of-a-boolean-feature", CTRL + "controller Boss over Ant {\n"
+         "  feature N = mean(Near);\n  hfa Lead { start state A: direct F; }\n}\n",
+         "E232", 6, 20, message=("`Near` is boolean",), hint=("fraction(Near)",)),
     case("direct-outside-controller", "behavior F;\nhfa H { start state A: direct F; }\n",
          "E226", 2, 24),
     case("direct-of-unknown-subordinate-behavior", CTRL + "controller Boss over Ant {\n"
@@ -433,6 +449,10 @@ LAYOUTS = [
          "level 0: Ant runs F; }\n", "E202", 5, 30, hint=("`Boss`",)),
     case("unknown-hfa-of-controller", KINDS + "layout L { roots 1; level 1: Boss runs Laed "
          "over 5; level 0: Ant runs F; }\n", "E308", 5, 40, hint=("`Lead`",)),
+    # docs/language.md: an agent level running a controller's HFA is E308 (not "unknown").
+    case("agent-level-runs-a-controller-hfa", KINDS + "layout L { roots 1; level 1: Boss runs "
+         "Lead over 5; level 0: Ant runs Lead; }\n", "E308", 5, 71,
+         message=("agent kind `Ant` cannot run `Lead`", "controller `Boss`")),
     case("layout-too-large", KINDS + "layout L { roots 1000; level 2: Top runs Rule over 1000; "
          "level 1: Boss runs Lead over 1000; level 0: Ant runs F; }\n", "E309", 5, 8,
          message=("1001001000 units",)),

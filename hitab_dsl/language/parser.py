@@ -407,7 +407,9 @@ class _LexerRun:
 def _normalize(text: str) -> str:
     if text.startswith("\ufeff"):
         text = text[1:]
-    return text.replace("\r\n", "\n").replace("\r", "\n")
+    # CRLF line ends become LF; a lone CR is not a line end (docs/language.md) and stays, for
+    # _scan_characters to report (E102).
+    return text.replace("\r\n", "\n")
 
 
 _STRING_OR_COMMENT = re.compile(r'"([^"\\\n]|\\.)*"|//[^\n]*|/\*(.|\n)*?\*/')
@@ -421,6 +423,10 @@ def _scan_characters(text: str, path: str) -> Diagnostic | None:
         code = ord(ch)
         if code < 0x20 or code == 0x7F or 0x80 <= code < 0xA0:
             span = _span_at(text, match.start())
+            if ch == "\r":
+                return _diag("E102", "carriage return (U+000D) not followed by a newline: a "
+                             "lone CR is not a line end", path, span,
+                             "save the file with LF or CRLF line ends")
             label = "NUL byte" if code == 0 else f"control character U+{code:04X}"
             return _diag("E102", f"{label} in source", path, span,
                          "remove it; only tabs and newlines are allowed as control characters")

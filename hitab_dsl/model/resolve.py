@@ -12,6 +12,7 @@ ignoring case.
 
 from __future__ import annotations
 
+import functools
 import graphlib
 import math
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from typing import Callable, Iterable
 from hitab_dsl.diagnostics import NOWHERE, Diagnostic, DiagnosticSink, Related, Span, did_you_mean
 from hitab_dsl.language import ast
 from hitab_dsl.model import model as m
+from hitab_dsl.model.implication import implies
 from hitab_dsl.model.loader import LoadedFiles
 
 MAX_LAYOUT_UNITS = 10_000_000
@@ -88,6 +90,10 @@ class _Namespace:
 
     def names(self) -> list[str]:
         return [e.name for e in self.entries.values()]
+
+
+NUMERIC_KINDS = ("continuous", "angle")
+"""Feature kinds ``mean``, ``min``, ``max``, ``argmax`` and ``argmin`` aggregate."""
 
 
 @dataclass
@@ -398,7 +404,19 @@ class _Resolver:
                                 hint=f"write e.g. `{function}(DistanceTo(Deposit))`; use any/all/"
                                 "count/fraction for conditions")
                 return None
-            return self._subordinate_call(expr.feature, features, kinds, scope)
+            feature = self._subordinate_call(expr.feature, features, kinds, scope)
+            if feature is not None and feature.kind not in NUMERIC_KINDS:
+                what = "a condition" if feature.kind == "boolean" else "a category"
+                self.sink.error("E232", f"`{function}` needs a numeric subordinate feature; "
+                                f"`{feature.name}` is {feature.kind} ({what}, not a number)",
+                                scope.path, _expr_span(expr),
+                                hint=f"write `fraction({expr.feature.name.text})` for the share "
+                                "of subordinates where it holds, or any/all/count"
+                                if feature.kind == "boolean" else "test its values with "
+                                "any/all/count/fraction, e.g. "
+                                f"`fraction({expr.feature.name.text} == {(feature.values or ('v',))[0]})`")
+                return None
+            return feature
         for node in ast.walk_expr(expr):
             if isinstance(node, ast.Raised):
                 self._flag(node.flag, scope)
@@ -580,7 +598,7 @@ class _Resolver:
             if isinstance(item, ast.AnyBlock):
                 for rule in item.rules:
                     hfa.any_rules.append(self._rule(rule, hfa, None, scope))
-                self._check_shadowed_rules(item.rules, path)
+                self._check_shadowed_rules(item.rules, path, hfa)
             elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock)):
                 state = item.state.text
                 if state not in hfa.states:
@@ -597,7 +615,7 @@ class _Resolver:
                 seen_blocks[state] = item.span
                 if isinstance(item, ast.RulesBlock):
                     hfa.rules[state] = [self._rule(r, hfa, state, scope) for r in item.rules]
-                    self._check_shadowed_rules(item.rules, path)
+                    self._check_shadowed_rules(item.rules, path, hfa)
                 else:
                     hfa.learned[state] = self._learned(item, hfa, scope)
         for column in hfa.columns:
@@ -993,11 +1011,12 @@ class _Resolver:
                             path, value.span,
                             hint=did_you_mean(value.text, values) or "values: " + ", ".join(values))
 
-    def _check_shadowed_rules(self, rules: tuple[ast.Rule, ...], path: str) -> None:
+    def _check_shadowed_rules(self, rules: tuple[ast.Rule, ...], path: str,
+                              hfa: m.HfaDef) -> None:
+        column_of = functools.partial(m.column_of, hfa)
         for index, rule in enumerate(rules):
             for earlier in rules[:index]:
-                always = isinstance(earlier.condition, ast.Constant) and earlier.condition.value
-                if earlier.condition == rule.condition or always:
+                if implies(rule.condition, earlier.condition, column_of):
                     self.sink.warning("W219", "this rule can never fire: an earlier rule of the "
                                       "block matches whenever it does", path, rule.span,
                                       hint="rules are tried in order and the first match wins; "
@@ -1248,6 +1267,15 @@ class _Resolver:
             level_def.arguments = self._bind(hfa.params, level.runs, _Scope(
                 scope.path, scope.visible, controller), f"hfa `{hfa.qualified}`")
         elif level.kind.text in lib.agents:
+            owners = [c.name for c in lib.controllers.values() if name.text in c.hfas]
+            if owners and name.text not in lib.behaviors and name.text not in lib.hfas:
+                self.sink.error("E308", f"agent kind `{level.kind.text}` cannot run "
+                                f"`{name.text}`: it is an HFA of controller `{owners[0]}`",
+                                scope.path, name.span,
+                                hint="an agent level runs one of the library's basic behaviors "
+                                "or top-level HFAs; a controller's HFA runs on a controller "
+                                "level")
+                return
             entry = self._lookup("behavior", name, scope)
             if entry is None:
                 return
