@@ -32,8 +32,9 @@ def trained(tmp_path_factory: pytest.TempPathFactory):
     library = load_library(folder)
     goto = demonstrate_goto(library, seed=3)
     wander = demonstrate_wander(library, seed=5)
-    goto.session.save(folder / "goto_trained.hfa", new_name="GotoTrained")
-    wander.session.save(folder / "wander_trained.hfa", new_name="WanderTrained")
+    # Replacing the copies of the shipped trained files on purpose: a session says so.
+    goto.session.save(folder / "goto_trained.hfa", new_name="GotoTrained", overwrite=True)
+    wander.session.save(folder / "wander_trained.hfa", new_name="WanderTrained", overwrite=True)
     reloaded = load_library(folder)
     assert reloaded.ok, [f"{d.location()} {d.message}" for d in reloaded.errors]
     return goto, wander, reloaded

@@ -15,6 +15,15 @@ correction — otherwise the demonstrator's intervention would leave no trace.
 ``once``, and a flag state (it returns to the start state at once, docs/semantics.md S6, so its
 transition function is never consulted and a default example for it would teach nothing).
 
+Feature values are recorded as the 32-bit floats scikit-learn learns from (it casts every
+feature to float32 before fitting, and the tree walker compares float32-cast features): the
+trees are exactly those full precision would give, and a trace no longer carries the last bits
+of a float64 value. Those bits depend on the machine: sin, cos, arctan2 and the like are not
+correctly rounded, and their last bit differs between C libraries and CPUs (glibc's FMA
+variants, numpy's AVX-512 routines). With all 17 digits in the trace, the committed patrol
+traces regenerated elsewhere with last-digit differences and the trained files, which name
+their traces by hash, changed with them (issue 10).
+
 Nothing here touches a world or an interpreter: :class:`Recorder` only numbers the examples it
 makes, so the rule can be tested on its own and reused by any front end (notebook, scripted
 demonstrator, the training session of :mod:`hitab_dsl.runtime.session`).
@@ -24,6 +33,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Mapping
+
+import numpy as np
 
 from hitab_dsl.learning.examples import Example, ExampleKind
 
@@ -42,6 +53,16 @@ def record(previous: str, chosen: str, features: Mapping[str, float], *, once: b
     if not once:
         out.append((chosen, chosen, ExampleKind.DEFAULT))
     return out
+
+
+def as_learned(value: float) -> float:
+    """``value`` as scikit-learn learns it: rounded to the nearest float32. A value outside the
+    float32 range is kept as it is, for training to report (L104) rather than see infinity."""
+    rounded = np.float32(value) if abs(value) <= FLOAT32_MAX else None
+    return float(rounded) if rounded is not None else float(value)
+
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass
@@ -63,6 +84,7 @@ class Recorder:
         for source, target, kind in record(previous, chosen, features, once=once,
                                            correction=correction):
             out.append(Example(self.next_id, tick, self.agent, self.hfa, dict(self.bindings),
-                               source, target, dict(features), kind))
+                               source, target, {k: as_learned(v) for k, v in features.items()},
+                               kind))
             self.next_id += 1
         return out
