@@ -171,7 +171,8 @@ class Statement:
 
     @property
     def label(self) -> str:
-        return self.attrs.get("label", "")
+        # Expanded diagrams label their edges with xlabel (placed clear of other labels).
+        return self.attrs.get("label", self.attrs.get("xlabel", ""))
 
     @property
     def text(self) -> str:
@@ -270,11 +271,24 @@ def test_every_hfa_as_state_machine(library: m.Library, expand: bool) -> None:
         assert hfa_dot(library, name, expand=expand).source == source, "not deterministic"
 
 
+def legend_conditions(source: str) -> list[str]:
+    raw = re.search(r'"?#legend"? \[label="((?:[^"\\]|\\.)*)"', source)
+    if raw is None:
+        return []
+    out = []
+    for line in raw.group(1).split("\\l"):
+        line = re.sub(r"^(\[\d+\]|\(unlabelled\)) ", "", line)
+        out.extend(part.split(": ", 1)[1] for part in line.split("; ") if " → " in part)
+    return [text.replace('\\"', '"').replace("\\\\", "\\") for text in out]
+
+
 def _check_edges(graph, source: str) -> None:
     top = [e for e in edges(source) if "/" not in e.ids[0] or e.ids[0].count("/") == 1
            and e.ids[0].endswith("/#start")]
-    labels = [e.text for e in top]
-    any_labels = [e.text for e in top if e.ids[0] == "#any"]
+    # A label that would land on another is drawn as "[n]" and written out in the legend,
+    # one `ends: condition` per line (several joined by "; ").
+    labels = [e.text for e in top] + legend_conditions(source)
+    any_labels = [e.text for e in top if e.ids[0] == "#any"] + legend_conditions(source)
     for source_state, target, key, data in graph.edges(keys=True, data=True):
         kind = data["kind"]
         condition = data["condition"]
@@ -283,10 +297,18 @@ def _check_edges(graph, source: str) -> None:
         elif kind == "rule":
             assert condition in labels
         elif kind == "learned":
-            text = f"learned: {condition} (p≤{data['probability']:.3g})"
-            assert text in labels
+            text = data["label"] + (f" (p≤{data['probability']:.3g})"
+                                    if data["probability"] < 1 else "")
+            if data["stay"]:  # a learned stay edge is hidden unless asked for
+                assert not [e for e in top if e.ids == [source_state, target]
+                            and e.text == text]
+            else:
+                assert text in labels
         elif kind == "return":
             returns = [e for e in top if e.text == condition]
+            if not returns:  # drawn as a reference: listed in the legend, still dotted
+                assert condition in labels
+                returns = [e for e in top if e.attrs.get("style") == "dotted"]
             assert returns and all(e.attrs["style"] == "dotted" for e in returns)
     for edge in top:
         if edge.ids[0] == "#any":
@@ -424,7 +446,7 @@ def test_labels_escape_quotes_backslashes_and_html(embedded: m.Library) -> None:
 def test_long_conditions_wrap_at_connectives(embedded: m.Library) -> None:
     source = hfa_dot(embedded, "Goto").source
     # Go wins on both sides of the `dist` split, so that test drops out of its summary.
-    assert "learned: DirectionTo(X) <= 0.25 (p≤1)" in [e.text for e in edges(source)]
+    assert "DirectionTo(X) <= 0.25" in [e.text for e in edges(source)]
     long = [e for e in edges(source) if e.text.startswith("DirectionTo(X) > 0.3 or")]
     assert long and "\n" in long[0].label
     for line in long[0].label.split("\n")[1:]:
@@ -587,3 +609,103 @@ def test_cli_several_libraries(embedded_dir: Path, tmp_path: Path,
 
 def test_cli_missing_output_option(embedded_dir: Path) -> None:
     assert main(["render", str(embedded_dir)]) == 2
+
+
+# ---- trained HFAs read as the paper's figures ------------------------------------------------
+
+READABLE = """\
+behavior Go;
+behavior Stop;
+behavior Done raises done;
+feature Finished: boolean;
+feature Color: categorical {red, green, blue};
+feature Dist: continuous;
+hfa H {
+    features Finished, Color, Dist;
+    start state A: Go;
+    state B: Stop;
+    state C: Go;
+    from A learned {
+        provenance { examples 9; }
+        if Finished <= 0.5 {
+            if Color <= 0.5 {
+                -> B samples 2;
+            } else {
+                if Dist <= 0.9500000000000001 {
+                    -> {C: 0.75, A: 0.25} samples 4;
+                } else {
+                    -> A samples 2;
+                }
+            }
+        } else {
+            -> {C: 0.6, B: 0.4} samples 5;
+        }
+    }
+}
+"""
+
+
+def test_learned_edges_read_as_the_paper_draws_them(tmp_path: Path) -> None:
+    """Thresholds rounded (the file keeps them whole), booleans as `Done`/`not Done`,
+    categories by name; `(p≤x)` only where the choice is uncertain; stays hidden."""
+    path = tmp_path / "h.hfa"
+    path.write_text(READABLE, encoding="utf-8")
+    library = load_library(path)
+    assert library.ok, library.errors
+    source = hfa_dot(library, "H").source
+    shown = {(e.ids[0], e.ids[1]): e.text for e in edges(source) if len(e.ids) == 2}
+    assert shown[("A", "B")] == "not Finished and Color = red"
+    assert shown[("A", "C")] == ("(not Finished and Color in {green, blue} and Dist <= 0.95) "
+                                 "or Finished (p≤0.75)")
+    assert ("A", "A") not in shown, "the learned stay edge is drawn"
+    assert "0.9500000000000001" not in source and "<= 0.5" not in source
+    legend = [s for s in statements(source) if s.ids == ["#legend"]][0]
+    assert "1 learned stay-in-state edge" in legend.label and "(p≤x)" in legend.label
+    with_stay = {(e.ids[0], e.ids[1]) for e in edges(hfa_dot(library, "H", stay=True).source)
+                 if len(e.ids) == 2}
+    assert ("A", "A") in with_stay
+    # The graph keeps the exact text for tools; the label is for people.
+    graph = hfa_graph(library, "H")
+    exact = {(u, v): d["condition"] for u, v, d in graph.edges(data=True)}
+    assert "0.9500000000000001" in exact[("A", "A")]
+
+
+def test_cli_stay_option(tmp_path: Path) -> None:
+    path = tmp_path / "h.hfa"
+    path.write_text(READABLE, encoding="utf-8")
+    out = tmp_path / "h.dot"
+    assert main(["render", str(path), "--hfa", "H", "--stay", "-o", str(out)]) == 0
+    assert '"A" -> "A"' in out.read_text() or "A -> A" in out.read_text()
+    assert main(["render", str(path), "--stay", "-o", str(out)]) == 2  # --hfa needed
+
+
+def _label_boxes(svg: str) -> list[tuple[str, str, float, float, float, float]]:
+    """(group kind, text, x0, y0, x1, y1) of every text of the SVG, boxes estimated from the
+    font size (0.6 of it per character: generous, so that touching labels count too)."""
+    import html
+
+    out = []
+    for group in re.finditer(r'<g id="[^"]*" class="(node|edge|cluster)">(.*?)</g>', svg, re.S):
+        for t in re.finditer(r'<text text-anchor="(\w+)" x="([-\d.]+)" y="([-\d.]+)"[^>]*'
+                             r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.group(2)):
+            anchor, x, y, size = t.group(1), float(t.group(2)), float(t.group(3)), \
+                float(t.group(4))
+            text = html.unescape(t.group(5))
+            width = 0.6 * size * len(text)
+            x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
+            out.append((group.group(1), text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
+    return out
+
+
+@needs_dot
+@pytest.mark.parametrize("path, name", [(ROOT / "library" / "forage", "ForageTrained"),
+                                        (ROOT / "library" / "patrol", "PatrolTrained")])
+def test_expanded_labels_do_not_overlap(path: Path, name: str) -> None:
+    svg = hfa_svg(load_library(path), name, expand=True)
+    assert svg is not None
+    boxes = _label_boxes(svg)
+    assert sum(b[0] == "edge" for b in boxes) > 5
+    clashes = [(p[1], q[1]) for i, p in enumerate(boxes) for q in boxes[i + 1:]
+               if "edge" in (p[0], q[0]) and p[2] < q[4] and q[2] < p[4] and p[3] < q[5]
+               and q[3] < p[5]]
+    assert not clashes, clashes

@@ -24,15 +24,18 @@ from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, rend
 @click.option("--layout", "layout_name", metavar="NAME", help="Draw this hierarchy layout.")
 @click.option("--expand", is_flag=True,
               help="With --hfa: draw states that run other HFAs as nested clusters.")
+@click.option("--stay", is_flag=True,
+              help="With --hfa: also draw the learned edges from a state to itself (hidden by "
+              "default: every learned state has one).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Where to write the diagram: " + ", ".join(FORMATS) + ".")
 def render(library: str, hfa_name: str | None, layout_name: str | None, expand: bool,
-           output: str) -> int:
+           stay: bool, output: str) -> int:
     """Draw an HFA, a hierarchy layout, or (with neither option) the library's uses-graph."""
     if hfa_name is not None and layout_name is not None:
         raise click.UsageError("give --hfa or --layout, not both")
-    if expand and hfa_name is None:
-        raise click.UsageError("--expand only applies with --hfa")
+    if (expand or stay) and hfa_name is None:
+        raise click.UsageError(f"--{'expand' if expand else 'stay'} only applies with --hfa")
     suffix = Path(output).suffix.lower()
     if suffix not in FORMATS:
         click.echo(f"error: cannot render to `{output}`: the output must end in "
@@ -43,7 +46,7 @@ def render(library: str, hfa_name: str | None, layout_name: str | None, expand: 
         return lib
     try:
         if hfa_name is not None:
-            dot = hfa_dot(lib, hfa_name, expand=expand)
+            dot = hfa_dot(lib, hfa_name, expand=expand, stay=stay)
         elif layout_name is not None:
             dot = layout_dot(lib, layout_name)
         else:

@@ -26,6 +26,10 @@ kind           ``"any"`` (any-state rule), ``"rule"``, ``"learned"`` or ``"retur
                (a flag state going back to the start state)
 priority       the order in which hand-written rules are tried (any rules first)
 condition      the condition as .hfa text (rules), or a summary of the tree paths
+label          the condition for people: as written (rules); for learned edges the summary
+               with rounded thresholds, ``Done`` / ``not Done`` for booleans and ``Color = red``
+               for categories (graphs.text.tree_summary)
+stay           True for a learned edge from a state to itself (diagrams hide these by default)
 probability    for learned edges: the largest leaf probability of this target
 =============  =====================================================================
 
@@ -63,27 +67,37 @@ def hfa_graph(library: m.Library, name: str) -> nx.MultiDiGraph:
                        directs=dict(state.directs),
                        start=state.name == hfa.start, flags=state.raises, once=state.once,
                        line=state.span.line, column=state.span.column)
+    def describe(call: ast.Call) -> tuple[str, tuple[str, ...]] | None:
+        column = m.column_of(hfa, call)
+        return (column.kind, column.values) if column is not None else None
+
     for source in hfa.states:
         for index, rule in enumerate(hfa.any_rules):
             if rule.target in hfa.states:
+                text = expr_text(rule.condition)
                 graph.add_edge(source, rule.target, key=f"any:{index}", kind="any",
-                               priority=index, condition=expr_text(rule.condition))
+                               priority=index, condition=text, label=text, stay=False)
         priority = len(hfa.any_rules)
         for index, rule in enumerate(hfa.rules.get(source, [])):
             if rule.target in hfa.states:
+                text = expr_text(rule.condition)
                 graph.add_edge(source, rule.target, key=f"rule:{index}", kind="rule",
-                               priority=priority + index, condition=expr_text(rule.condition))
+                               priority=priority + index, condition=text, label=text,
+                               stay=False)
         tree = hfa.learned.get(source)
         if tree is not None:
+            readable = tree_summary(tree.root, describe)
             for target, (condition, probability) in tree_summary(tree.root).items():
                 if target in hfa.states:
                     graph.add_edge(source, target, key="learned", kind="learned",
                                    priority=priority, condition=condition,
+                                   label=readable[target][0], stay=source == target,
                                    probability=probability)
         state = hfa.states[source]
         if state.is_flag_state and hfa.start is not None:
+            text = "raise " + ", ".join(state.raises)
             graph.add_edge(source, hfa.start, key="return", kind="return", priority=-1,
-                           condition="raise " + ", ".join(state.raises))
+                           condition=text, label=text, stay=False)
     return graph
 
 

@@ -10,8 +10,13 @@ The look follows Figure 3 of the paper:
 - flag states are double octagons that list the flags they raise; the dotted edge from a flag
   state back to the start state is the automaton resetting after it raised its flags;
 - hand-written rules are solid edges labelled with their condition; ``any`` rules are drawn once,
-  dashed, from a small ``any`` node; learned trees are labelled
-  ``learned: <summary> (p≤0.75)``, where ``p`` is the largest leaf probability of that target;
+  dashed, from a small ``any`` node; learned trees are blue edges labelled with where the tree
+  most likely chooses that state, as the paper's figures read: thresholds rounded to three
+  digits (the file keeps every digit), booleans as ``Done`` / ``not Done``, categories as
+  ``Color = red``; ``(p≤0.75)`` follows when even the likeliest leaf is not certain;
+- a learned "stay in this state" edge is left out unless ``stay=True`` (every learned state
+  has one: the examples that kept the demonstrator in it), and the legend says how many;
+- a legend under the diagram explains the kinds of edges it shows;
 - with ``expand=True`` a state that runs (or directs its subordinates to run) another HFA is a
   cluster holding that HFA's states, recursively down to :data:`MAX_DEPTH` levels.
 
@@ -58,6 +63,9 @@ MAX_DEPTH = 4
 
 LAYOUT_WIDTH = 5
 """How many children of a unit a layout diagram shows before ``… N more``."""
+
+LAYOUT_ROUNDS = 5
+"""At most this many layouts of one HFA diagram while labels are found on top of others."""
 
 LABEL_WIDTH = 44
 """Edge labels longer than this many characters are wrapped at spaces."""
@@ -111,6 +119,12 @@ def _probability(value: float) -> str:
     return f"{value:.3g}"
 
 
+def _state_of(node_id: str) -> str:
+    """The state a node id of an expanded diagram stands for: ``A/B/#start`` -> ``B``."""
+    parts = [p for p in str(node_id).split("/") if p and not p.startswith("#")]
+    return parts[-1] if parts else str(node_id)
+
+
 def _plain(qualified: str) -> str:
     return qualified.split(".")[-1]
 
@@ -126,11 +140,13 @@ def _runs(data: dict) -> str:
     return data["behavior"]
 
 
-def hfa_dot(library: m.Library, name: str, expand: bool = False) -> graphviz.Digraph:
+def hfa_dot(library: m.Library, name: str, expand: bool = False,
+            stay: bool = False) -> graphviz.Digraph:
     """The HFA ``name`` (qualified or a unique plain name) drawn as a state machine.
 
     Raises KeyError (with close matches) for an unknown name. With ``expand`` a state that runs
-    another HFA is drawn as a cluster containing that HFA, recursively to :data:`MAX_DEPTH`.
+    another HFA is drawn as a cluster containing that HFA, recursively to :data:`MAX_DEPTH`;
+    with ``stay`` the learned edges from a state to itself are drawn too.
     """
     hfa = library.hfa(name)
     title = f"hfa {hfa.qualified}"
@@ -139,22 +155,88 @@ def hfa_dot(library: m.Library, name: str, expand: bool = False) -> graphviz.Dig
     if hfa.scope is not None and hfa.scope in library.controllers:
         controller = library.controllers[hfa.scope]
         title += f"  (controller {controller.name} over {' | '.join(controller.subordinates)})"
-    dot = graphviz.Digraph(name=_id(hfa.qualified), comment=_escape(title))
-    dot.attr("graph", label=_label(title), labelloc="t", rankdir="LR", fontname=FONT,
-             compound="true" if expand else None, nodesep="0.4", ranksep="0.6")
-    dot.attr("node", fontname=FONT, fontsize="12")
-    dot.attr("edge", fontname=FONT, fontsize="10")
-    _HfaDrawer(library, expand).draw(dot, hfa.qualified, prefix="", depth=0)
+    # The diagram is laid out, and any edge label that still lands on another text is drawn
+    # as a numbered reference, "[1]", its condition listed in the legend; a few more layouts
+    # settle what each change moved (one layout is 0.05-0.3 s of `dot`; most diagrams need
+    # one). Without `dot` nothing is laid out and every label is drawn in full.
+    referenced: set[int] = set()
+    silent: set[int] = set()  # referenced, and drawn without the mark (listed by their ends)
+    rounds = LAYOUT_ROUNDS if shutil.which("dot") is not None else 1
+    for _ in range(rounds):
+        dot = graphviz.Digraph(name=_id(hfa.qualified), comment=_escape(title))
+        dot.attr("graph", label=_label(title), labelloc="t", rankdir="LR", fontname=FONT,
+                 compound="true" if expand else None, nodesep="0.4", ranksep="0.6")
+        dot.attr("node", fontname=FONT, fontsize="12")
+        dot.attr("edge", fontname=FONT, fontsize="10")
+        if expand:  # room for the labels of edges between clusters
+            dot.attr("graph", nodesep="0.6", ranksep="1.1", forcelabels="true")
+        drawer = _HfaDrawer(library, expand, stay, referenced, silent)
+        drawer.draw(dot, hfa.qualified, prefix="", depth=0)
+        drawer.legend(dot)
+        if rounds == 1:
+            break
+        svg = _svg(dot)
+        clashing = clashing_labels(svg) if svg else set()
+        if not clashing or clashing <= silent:
+            break
+        if clashing <= referenced:  # even "[n]" lands on something: no mark on the edge
+            silent |= clashing
+        referenced |= clashing
     return dot
+
+
+def _text_boxes(svg: str) -> list[tuple[str, float, float, float, float]]:
+    """(group id, x0, y0, x1, y1) of every text of a Graphviz SVG, with a margin of 1.5
+    points; widths estimated from the font size (0.6 of it per character: Helvetica's wider
+    letters, so that "touching" counts as overlapping)."""
+    import html
+
+    out = []
+    for group in re.finditer(r'<g id="([^"]*)" class="(?:node|edge|cluster)">(.*?)</g>', svg,
+                             re.S):
+        for text in re.finditer(r'<text text-anchor="(\w+)" x="([-\d.]+)" y="([-\d.]+)"[^>]*'
+                                r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.group(2)):
+            anchor, x, y, size = (text.group(1), float(text.group(2)), float(text.group(3)),
+                                  float(text.group(4)))
+            width = 0.6 * size * len(html.unescape(text.group(5)))
+            x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
+            out.append((group.group(1), x0 - 1.5, y - 0.8 * size - 1.5, x0 + width + 1.5,
+                        y + 0.2 * size + 1.5))
+    return out
+
+
+def clashing_labels(svg: str) -> set[int]:
+    """The edges (1-based, in the order of the DOT text) whose label overlaps another text."""
+    boxes = _text_boxes(svg)
+    out: set[int] = set()
+    for i, (a, ax0, ay0, ax1, ay1) in enumerate(boxes):
+        for b, bx0, by0, bx1, by1 in boxes[i + 1:]:
+            if a == b or not (ax0 < bx1 and bx0 < ax1 and ay0 < by1 and by0 < ay1):
+                continue
+            for group in (a, b):
+                if group.startswith("edge"):
+                    out.add(int(group[4:]))
+    return out
 
 
 class _HfaDrawer:
     """Draws one HFA's states into a graph or cluster; nested HFAs get path-prefixed ids."""
 
-    def __init__(self, library: m.Library, expand: bool) -> None:
+    def __init__(self, library: m.Library, expand: bool, stay: bool = False,
+                 referenced: set[int] | None = None, silent: set[int] | None = None) -> None:
         self.library = library
         self.expand = expand
+        self.stay = stay
+        self.referenced = referenced or set()  # edges (1-based) drawn as "[n]"
+        self.silent = silent or set()  # ... or with no mark at all (the legend names the ends)
+        self.references: list[str] = []  # the conditions behind them, in order
+        self.referenced_ends: dict[frozenset[str], int] = {}  # {tail, head} -> its reference
+        self.unmarked: list[str] = []  # conditions of edges drawn with no label at all
+        self.edges = 0
         self.hfas = library.all_hfas()
+        self.seen: set[str] = set()  # kinds of edges drawn, for the legend
+        self.hidden_stays = 0
+        self.uncertain = False  # a learned edge shown with p < 1
 
     def draw(self, dot: graphviz.Digraph, qualified: str, prefix: str, depth: int) -> str:
         """Draw the states of ``qualified``; returns the id of its entry point."""
@@ -181,19 +263,29 @@ class _HfaDrawer:
         entry = _id(prefix + "#start")
         dot.node(entry, "", shape="point", width="0.12")
         if start in anchors:
-            dot.edge(entry, anchors[start], lhead=clusters.get(start), penwidth="1.5")
+            self._edge(dot, entry, anchors[start], lhead=clusters.get(start), penwidth="1.5")
         self._any_rules(dot, hfa, prefix, anchors, clusters)
         for source, target, key, data in graph.edges(keys=True, data=True):
             kind = data["kind"]
             if kind == "any":
                 continue  # drawn once, from the `any` node
-            attributes = self._edge_style(kind, data)
+            if data.get("stay") and not self.stay:
+                self.hidden_stays += 1
+                continue
+            self.seen.add(kind)
+            if kind == "learned" and data["probability"] < 1.0:
+                self.uncertain = True
+            # An edge that ends at a cluster's border: dot places a plain label where the edge
+            # would have gone before clipping, on top of the cluster's own label; an external
+            # label is placed after the layout, clear of the others.
+            compound = source in clusters or target in clusters
+            attributes = self._edge_style(kind, data, "xlabel" if compound else "label")
             if source == target:
                 # A loop on an expanded state is drawn on its entry point, inside the cluster.
-                dot.edge(anchors[source], anchors[target], **attributes)
+                self._edge(dot, anchors[source], anchors[target], **attributes)
                 continue
-            dot.edge(anchors[source], anchors[target], ltail=clusters.get(source),
-                     lhead=clusters.get(target), **attributes)
+            self._edge(dot, anchors[source], anchors[target], ltail=clusters.get(source),
+                       lhead=clusters.get(target), **attributes)
         return entry
 
     def _expandable(self, data: dict, depth: int) -> bool:
@@ -231,16 +323,43 @@ class _HfaDrawer:
         return "rounded,dashed" if data["kind"] == "direct" else "rounded"
 
     @staticmethod
-    def _edge_style(kind: str, data: dict) -> dict[str, str]:
-        condition = data.get("condition", "")
+    def _edge_style(kind: str, data: dict, key: str = "label") -> dict[str, str]:
+        condition = data.get("label", data.get("condition", ""))
         if kind == "learned":
-            text = f"learned: {condition} (p≤{_probability(data['probability'])})"
-            return {"label": _label(*_wrap(text)), "color": _LEARNED_COLOR,
+            text = condition
+            if data["probability"] < 1.0:
+                text += f" (p≤{_probability(data['probability'])})"
+            return {key: _label(*_wrap(text)), "color": _LEARNED_COLOR,
                     "fontcolor": _LEARNED_COLOR}
         if kind == "return":
-            return {"label": _label(condition), "style": "dotted", "color": _RETURN_COLOR,
+            return {key: _label(condition), "style": "dotted", "color": _RETURN_COLOR,
                     "fontcolor": _RETURN_COLOR, "arrowhead": "empty", "constraint": "false"}
-        return {"label": _label(*_wrap(condition))}
+        return {key: _label(*_wrap(condition))}
+
+    def legend(self, dot: graphviz.Digraph) -> None:
+        """A note under the diagram saying what its kinds of edges mean."""
+        lines = []
+        if "rule" in self.seen:
+            lines.append("black: a hand-written rule, tried in order")
+        if "any" in self.seen:
+            lines.append("dashed, from any: a rule tried from every state first")
+        if "learned" in self.seen:
+            lines.append("blue: learned; where the state's tree most likely chooses it "
+                         "(thresholds rounded)")
+        if self.uncertain:
+            lines.append("(p≤x): even there it is chosen with probability at most x")
+        if "return" in self.seen:
+            lines.append("dotted: a flag state raises its flags, back to the start state")
+        lines.extend(f"[{n}] {text}" for n, text in enumerate(self.references, start=1))
+        lines.extend(f"(unlabelled) {text}" for text in self.unmarked)
+        if self.hidden_stays:
+            lines.append(f"not drawn: {self.hidden_stays} learned stay-in-state edge"
+                         f"{'s' if self.hidden_stays != 1 else ''} (render with --stay)")
+        if not lines:
+            return
+        label = "".join(_escape(line) + "\\l" for line in lines)
+        dot.node(_id("#legend"), graphviz.nohtml(label), shape="note", fontsize="9",
+                 color="gray60", fontcolor="gray25", margin="0.12,0.06")
 
     def _any_rules(self, dot: graphviz.Digraph, hfa: m.HfaDef, prefix: str,
                    anchors: dict[str, str], clusters: dict[str, str]) -> None:
@@ -251,10 +370,34 @@ class _HfaDrawer:
         dot.node(node, "any", shape="circle", style="dashed", fontsize="9", width="0.3",
                  margin="0.02", color=_ANY_COLOR, fontcolor=_ANY_COLOR,
                  tooltip="rules tried from every state, before its own rules")
+        self.seen.add("any")
         for rule in rules:
-            dot.edge(node, anchors[rule.target], lhead=clusters.get(rule.target),
-                     label=_label(*_wrap(expr_text(rule.condition))), style="dashed",
-                     color=_ANY_COLOR)
+            key = "xlabel" if rule.target in clusters else "label"
+            self._edge(dot, node, anchors[rule.target], lhead=clusters.get(rule.target),
+                       style="dashed", color=_ANY_COLOR,
+                       **{key: _label(*_wrap(expr_text(rule.condition)))})
+
+    def _edge(self, dot: graphviz.Digraph, tail: str, head: str, **attributes: str | None) -> None:
+        self.edges += 1
+        if self.edges in self.referenced:
+            for key in ("label", "xlabel"):
+                if not attributes.get(key):
+                    continue
+                ends = f"{_state_of(tail)} → {_state_of(head)}"
+                text = f"{ends}: " + str(attributes[key]).replace("\\n", " ")
+                pair = frozenset((tail, head))
+                earlier = self.referenced_ends.get(pair)
+                if self.edges in self.silent:
+                    self.unmarked.append(text)
+                    attributes[key] = None
+                elif earlier is not None:  # the same two ends, side by side: one number
+                    self.references[earlier] += "; " + text
+                    attributes[key] = None
+                else:
+                    self.referenced_ends[pair] = len(self.references)
+                    self.references.append(text)
+                    attributes[key] = f"[{len(self.references)}]"
+        dot.edge(tail, head, **attributes)
 
 
 # ---- hierarchy layouts ----------------------------------------------------------------------
@@ -500,14 +643,16 @@ class HfaDiagram:
     """An HFA diagram for notebooks: shows as SVG (``_repr_svg_``), or as its DOT text when
     Graphviz is missing. ``source`` is the DOT text; :meth:`save` renders it to a file."""
 
-    def __init__(self, library: m.Library, name: str, expand: bool = False) -> None:
+    def __init__(self, library: m.Library, name: str, expand: bool = False,
+                 stay: bool = False) -> None:
         self.library = library
         self.name = name
         self.expand = expand
+        self.stay = stay
 
     @property
     def dot(self) -> graphviz.Digraph:
-        return hfa_dot(self.library, self.name, expand=self.expand)
+        return hfa_dot(self.library, self.name, expand=self.expand, stay=self.stay)
 
     @property
     def source(self) -> str:
@@ -526,7 +671,7 @@ class HfaDiagram:
         return text
 
 
-def show(library: m.Library, name: str, expand: bool = False) -> HfaDiagram:
+def show(library: m.Library, name: str, expand: bool = False, stay: bool = False) -> HfaDiagram:
     """The diagram of HFA ``name``, for the last line of a notebook cell."""
     library.hfa(name)  # fail here, with close matches, rather than when Jupyter draws it
-    return HfaDiagram(library, name, expand=expand)
+    return HfaDiagram(library, name, expand=expand, stay=stay)
