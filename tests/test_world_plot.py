@@ -110,3 +110,31 @@ def test_importing_does_not_choose_a_backend():
 
     assert "matplotlib.pyplot" not in world_plot.__dict__
     assert matplotlib.get_backend()  # untouched; drawing above used Figure directly
+
+
+def test_a_state_has_the_same_colour_in_every_figure() -> None:
+    """docs/worlds.md: the colour of a state depends on its name, not on the other states
+    drawn with it; only a clash inside one figure moves the later name to a free colour."""
+    alone = {name: state_palette([name])[name] for name in
+             ("Search", "Fetch", "Cruise", "Attack", "GoHome", "Roam", "Haul")}
+    for together in (["Search", "Fetch"], ["Fetch", "Cruise", "Haul"], list(alone)):
+        palette = state_palette(together)
+        clashed = len({tuple(alone[n]) for n in together}) < len(together)
+        if not clashed:
+            assert all(palette[n] == alone[n] for n in together), together
+        assert len({tuple(c) for c in palette.values()}) == len(together)
+
+
+def test_the_patrol_drawing_names_the_boss_home_base_and_intruder() -> None:
+    from hitab_dsl.viz.world_plot import draw_patrol
+    from hitab_dsl.worlds.config import BossConfig, PatrolConfig
+    from hitab_dsl.worlds.patrol import PatrolWorld
+
+    config = PatrolConfig(boss=BossConfig(enter=(0, 0)))
+    world = PatrolWorld(config, seed=1)
+    for _ in range(3):
+        world.advance()
+    figure = draw_patrol(world)
+    names = {t.get_text() for t in figure.axes[0].texts}
+    assert {"home base", "boss"} <= names
+    assert ("intruder" in names) == world.intruder_present

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
@@ -108,12 +109,29 @@ def snapshot(world: "ForageWorld", states: Sequence[str] | None = None) -> Frame
 
 
 def state_palette(states: Sequence[str]) -> dict[str, Any]:
-    """Colours for state names, assigned by sorted name (the same names, the same colours)."""
+    """Colours for state names: each name has its own colour of the 20 of ``tab20``, chosen
+    from the name alone (its CRC-32), so a state looks the same in every figure whatever the
+    other states are. Two names of one figure that would share a colour: the later by name
+    takes the next free one."""
     from matplotlib import colormaps
 
-    names = sorted(set(states))
-    cmap = colormaps["tab10" if len(names) <= 10 else "tab20"]
-    return {name: cmap(index % cmap.N) for index, name in enumerate(names)}
+    cmap = colormaps["tab20"]
+    taken: set[int] = set()
+    out: dict[str, Any] = {}
+    for name in sorted(set(states)):
+        index = zlib.crc32(name.encode("utf-8")) % cmap.N
+        while index in taken and len(taken) < cmap.N:
+            index = (index + 1) % cmap.N
+        taken.add(index)
+        out[name] = cmap(index)
+    return out
+
+
+def _name_it(ax: "Axes", name: str, centre: Any, radius: float) -> None:
+    """A small label just above a marker of the patrol world (the boss, the home base...)."""
+    ax.annotate(name, (float(centre[0]), float(centre[1]) + radius), xytext=(0, 2),
+                textcoords="offset points", ha="center", va="bottom", fontsize=7,
+                color="black", gid=f"label:{name}")
 
 
 def _new_axes() -> "Axes":
@@ -389,13 +407,16 @@ def draw_patrol(world: "PatrolWorld | PatrolFrame", ax: "Axes | None" = None, *,
                                edgecolor="black", linewidth=0.5, gid="obstacle"))
     ax.add_patch(Circle(tuple(c.home), c.home_radius, facecolor=PATROL_COLORS["HomeBase"],
                         edgecolor="black", linewidth=0.8, gid="home"))
+    _name_it(ax, "home base", c.home, c.home_radius)
     if frame.intruder is not None:
         ax.add_patch(Circle(tuple(frame.intruder), c.intruder.radius,
                             facecolor=PATROL_COLORS["Intruder"], edgecolor="black",
                             linewidth=0.8, gid="intruder"))
+        _name_it(ax, "intruder", frame.intruder, c.intruder.radius)
     if frame.boss is not None and c.boss is not None:
         ax.add_patch(Circle(tuple(frame.boss), c.boss.radius, facecolor=PATROL_COLORS["Boss"],
                             edgecolor="black", linewidth=0.8, gid="boss"))
+        _name_it(ax, "boss", frame.boss, c.boss.radius)
     if sonar and n:
         ends = frame.sonar_start + frame.sonar_direction * frame.sonar_reading[..., None]
         segments = np.stack((frame.sonar_start, ends), axis=2).reshape(-1, 2, 2)
