@@ -205,6 +205,9 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
                    f"({config.name}, {config.agents} agents, {what}, seed {shown_seed})")
         click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
                                                        for t in metric_ticks(steps)))
+        note = short_run_note(steps, config.experiment.steps)
+        if note:
+            click.echo(note, err=True)
 
     if render_path:
         from hitab_dsl.viz.world_plot import (FFmpegMissing, animate_forage, draw_forage,
@@ -233,6 +236,18 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: cannot write {render_path}: {error}", err=True)
             return 1
     return 0
+
+
+def short_run_note(steps: int, experiment_steps: int) -> str | None:
+    """What a forage run much shorter than the experiment's shows, and where the results are."""
+    if steps * 10 > experiment_steps:
+        return None
+    return (f"note: {steps:,} steps show the HFAs at work, not the paper's results: boxes come "
+            "in slowly at first (an agent must find a box, enough agents must gather to pull "
+            "it, then haul it to the deposit), so a short run may collect none or one. The "
+            f"paper's figures are 100 runs of {experiment_steps:,} steps per treatment; "
+            "benchmarks/forage_layouts.py compares the hierarchies over 6,000 steps (docs/"
+            "worlds.md, \"What a run shows\").")
 
 
 def _refuse_render_target(render_path: str, lib, config_path: str) -> int:  # type: ignore[no-untyped-def]
