@@ -11,7 +11,6 @@ from __future__ import annotations
 import difflib
 import enum
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Iterable, NamedTuple, Sequence
 
 
@@ -183,9 +182,3 @@ def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = Non
         out.append(f"  hint: {diagnostic.hint}")
     return "\n".join(out)
 
-
-def read_lines(path: str) -> list[str] | None:
-    try:
-        return Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
-    except OSError:
-        return None

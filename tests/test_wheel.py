@@ -3,7 +3,8 @@
 Build it with `python -m build --wheel`, install it into a fresh venv outside the checkout, and
 run that venv's `hitab validate` on the repository's library from a folder outside the tree:
 the grammar and the bundle schema must come from the installed package, and `import hitab_dsl`
-must find the installed copy, not the source tree.
+must find the installed copy, not the source tree. The wheel carries the paper's libraries as
+package data: `hitab examples DIR` copies them out, and they validate there.
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 LIBRARY = REPO / "library"
-DATA_FILES = ("hitab_dsl/grammars/hfa.lark", "hitab_dsl/schemas/bundle.schema.json")
+DATA_FILES = ("hitab_dsl/grammars/hfa.lark", "hitab_dsl/schemas/bundle.schema.json",
+              "hitab_dsl/examples/forage/forager.hfa", "hitab_dsl/examples/patrol/robot.hfa",
+              "hitab_dsl/examples/README.md", "hitab_dsl/language/parse_tables.py")
 
 
 def _clean_env() -> dict[str, str]:
@@ -102,3 +105,13 @@ def test_wheel_installs_and_validates_the_library_outside_the_tree(tmp_path: Pat
     hitab = env_dir / "bin" / "hitab"
     result = _run([hitab, "validate", LIBRARY], tmp_path)
     _check(result, f"hitab validate {LIBRARY} (installed wheel, cwd {tmp_path})")
+
+    # The shipped libraries, copied out of the installed package, are the repository's.
+    copied = tmp_path / "examples"
+    _check(_run([hitab, "examples", copied], tmp_path), "hitab examples")
+    assert (copied / "forage" / "forager.hfa").read_bytes() == \
+        (LIBRARY / "forage" / "forager.hfa").read_bytes()
+    assert sorted(p.name for p in copied.iterdir() if p.is_dir()) == ["forage", "patrol"]
+    _check(_run([hitab, "validate", copied], tmp_path), "hitab validate the copied examples")
+    refused = _run([hitab, "examples", copied], tmp_path)
+    assert refused.returncode == 1 and "not empty" in refused.stderr

@@ -71,7 +71,8 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.learning.export import save_trained_hfa, trace_hash
     from hitab_dsl.learning.fit import StateTrees, TrainingError
-    from hitab_dsl.learning.traces import read_trace
+    from hitab_dsl.learning.traces import MAX_TRACE_BYTES, read_trace
+    from hitab_dsl.reading import read_capped
 
     files = list(trace_files) + list(more_traces)
     if not files:
@@ -118,7 +119,8 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
                                         allow_stale=allow_stale)
         diagnostics.extend(problems)
         examples.extend(found)
-        hashes.append(trace_hash(Path(file).read_bytes()))
+        if not any(d.is_error for d in problems):  # read once already: a regular file
+            hashes.append(trace_hash(read_capped(file, MAX_TRACE_BYTES)))
     _print(diagnostics)
     errors = sum(d.is_error for d in diagnostics)
     if errors:
@@ -150,11 +152,14 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
 
 
 def _print(diagnostics: "list[Diagnostic] | tuple[Diagnostic, ...]") -> None:
+    from hitab_dsl.learning.traces import MAX_TRACE_BYTES
+    from hitab_dsl.reading import read_capped
+
     texts: dict[str, str] = {}
     for d in diagnostics:
         if d.path not in texts:
-            try:
-                texts[d.path] = Path(d.path).read_text(encoding="utf-8", errors="replace")
+            try:  # the lines to show: a regular file's, never a FIFO's or a device's
+                texts[d.path] = read_capped(d.path, MAX_TRACE_BYTES).decode("utf-8", "replace")
             except OSError:
                 texts[d.path] = ""
     print_diagnostics(sorted(diagnostics, key=Diagnostic.sort_key), texts)
