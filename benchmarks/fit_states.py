@@ -16,6 +16,11 @@ realistic size). Then, as medians of ``--runs`` runs:
 
     .venv/bin/python benchmarks/fit_states.py
     .venv/bin/python benchmarks/fit_states.py --examples 50000 --runs 3
+    .venv/bin/python benchmarks/fit_states.py --trace 200000   # `hitab train` on a trace file
+
+With ``--trace N`` it instead writes a trace file of N such examples and times the whole
+`hitab train` command on it, once (reading, checking, fitting, exporting, loading the result
+to check it, writing), then loads the trained file; it prints the tree sizes and depths.
 
 Target: fit under 0.5 s for 10,000 examples. Figures are printed, never asserted.
 """
@@ -111,12 +116,56 @@ def median_time(fn: Callable[[], object], runs: int) -> tuple[float, object]:
     return statistics.median(times), result
 
 
+def train_trace(n: int, seed: int) -> None:
+    """`hitab train` on a trace of ``n`` examples, whole process, timed once."""
+    import subprocess
+    import sys
+
+    from hitab_dsl.learning.traces import make_header, write_trace
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "lib"
+        folder.mkdir()
+        (folder / "synth.hfa").write_text(LIBRARY, encoding="utf-8")
+        library = load_library(folder)
+        trace = Path(tmp) / "synth.jsonl"
+        start = time.perf_counter()
+        write_trace(trace, make_header(library, "Synth"), make_examples(n, seed))
+        written = time.perf_counter() - start
+        out = folder / "synth_trained.hfa"
+        command = [sys.executable, "-c", "import sys; from hitab_dsl.cli.entry import main; "
+                   "sys.exit(main())", "train", str(folder), "--hfa", "Synth", "--traces",
+                   str(trace), "-o", str(out)]
+        start = time.perf_counter()
+        result = subprocess.run(command, capture_output=True, text=True)
+        took = time.perf_counter() - start
+        print(f"`hitab train` on a trace of {n:,} examples ({trace.stat().st_size / 2**20:.1f} "
+              f"MiB, written in {written:.1f} s): exit {result.returncode}, {took:.1f} s "
+              "whole process")
+        if result.returncode != 0:
+            print(result.stderr[-2000:])
+            return
+        for line in result.stdout.splitlines()[1:]:
+            print("  " + line)
+        deep = result.stderr.count("WL138")
+        start = time.perf_counter()
+        reloaded = load_library(out)
+        print(f"  trained file: {out.stat().st_size / 2**20:.1f} MiB, loads in "
+              f"{time.perf_counter() - start:.1f} s ({len(reloaded.errors)} errors); trees "
+              f"stopped at the depth limit: {deep}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--examples", type=int, default=10_000)
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--seed", type=int, default=20261213)
+    parser.add_argument("--trace", type=int, metavar="N",
+                        help="time `hitab train` on a trace file of N examples instead")
     args = parser.parse_args()
+    if args.trace:
+        train_trace(args.trace, args.seed)
+        return
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "lib"

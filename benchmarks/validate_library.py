@@ -9,11 +9,20 @@ Asserts that it validates with zero errors, then times :func:`hitab_dsl.model.lo
 on it and splits the time into parsing (:func:`hitab_dsl.language.parser.parse_file` over all
 files) and resolving (:func:`hitab_dsl.model.resolve.resolve` over the parsed files).
 
+Then, whole-process (what an editor running `hitab validate` on every save waits for): the
+median wall time of `hitab validate` on a 4-line file (start-up) and on the generated library,
+in fresh processes with Python's bytecode cache on (in a temporary folder, warmed by one run:
+as after an installation), plus their CPU time. Last, two stress sizes, each also at a quarter
+of its size so that the ratio shows how the cost grows (4.0 is linear): one HFA of 100,000
+states, and 300,000 declarations.
+
     .venv/bin/python benchmarks/validate_library.py            # the default: 1,000 HFAs, 5 runs
     .venv/bin/python benchmarks/validate_library.py --profile  # plus cProfile's top costs
     .venv/bin/python benchmarks/validate_library.py --out /tmp/lib --hfas 200 --runs 3
+    .venv/bin/python benchmarks/validate_library.py --no-stress   # skip the two stress sizes
 
-Target (benchmarks/README.md): the median load under 2 s on the 2-core reference machine.
+Targets (benchmarks/README.md), on the 2-core reference machine: the median load under 2 s;
+whole-process, start-up under 0.3 s and a 20,000-line library under 2 s (``--hfas 650``).
 Figures are printed, never asserted.
 """
 
@@ -24,11 +33,14 @@ import cProfile
 import gc
 import hashlib
 import io
+import os
 import pstats
 import random
 import re
+import resource
 import statistics
 import struct
+import subprocess
 import sys
 import tempfile
 import time
@@ -36,12 +48,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from hitab_dsl.language.parser import build_parser, parse_file
+from hitab_dsl.language.parser import _building_parser, build_parser, parse_file
 from hitab_dsl.model import load_library
 from hitab_dsl.model.loader import discover, load_files
 from hitab_dsl.model.resolve import resolve
 
 TARGET_SECONDS = 2.0
+STARTUP_TARGET = 0.3
 LEARNED_SHARE = 0.15
 """The share of HFAs with one state trained (a learned tree); the others are hand-written."""
 MIN_LINES = 20_000
@@ -744,6 +757,52 @@ def profile(root: Path, top: int = 25) -> str:
     return text.getvalue()
 
 
+HITAB = [sys.executable, "-c", "import sys; from hitab_dsl.cli.entry import main; sys.exit(main())"]
+
+
+def whole_process(args: list[str], runs: int, cache: Path) -> tuple[float, float, list[float]]:
+    """(median wall s, median CPU s, wall times) of `hitab ARGS` in fresh processes, with the
+    bytecode cache in ``cache`` (warmed by one uncounted run)."""
+    environment = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    environment["PYTHONPYCACHEPREFIX"] = str(cache)
+    subprocess.run(HITAB + args, env=environment, capture_output=True)
+    walls, cpus = [], []
+    for _ in range(runs):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(HITAB + args, env=environment, capture_output=True)
+        walls.append(time.perf_counter() - start)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return statistics.median(walls), statistics.median(cpus), walls
+
+
+def stress_texts(kind: str, n: int) -> str:
+    """One HFA of ``n`` states, or ``n`` declarations: the two sizes that once grew
+    quadratically (100,000 warnings printed each with a split of the whole file)."""
+    if kind == "states":
+        lines = ["behavior F;", "feature B: boolean;", "hfa Big {", "    features B;",
+                 "    start state S0: F;"]
+        lines += [f"    state S{i}: F;" for i in range(1, n)]
+        lines += ["    from S0 { B -> S1; }", "}"]
+        return "\n".join(lines) + "\n"
+    return "".join(f"behavior B{i};\n" for i in range(n))
+
+
+def stress(scratch: Path, cache: Path) -> None:
+    print("\nstress sizes, whole-process `hitab validate` (one run each; a quarter size too):")
+    for kind, n, what in (("states", 100_000, "one HFA of 100,000 states (99,999 warnings "
+                           "printed)"), ("declarations", 300_000, "300,000 declarations")):
+        times = []
+        for size in (n // 4, n):
+            path = scratch / f"{kind}_{size}.hfa"
+            path.write_text(stress_texts(kind, size), encoding="utf-8")
+            wall, cpu, _ = whole_process(["validate", str(path)], 1, cache)
+            times.append(wall)
+            print(f"  {kind:12s} {size:>8,}: {wall:6.2f} s wall, {cpu:6.2f} s CPU")
+        print(f"  -> {what}: x4 the size costs x{times[1] / times[0]:.1f} the time")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, help="where to write the library (default: a "
@@ -754,6 +813,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--profile", action="store_true",
                         help="print cProfile's top costs (also done when over the target)")
+    parser.add_argument("--no-stress", action="store_true",
+                        help="skip the two stress sizes (100,000 states, 300,000 declarations)")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="hitab-bench-") as scratch:
@@ -769,8 +830,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{generated.learned_trees:,} learned trees")
 
         start = time.perf_counter()
-        build_parser()
+        _building_parser()  # the parser the process uses: loaded from its generated tables
         grammar = time.perf_counter() - start
+        start = time.perf_counter()
+        build_parser()
+        from_grammar = time.perf_counter() - start
 
         library = load_library(root)
         errors, warnings = library.errors, library.warnings
@@ -808,13 +872,30 @@ def main(argv: list[str] | None = None) -> int:
               f"({100 * parse / total:.0f}% of the load)")
         print(f"  resolve (names, bindings, checks):    {resolve_time:.3f} s "
               f"({100 * resolve_time / total:.0f}%)")
-        print(f"  (building the LALR parser, once per process, not counted: {grammar:.3f} s)")
+        print(f"  (the LALR parser, once per process, not counted: loaded from its tables "
+              f"{grammar:.3f} s; built from the grammar, as before, {from_grammar:.3f} s)")
         print(f"  for comparison, with Python's cyclic GC off: load {no_gc:.3f} s, parse "
               f"{no_gc_parse:.3f} s -> the GC costs {100 * (1 - no_gc / total):.0f}% of the load")
 
         if args.profile or total >= TARGET_SECONDS:
             print("\ncProfile of one load_library:")
             print(profile(root))
+
+        cache = Path(scratch) / "pycache"
+        tiny = Path(scratch) / "four.hfa"
+        tiny.write_text("behavior Forward;\nhfa A {\n    start state S: Forward;\n}\n")
+        load = os.getloadavg()[0]
+        print(f"\nwhole-process `hitab validate`, median of {args.runs} (bytecode cached; load "
+              f"average {load:.2f} on {os.cpu_count()} cores):")
+        wall, cpu, walls = whole_process(["validate", str(tiny)], args.runs, cache)
+        met = "met" if wall < STARTUP_TARGET else "MISSED"
+        print(f"  start-up, a 4-line file: {wall:.3f} s wall ({cpu:.3f} s CPU; runs "
+              f"{', '.join(f'{t:.3f}' for t in walls)}); target < {STARTUP_TARGET} s: {met}")
+        wall, cpu, walls = whole_process(["validate", str(root)], args.runs, cache)
+        print(f"  this library, {lines:,} lines: {wall:.3f} s wall ({cpu:.3f} s CPU; runs "
+              f"{', '.join(f'{t:.3f}' for t in walls)}); {lines / wall:,.0f} lines/s")
+        if not args.no_stress:
+            stress(Path(scratch), cache)
     return 0
 
 
