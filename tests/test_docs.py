@@ -60,3 +60,19 @@ def test_reserved_words_documented_and_complete() -> None:
         elif terminal.name == "COUNT_KIND":
             keywords |= {"agents", "controllers"}
     assert keywords <= set(RESERVED_WORDS), keywords - set(RESERVED_WORDS)
+
+
+def test_docs_point_only_to_what_a_clone_has() -> None:
+    """No path on another machine, no file that is not in the repository; relative links
+    resolve; the LICENSE matches pyproject's licence; the README says how to cite the paper."""
+    import tomllib
+
+    for doc in DOCS + [ROOT / "benchmarks" / "README.md"]:
+        text = doc.read_text(encoding="utf-8")
+        assert "/work/" not in text and "DESIGN.md" not in text, doc
+        for target in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", text):
+            assert (doc.parent / target).exists(), f"{doc.relative_to(ROOT)} links to {target}"
+    licence = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["license"]["text"]
+    assert (ROOT / "LICENSE").read_text().startswith(f"{licence} License")
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "## Citing" in readme and "Learning from Demonstration with Swarm Hierarchies" in readme
