@@ -94,7 +94,8 @@ def test_a_layout_runs_with_controllers(capsys):
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert "collected" in captured.out and "layout Groups10x5" in captured.out
-    assert captured.err.splitlines()[-1].startswith("step 50/50 (100%)")
+    steps = [line for line in captured.err.splitlines() if line.startswith("step ")]
+    assert steps[-1].startswith("step 50/50 (100%)")
 
 
 def test_a_layout_renders_with_top_states(tmp_path, capsys):
