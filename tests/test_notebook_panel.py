@@ -172,7 +172,7 @@ def test_the_diagram_shows_the_current_state_and_the_learned_conditions_rounded(
         panel.click_step()
     panel.click_testing()
     svg = panel.diagram.value
-    assert "learned:" in svg  # redrawn from the session's new trees
+    assert "blue: learned" in svg and "bearing" in svg  # redrawn from the session's new trees
     texts = [html.unescape(t) for t in re.findall(r"<text[^>]*>([^<]*)</text>", svg)]
     numbers = re.findall(r"-?\d+\.\d+", " ".join(t for t in texts if "bearing" in t))
     assert numbers and all(len(n.lstrip("-").replace(".", "").lstrip("0")) <= 3

@@ -173,7 +173,7 @@ def save_training(session: Any, folder: str | Path, *, name: str | None = None,
     for path, text in writes:
         atomic_write(path, text, make_parents=True)
     trace.parent.mkdir(parents=True, exist_ok=True)
-    session.write_trace(trace)
+    session.write_trace(trace, overwrite=True)  # check() above decided it may be replaced
     copied_library = load_library(copy)
     if not copied_library.ok:
         raise SaveRefused(f"the copy of the library in {copy} does not load: "
