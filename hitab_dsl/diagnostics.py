@@ -11,7 +11,6 @@ from __future__ import annotations
 import difflib
 import enum
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Iterable, NamedTuple, Sequence
 
 
@@ -141,6 +140,20 @@ def did_you_mean(word: str, candidates: Iterable[str]) -> str | None:
     return "did you mean " + ", ".join(f"`{m}`" for m in matches[:-1]) + f" or `{matches[-1]}`?"
 
 
+_CONTROL_PICTURES = {c: 0x2400 + c for c in range(32) if c != 9} | {127: 0x2421}
+"""Control characters in a shown source line become their Unicode pictures (one column each)."""
+
+SHOWN_LINE = 100
+"""Longer source lines are shown as a window of this many characters around the caret."""
+
+
+def shorten(text: str, limit: int = 40) -> str:
+    """``text`` for a message: at most ``limit`` characters, the length said when cut."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit - 12]}... ({len(text):,} characters)"
+
+
 def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = None) -> str:
     """gcc-style text: ``file:line:col: error[E123]: message``, the source line, a caret, a hint."""
     out = [f"{diagnostic.location()}: {diagnostic.severity.value}[{diagnostic.code}]: "
@@ -151,8 +164,16 @@ def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = Non
         width = 1
         if span.end_line == span.line and span.end_column > span.column:
             width = span.end_column - span.column
+        line = line.translate(_CONTROL_PICTURES)  # a CR or NUL shown, not obeyed
+        column = span.column
+        if len(line) > SHOWN_LINE:  # a window around the place, not thousands of characters
+            start = max(0, min(column - 1 - SHOWN_LINE // 3, len(line) - SHOWN_LINE))
+            line = ("..." if start else "") + line[start:start + SHOWN_LINE] + (
+                "..." if start + SHOWN_LINE < len(line) else "")
+            column = column - start + (3 if start else 0)
+            width = max(1, min(width, SHOWN_LINE - (column - 1) + 3))
         out.append(f"  {span.line:>4} | {line}")
-        out.append("       | " + " " * (span.column - 1) + "^" + "~" * (width - 1))
+        out.append("       | " + " " * (column - 1) + "^" + "~" * (width - 1))
     for related in diagnostic.related:
         where = related.path if related.span.line == 0 else (
             f"{related.path}:{related.span.line}:{related.span.column}")
@@ -161,9 +182,3 @@ def format_text(diagnostic: Diagnostic, source_lines: Sequence[str] | None = Non
         out.append(f"  hint: {diagnostic.hint}")
     return "\n".join(out)
 
-
-def read_lines(path: str) -> list[str] | None:
-    try:
-        return Path(path).read_text(encoding="utf-8", errors="replace").splitlines()
-    except OSError:
-        return None

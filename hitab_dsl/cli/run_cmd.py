@@ -31,7 +31,8 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import (InputPath, library_around, load_usable_library,
+                                  print_diagnostics)
 
 RENDER_FORMATS = (".png", ".gif", ".mp4")
 DEFAULT_STEPS = 1000
@@ -44,9 +45,11 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 
 
 @click.command("run")
-@click.argument("config_path", metavar="CONFIG", type=click.Path(exists=True, dir_okay=False))
-@click.option("--library", "library_path", required=True, type=click.Path(exists=True),
-              metavar="LIB", help="The behavior library (a folder or .hfa file).")
+@click.argument("config_path", metavar="CONFIG", type=InputPath(exists=True, dir_okay=False))
+@click.option("--library", "library_path", default=None, type=InputPath(exists=True),
+              metavar="LIB", help="The behavior library (a folder or .hfa file); default: the "
+              "library folder the config is in (library/forage for "
+              "library/forage/worlds/exp1.toml).")
 @click.option("--hfa", "hfa_name", default=None, metavar="NAME",
               help="The agent HFA every agent runs on its own (`Forage`).")
 @click.option("--layout", "layout_name", default=None, metavar="NAME",
@@ -81,7 +84,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     from hitab_dsl.runtime.interpreter import RuntimeFault
     from hitab_dsl.runtime.protocol import UnknownPrimitive
     from hitab_dsl.worlds import patrol
-    from hitab_dsl.worlds.config import PatrolConfig, load_world_config
+    from hitab_dsl.reading import read_capped
+    from hitab_dsl.worlds.config import MAX_CONFIG_BYTES, PatrolConfig, load_world_config
     from hitab_dsl.worlds.forage import PlacementError
 
     if (hfa_name is None) == (layout_name is None):
@@ -106,17 +110,28 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     try:
         config = load_world_config(config_path)
     except HitabError as error:
-        try:
-            text = Path(config_path).read_text(encoding="utf-8")
+        try:  # the text, to show the lines in error: never a FIFO's or a device's
+            text = read_capped(config_path, MAX_CONFIG_BYTES).decode("utf-8")
         except (OSError, UnicodeDecodeError):
             text = ""
         print_diagnostics(error.diagnostics, {config_path: text})
         click.echo(f"not run: {len(error.diagnostics)} error(s) in the config", err=True)
         return 1
 
+    if library_path is None:
+        library_path = library_around(config_path)
+        if library_path is None:
+            raise click.UsageError(f"{config_path} is not inside a library folder: give the "
+                                   "library with --library LIB")
+        click.echo(f"library: {library_path} (the folder the config is in; --library to "
+                   "choose another)", err=True)
     lib = load_usable_library(library_path, "not run")
     if isinstance(lib, int):
         return lib
+    if render_path:
+        refused = _refuse_render_target(render_path, lib, config_path)
+        if refused:
+            return refused
     if layout_name is not None:
         if layout_name not in lib.layouts:
             hint = did_you_mean(layout_name, lib.layouts)
@@ -190,6 +205,9 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
                    f"({config.name}, {config.agents} agents, {what}, seed {shown_seed})")
         click.echo("collected over time: " + ", ".join(f"{t}:{int(history[t - 1])}"
                                                        for t in metric_ticks(steps)))
+        note = short_run_note(steps, config.experiment.steps)
+        if note:
+            click.echo(note, err=True)
 
     if render_path:
         from hitab_dsl.viz.world_plot import (FFmpegMissing, animate_forage, draw_forage,
@@ -197,7 +215,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
 
         try:
             if animate:
-                animate_forage(frames, render_path, rays=rays)
+                animate_forage(frames, render_path, rays=rays,
+                               progress=encoding_progress(render_path, len(frames)))
                 click.echo(f"wrote {render_path} ({len(frames)} frames)", err=True)
             else:
                 import io
@@ -217,6 +236,48 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: cannot write {render_path}: {error}", err=True)
             return 1
     return 0
+
+
+def short_run_note(steps: int, experiment_steps: int) -> str | None:
+    """What a forage run much shorter than the experiment's shows, and where the results are."""
+    if steps * 10 > experiment_steps:
+        return None
+    return (f"note: {steps:,} steps show the HFAs at work, not the paper's results: boxes come "
+            "in slowly at first (an agent must find a box, enough agents must gather to pull "
+            "it, then haul it to the deposit), so a short run may collect none or one. The "
+            f"paper's figures are 100 runs of {experiment_steps:,} steps per treatment; "
+            "benchmarks/forage_layouts.py compares the hierarchies over 6,000 steps (docs/"
+            "worlds.md, \"What a run shows\").")
+
+
+def _refuse_render_target(render_path: str, lib, config_path: str) -> int:  # type: ignore[no-untyped-def]
+    """1 (with the message) when ``--render`` would replace a file it must not (a .hfa
+    file, a trace, a non-picture file of the library or beside the config); checked before
+    the run, not after it."""
+    from hitab_dsl.atomic import WriteError
+    from hitab_dsl.outputs import OutputKind, check_output
+
+    try:
+        check_output(render_path, OutputKind.by_signature("picture or animation", RENDER_FORMATS),
+                     reading=[*lib.files, config_path])
+    except WriteError as error:
+        click.echo(f"error: {error}", err=True)
+        return 1
+    return 0
+
+
+def encoding_progress(path: str, total: int):  # type: ignore[no-untyped-def]
+    """A progress callback for encoding an animation: a line every 10% of the frames (the
+    drawing and encoding of a long run take tens of seconds)."""
+    tenth = max(1, total // 10)
+    click.echo(f"encoding {path}: {total} frames", err=True)
+
+    def report(frame: int, frames: int) -> None:
+        done = frame + 1
+        if done % tenth == 0 or done == frames:
+            click.echo(f"  frame {done}/{frames} ({100 * done // frames}%)", err=True)
+
+    return report
 
 
 def _patrol_metric(world, steps: int, what: str, seed: int) -> None:

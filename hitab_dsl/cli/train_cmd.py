@@ -21,21 +21,23 @@ from pathlib import Path
 
 import click
 
-from hitab_dsl.cli.common import load_usable_library, print_diagnostics
+from hitab_dsl.cli.common import InputPath, load_usable_library, print_diagnostics
 from hitab_dsl.diagnostics import Diagnostic
 
 
 @click.command("train")
-@click.argument("library", type=click.Path(exists=True))
-@click.argument("more_traces", nargs=-1, type=click.Path(exists=True, dir_okay=False),
+@click.argument("library", type=InputPath(exists=True))
+@click.argument("more_traces", nargs=-1, type=InputPath(exists=True, dir_okay=False),
                 metavar="[TRACE]...")
 @click.option("--hfa", "hfa_name", required=True, metavar="NAME",
               help="The HFA to train (`Goto`, `ForageL1.ControlForage`).")
 @click.option("--traces", "trace_files", multiple=True, metavar="FILE...",
-              type=click.Path(exists=True, dir_okay=False),
+              type=InputPath(exists=True, dir_okay=False),
               help="Trace files (JSON Lines) recording demonstrations of the HFA.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False),
-              help="The .hfa file to write (imports the original file).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), metavar="OUT.hfa",
+              help="The .hfa file to write (it imports the original file). Required, unless "
+              "--replace is given or the HFA belongs to a controller (then the trained HFA is "
+              "saved beside it).")
 @click.option("--name", "new_name", metavar="NEW",
               help="Name of the trained HFA (default: <NAME>Trained).")
 @click.option("--replace", is_flag=True,
@@ -62,12 +64,15 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
           replace: bool, random_state: int, max_depth: int | None, min_samples_leaf: int,
           criterion: str, no_trim: bool, drop_truncated: bool, uses: tuple[str, ...],
           allow_stale: bool) -> int:
-    """Learn an HFA's transitions from demonstration traces and write the trained HFA."""
+    """Learn an HFA's transitions from demonstration traces and write the trained HFA: to -o
+    OUT.hfa, or with --replace into the HFA's own file (an HFA of a controller: beside the
+    original when -o is not given)."""
     # scikit-learn is imported here, not at start-up: the other subcommands do not need it.
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.learning.export import save_trained_hfa, trace_hash
     from hitab_dsl.learning.fit import StateTrees, TrainingError
-    from hitab_dsl.learning.traces import read_trace
+    from hitab_dsl.learning.traces import MAX_TRACE_BYTES, read_trace
+    from hitab_dsl.reading import read_capped
 
     files = list(trace_files) + list(more_traces)
     if not files:
@@ -114,7 +119,8 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
                                         allow_stale=allow_stale)
         diagnostics.extend(problems)
         examples.extend(found)
-        hashes.append(trace_hash(Path(file).read_bytes()))
+        if not any(d.is_error for d in problems):  # read once already: a regular file
+            hashes.append(trace_hash(read_capped(file, MAX_TRACE_BYTES)))
     _print(diagnostics)
     errors = sum(d.is_error for d in diagnostics)
     if errors:
@@ -146,11 +152,14 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
 
 
 def _print(diagnostics: "list[Diagnostic] | tuple[Diagnostic, ...]") -> None:
+    from hitab_dsl.learning.traces import MAX_TRACE_BYTES
+    from hitab_dsl.reading import read_capped
+
     texts: dict[str, str] = {}
     for d in diagnostics:
         if d.path not in texts:
-            try:
-                texts[d.path] = Path(d.path).read_text(encoding="utf-8", errors="replace")
+            try:  # the lines to show: a regular file's, never a FIFO's or a device's
+                texts[d.path] = read_capped(d.path, MAX_TRACE_BYTES).decode("utf-8", "replace")
             except OSError:
                 texts[d.path] = ""
     print_diagnostics(sorted(diagnostics, key=Diagnostic.sort_key), texts)

@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import math
 import shutil
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -108,12 +109,29 @@ def snapshot(world: "ForageWorld", states: Sequence[str] | None = None) -> Frame
 
 
 def state_palette(states: Sequence[str]) -> dict[str, Any]:
-    """Colours for state names, assigned by sorted name (the same names, the same colours)."""
+    """Colours for state names: each name has its own colour of the 20 of ``tab20``, chosen
+    from the name alone (its CRC-32), so a state looks the same in every figure whatever the
+    other states are. Two names of one figure that would share a colour: the later by name
+    takes the next free one."""
     from matplotlib import colormaps
 
-    names = sorted(set(states))
-    cmap = colormaps["tab10" if len(names) <= 10 else "tab20"]
-    return {name: cmap(index % cmap.N) for index, name in enumerate(names)}
+    cmap = colormaps["tab20"]
+    taken: set[int] = set()
+    out: dict[str, Any] = {}
+    for name in sorted(set(states)):
+        index = zlib.crc32(name.encode("utf-8")) % cmap.N
+        while index in taken and len(taken) < cmap.N:
+            index = (index + 1) % cmap.N
+        taken.add(index)
+        out[name] = cmap(index)
+    return out
+
+
+def _name_it(ax: "Axes", name: str, centre: Any, radius: float) -> None:
+    """A small label just above a marker of the patrol world (the boss, the home base...)."""
+    ax.annotate(name, (float(centre[0]), float(centre[1]) + radius), xytext=(0, 2),
+                textcoords="offset points", ha="center", va="bottom", fontsize=7,
+                color="black", gid=f"label:{name}")
 
 
 def _new_axes() -> "Axes":
@@ -270,10 +288,12 @@ def _animation(frames: Sequence[Frame], fps: int, rays: bool, dpi: float | None 
 
 
 def animate_forage(frames: Sequence["Frame | PatrolFrame"], path: str | Path, fps: int = 20, *,
-                   rays: bool = False, dpi: float = 80) -> Path:
+                   rays: bool = False, dpi: float = 80,
+                   progress: Callable[[int, int], None] | None = None) -> Path:
     """Write ``frames`` as an animation; the suffix of ``path`` picks GIF or MP4. Patrol
     frames (:class:`PatrolFrame`) are drawn by :func:`draw_patrol`, ``rays`` then showing the
-    sonar rays and camera fields of view.
+    sonar rays and camera fields of view. ``progress(frame, total)`` is called as each frame
+    is encoded (drawing and encoding take most of a long run's ``--render``).
 
     ``.gif`` uses Pillow (always available); ``.mp4`` needs the ffmpeg program
     (:class:`FFmpegMissing` otherwise, checked before any drawing). The file is written to a
@@ -294,7 +314,7 @@ def animate_forage(frames: Sequence["Frame | PatrolFrame"], path: str | Path, fp
     writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
     # The writers pick the format from the name: the temporary file keeps the suffix.
     with replacing(target, suffix=suffix) as tmp:
-        animation.save(str(tmp), writer=writer, dpi=dpi)
+        animation.save(str(tmp), writer=writer, dpi=dpi, progress_callback=progress)
     return target
 
 
@@ -387,13 +407,16 @@ def draw_patrol(world: "PatrolWorld | PatrolFrame", ax: "Axes | None" = None, *,
                                edgecolor="black", linewidth=0.5, gid="obstacle"))
     ax.add_patch(Circle(tuple(c.home), c.home_radius, facecolor=PATROL_COLORS["HomeBase"],
                         edgecolor="black", linewidth=0.8, gid="home"))
+    _name_it(ax, "home base", c.home, c.home_radius)
     if frame.intruder is not None:
         ax.add_patch(Circle(tuple(frame.intruder), c.intruder.radius,
                             facecolor=PATROL_COLORS["Intruder"], edgecolor="black",
                             linewidth=0.8, gid="intruder"))
+        _name_it(ax, "intruder", frame.intruder, c.intruder.radius)
     if frame.boss is not None and c.boss is not None:
         ax.add_patch(Circle(tuple(frame.boss), c.boss.radius, facecolor=PATROL_COLORS["Boss"],
                             edgecolor="black", linewidth=0.8, gid="boss"))
+        _name_it(ax, "boss", frame.boss, c.boss.radius)
     if sonar and n:
         ends = frame.sonar_start + frame.sonar_direction * frame.sonar_reading[..., None]
         segments = np.stack((frame.sonar_start, ends), axis=2).reshape(-1, 2, 2)
