@@ -225,7 +225,7 @@ def test_a_folder_of_other_results_is_refused_and_resume_says_what_changed(tmp_p
     changed = {**stored["treatments"], "groups": {**stored["treatments"]["groups"],
                                                  "digest": "before"}}
     Store(out).write_manifest({**stored, "treatments": changed, "steps": 99})
-    with pytest.raises(ExperimentError, match="steps was 99.*treatment `groups` changed"):
+    with pytest.raises(ExperimentError, match="steps was 99"):  # no run stored: groups may
         run_experiment(experiment, out, resume=True)
     # An edit that does not touch what ran is noted, not refused; --redo forgets a treatment.
     from hitab_dsl.experiments.run import changes
@@ -234,6 +234,29 @@ def test_a_folder_of_other_results_is_refused_and_resume_says_what_changed(tmp_p
     assert not matters and "library" in noted[0]
     with pytest.raises(ExperimentError, match="no treatment `grups`"):
         run_experiment(experiment, out, resume=True, redo=("grups",))
+
+
+def test_only_runs_one_treatment_and_the_others_may_change_until_they_ran(tmp_path) -> None:
+    """A long reproduction in parts: --only runs one treatment's runs; a treatment with no run
+    stored yet may change (its behaviors retrained) without refusing the resume."""
+    path = small(tmp_path, runs=2, steps=40)
+    out = tmp_path / "out"
+    experiment = load_experiment(path)
+    with pytest.raises(ExperimentError, match="--only grups: the experiment has no treatment"):
+        run_experiment(experiment, out, only=("grups",))
+    run_experiment(experiment, out, workers=1, only=("swarm",))
+    assert {(r["treatment"], r["run"]) for r in Store(out).rows()} == {("swarm", 0), ("swarm", 1)}
+    from hitab_dsl.experiments.run import changes
+
+    stored = Store(out).manifest()
+    retrained = {**stored["treatments"], "groups": {**stored["treatments"]["groups"],
+                                                   "digest": "retrained"}}
+    assert not changes({**stored, "treatments": retrained}, stored, {"swarm"})[0]
+    assert changes({**stored, "treatments": retrained}, stored, {"swarm", "groups"})[0]
+    Store(out).write_manifest({**stored, "treatments": retrained})
+    summary = run_experiment(experiment, out, workers=1, resume=True)
+    assert summary.skipped == 2 and summary.failed == 0
+    _each_run_once(out, experiment)
 
 
 def test_what_a_treatment_runs_is_its_plan(tmp_path) -> None:

@@ -1,5 +1,5 @@
 """`hitab experiment FILE [--runs N] [--steps N] [--out DIR] [--scheduler ADDR] [--workers N]
-[--resume [--redo TREATMENT]... | --fresh]` and `hitab report DIR... [--out DIR]`.
+[--only TREATMENT]... [--resume [--redo TREATMENT]... | --fresh]` and `hitab report DIR... [--out DIR]`.
 
 ``experiment`` runs an experiment file's treatments (docs/experiments.md): on an embedded Dask
 cluster on 127.0.0.1 (processes, one thread each, ``--workers``, default as many as cores) or on
@@ -8,8 +8,9 @@ finish. A progress bar on a terminal, plain lines otherwise; a summary at the en
 and failed per treatment, mean final metric, wall time). ``--resume`` skips runs already stored,
 and is refused, saying what changed, when the sizes, the seed, or what a stored treatment runs
 (its definition, its world, the HFAs compiled for it) changed; an edit elsewhere in the
-experiment file or the library is only noted. ``--redo T`` runs treatment T again; ``--fresh``
-discards what is stored. ``report`` writes the figures, the comparison table (Markdown, JSON) for result
+experiment file or the library is only noted. ``--redo T`` runs treatment T again; ``--only T``
+runs just treatment T's missing runs (repeatable: a long reproduction in parts); ``--fresh`` discards what
+is stored. ``report`` writes the figures, the comparison table (Markdown, JSON) for result
 folders.
 
 Exit codes: 0 done; 1 errors (a bad experiment file, with every diagnostic; results of another
@@ -42,9 +43,11 @@ from hitab_dsl.cli.common import print_diagnostics
 @click.option("--fresh", is_flag=True, help="Discard the results stored in --out first.")
 @click.option("--redo", multiple=True, metavar="TREATMENT",
               help="With --resume: run this treatment's runs again (repeatable).")
+@click.option("--only", multiple=True, metavar="TREATMENT",
+              help="Run only this treatment's missing runs (repeatable).")
 def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
-               redo: tuple[str, ...]) -> int:
+               redo: tuple[str, ...], only: tuple[str, ...]) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.experiments.run import ExperimentError, run_experiment
@@ -68,7 +71,8 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
     bar = _Progress(total_runs)
     try:
         summary = run_experiment(spec, folder, scheduler=scheduler, workers=workers,
-                                 resume=resume, fresh=fresh, redo=redo, progress=bar.update,
+                                 resume=resume, fresh=fresh, redo=redo, only=only,
+                                 progress=bar.update,
                                  note=lambda text: click.echo(text, err=True))
     except ExperimentError as error:
         bar.close()

@@ -169,16 +169,21 @@ def manifest_of(experiment: Experiment) -> dict[str, Any]:
             "versions": versions()}
 
 
-def changes(stored: dict[str, Any], now: dict[str, Any]) -> tuple[list[str], list[str]]:
+def changes(stored: dict[str, Any], now: dict[str, Any],
+            holding: set[str] | None = None) -> tuple[list[str], list[str]]:
     """(what changed that the stored results depend on, what changed that they do not), in
     words: the sizes, the seed, or what a stored treatment runs (its definition, its world,
-    the program compiled for it) against the experiment file's or the library's text."""
+    the program compiled for it) against the experiment file's or the library's text.
+    ``holding``: the treatments with runs stored (default: every treatment the manifest
+    names); a treatment with none stored may change freely."""
     matters, noted = [], []
     for key in ("steps", "sample_every", "seed"):
         if stored.get(key) != now[key]:
             matters.append(f"{key} was {stored.get(key)}, is now {now[key]}")
     for name, treatment in now["treatments"].items():
         before = stored.get("treatments", {}).get(name)
+        if holding is not None and name not in holding:
+            continue
         if before is not None and before.get("digest") != treatment["digest"]:
             matters.append(f"treatment `{name}` changed (its definition, its world config or "
                            "the HFAs it runs)")
@@ -192,15 +197,21 @@ def changes(stored: dict[str, Any], now: dict[str, Any]) -> tuple[list[str], lis
 
 def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str | None = None,
                    workers: int | None = None, resume: bool = False, fresh: bool = False,
-                   redo: tuple[str, ...] = (),
+                   redo: tuple[str, ...] = (), only: tuple[str, ...] = (),
                    progress: Callable[[int, int, float], None] | None = None,
                    note: Callable[[str], None] | None = None) -> Summary:
     """Run every run of ``experiment`` not stored yet in ``folder`` (see the module doc).
     ``progress(done, total, elapsed)`` is called as runs finish; ``note(text)`` gets the
-    messages worth telling (a resumed folder, a warning about the scheduler's address)."""
+    messages worth telling (a resumed folder, a warning about the scheduler's address).
+    ``only``: run just these treatments' missing runs (the others stay as stored)."""
     note = note or (lambda text: None)
     store = Store(folder)
     manifest = manifest_of(experiment)
+    for name in (*redo, *only):
+        if name not in manifest["treatments"]:
+            option = "--redo" if name in redo else "--only"
+            raise ExperimentError(f"{option} {name}: the experiment has no treatment "
+                                  f"`{name}` ({', '.join(manifest['treatments'])})")
     stored = store.manifest()
     if fresh:
         store.clear()
@@ -214,12 +225,10 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
             raise ExperimentError(f"{store.folder} holds experiment `{stored.get('experiment')}`"
                                   f", not `{experiment.name}`: choose another --out, or --fresh")
         for name in redo:  # run these treatments again: forget their stored runs
-            if name not in manifest["treatments"]:
-                raise ExperimentError(f"--redo {name}: the experiment has no treatment "
-                                      f"`{name}` ({', '.join(manifest['treatments'])})")
             store.clear_treatment(name)
             (stored or {}).get("treatments", {}).pop(name, None)
-        matters, noted = changes(stored or {}, manifest)
+        holding = {treatment for treatment, _ in store.done()}
+        matters, noted = changes(stored or {}, manifest, holding)
         if matters:
             raise ExperimentError("cannot resume: " + "; ".join(matters) + " since these "
                                   "results were stored (--redo TREATMENT runs one again, "
@@ -233,7 +242,7 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
                   if (t.name, i) in done)
     if skipped:
         note(f"resuming: {skipped} run(s) already stored in {store.folder}")
-    work = tasks(experiment, done)
+    work = [task for task in tasks(experiment, done) if not only or task["treatment"] in only]
     total = sum(len(t["runs"]) for t in work)
     start = time.perf_counter()
     failed = finished = 0
