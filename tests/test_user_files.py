@@ -390,8 +390,12 @@ def test_ctrl_c_at_any_moment_is_one_line(tmp_path: Path) -> None:
         assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
         if process.returncode == 130:
             assert text.strip().splitlines()[-1] == "interrupted", text
+        if process.returncode == -signal.SIGINT:
+            # On a busy machine the signal can land while the interpreter itself is still
+            # starting, before it handles any signal: the system ends it, silently.
+            assert text == "", text
         codes.add(process.returncode)
-    assert codes <= {0, 130} and 130 in codes, codes
+    assert codes <= {0, 130, -signal.SIGINT} and 130 in codes, codes
 
 
 # ---- rule 7: fmt --diff changes nothing ---------------------------------------------------
