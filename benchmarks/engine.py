@@ -11,6 +11,9 @@ which is what one core spends):
   and under Swarm625: world and engine together. Target: at most 0.3 ms.
 - ``exp1``: 100 runs of experiment 1 in one batch, Groups10x5 and Swarm50: a tick per run.
   Target: at most 0.03 ms.
+- ``steady``: the same after a long warm-up (exp1: 20,000 ticks, exp3: 10,000), where a
+  100,000-step experiment spends its time: boxes spread over many states, more agents hauling
+  and gathering than at the start (``--warm`` sets it).
 - ``reference``: the reference interpreter on the same work, and the ratio.
 - ``mesa``: agent-steps per second of benchmarks/mesa_forage.py (the same world and hand-coded
   Forage in Mesa 3) against the engine's, alone and in a batch. Target: at least 150x.
@@ -52,7 +55,7 @@ from hitab_dsl.worlds.forage import ForageRuns, ForageWorld  # noqa: E402
 
 LIBRARY = ROOT / "library" / "forage"
 WORLDS = LIBRARY / "worlds"
-SECTIONS = ("exp3", "exp1", "reference", "mesa", "scaling", "memory", "compile")
+SECTIONS = ("exp3", "exp1", "steady", "reference", "mesa", "scaling", "memory", "compile")
 
 
 def per_tick(sim: Simulation, ticks: int, warm: int = 50) -> float:
@@ -94,6 +97,24 @@ def exp1(library, args) -> dict[str, float]:
         print(f"exp1 {layout:12s} 100 runs: {t * 1e3:7.3f} ms per tick, {t / 100 * 1e3:7.4f} "
               f"ms per tick per run (target 0.03)", flush=True)
     return out
+
+
+def steady(library, args) -> None:
+    trained = trained_stand_ins(library)
+    for experiment, layout, runs, substitute, warm in (
+            ("exp1", "Groups10x5", 100, {}, args.warm or 20_000),
+            ("exp1", "Groups10x5", 100, trained, args.warm or 20_000),
+            ("exp3", "FourLevel625", 1, {}, args.warm or 10_000),
+            ("exp3", "FourLevel625", 1, trained, args.warm or 10_000)):
+        config = load_config(WORLDS / f"{experiment}.toml")
+        sim = Simulation(library, config, layout=layout, seed=1, runs=runs,
+                         substitute=substitute, engine="batched")
+        early = per_tick(sim, 1000, warm=20)
+        t = per_tick(sim, 1000, warm=warm - sim.tick)
+        kind = "trained" if substitute else "hand-coded"
+        print(f"steady {experiment} {layout} {kind:10s} {runs:3d} run(s): ticks 20-1,020 "
+              f"{early / runs * 1e3:7.4f} ms per tick per run; after {warm:,} ticks "
+              f"{t / runs * 1e3:7.4f} ms: x{t / early:.2f}", flush=True)
 
 
 def reference(library, args, fast: dict[str, float]) -> None:
@@ -235,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     parser.add_argument("--ticks", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--warm", type=int, default=None, help="steady: ticks before measuring")
     args = parser.parse_args(argv)
     args.ticks = args.ticks or (400 if args.quick else 2000)
     args.repeats = args.repeats or (1 if args.quick else 5)
@@ -250,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
         exp3(library, args)
     if "exp1" in args.only:
         fast.update(exp1(library, args))
+    if "steady" in args.only:
+        steady(library, args)
     if "reference" in args.only:
         reference(library, args, fast)
     if "mesa" in args.only:
