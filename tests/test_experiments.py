@@ -246,6 +246,8 @@ def test_only_runs_one_treatment_and_the_others_may_change_until_they_ran(tmp_pa
         run_experiment(experiment, out, only=("grups",))
     run_experiment(experiment, out, workers=1, only=("swarm",))
     assert {(r["treatment"], r["run"]) for r in Store(out).rows()} == {("swarm", 0), ("swarm", 1)}
+    partial = summarize(out)  # a comparison waits for its treatments, still counted
+    assert not partial.tests and partial.pending == ["groups beat the swarm (groups − swarm)"]
     from hitab_dsl.experiments.run import changes
 
     stored = Store(out).manifest()
@@ -257,6 +259,7 @@ def test_only_runs_one_treatment_and_the_others_may_change_until_they_ran(tmp_pa
     summary = run_experiment(experiment, out, workers=1, resume=True)
     assert summary.skipped == 2 and summary.failed == 0
     _each_run_once(out, experiment)
+    assert len(summarize(out).tests) == 1 and not summarize(out).pending
 
 
 def test_what_a_treatment_runs_is_its_plan(tmp_path) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import io
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +76,9 @@ class ExperimentReport:
     series: list[Series]
     tests: list[Test]
     manifest: dict[str, Any]
+    # Comparisons of the file not made: a treatment has no run stored yet. The Bonferroni
+    # correction still counts them (correcting for fewer would be anti-conservative).
+    pending: list[str] = field(default_factory=list)
 
 
 def summarize(folder: str | Path) -> ExperimentReport:
@@ -101,13 +104,15 @@ def summarize(folder: str | Path) -> ExperimentReport:
                              [0.0, *mean.tolist()], [0.0, *(mean - half).tolist()],
                              [0.0, *(mean + half).tolist()], [int(r["final"]) for r in runs]))
     by_name = {s.treatment: s for s in series}
-    comparisons = [c for c in manifest.get("comparisons", [])
-                   if c["a"] in by_name and c["b"] in by_name]
-    tests = [compare(by_name[c["a"]], by_name[c["b"]], c.get("claim", ""), len(comparisons))
-             for c in comparisons]
+    every = manifest.get("comparisons", [])
+    made = [c for c in every if c["a"] in by_name and c["b"] in by_name]
+    tests = [compare(by_name[c["a"]], by_name[c["b"]], c.get("claim", ""), len(every))
+             for c in made]
+    pending = [f"{c.get('claim') or c['a'] + ' vs ' + c['b']} ({c['a']} − {c['b']})"
+               for c in every if c not in made]
     return ExperimentReport(manifest["experiment"], manifest.get("title", ""),
                             manifest.get("metric", ""), manifest["steps"],
-                            sum(s.n for s in series), failed, series, tests, manifest)
+                            sum(s.n for s in series), failed, series, tests, manifest, pending)
 
 
 def _half_width(values: np.ndarray) -> np.ndarray:
@@ -190,7 +195,8 @@ def markdown(reports: list[ExperimentReport]) -> str:
                          f"[{s.low[-1]:.2f}, {s.high[-1]:.2f}] |")
         if r.tests:
             lines += ["", f"Comparisons at step {r.steps:,}: Welch's two-tailed t-test, "
-                      f"Bonferroni-corrected for {len(r.tests)} comparison(s), 95%.", "",
+                      f"Bonferroni-corrected for {len(r.tests) + len(r.pending)} comparison(s), "
+                      "95%.", "",
                       "| claim | a − b | 95% CI | t | df | p | p (Bonferroni) | Hedges' g | "
                       "result |", "|---|---|---|---|---|---|---|---|---|"]
             for t in r.tests:
@@ -198,6 +204,9 @@ def markdown(reports: list[ExperimentReport]) -> str:
                              f"{t.difference:+.2f} | [{t.ci_low:+.2f}, {t.ci_high:+.2f}] | "
                              f"{t.t:.2f} | {t.df:.1f} | {_p(t.p)} | {_p(t.p_bonferroni)} | "
                              f"{t.hedges_g:+.2f} | {t.verdict} |")
+        if r.pending:
+            lines += ["", "Not compared yet (a treatment has no run stored): "
+                      + "; ".join(r.pending) + "."]
         lines.append("")
     return "\n".join(lines)
 
