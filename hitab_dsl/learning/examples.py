@@ -3,7 +3,9 @@
 An example ⟨S_t, f_t, S_t+1⟩ says: in state ``source`` of ``hfa``, seeing ``features``, go to
 ``target``. ``kind`` tells how it was recorded (docs/training.md): ``switch`` — the demonstrator
 chose a new behavior; ``default`` — the companion ⟨S_t+1, f_t, S_t+1⟩ recorded with a switch
-unless S_t+1 runs once; ``correction`` — a switch given in testing mode to correct the agent.
+unless S_t+1 runs once (the paper's rule); ``stay`` — ⟨S, f, S⟩ recorded while the demonstrator
+kept state S (the ``stays`` rule, :mod:`hitab_dsl.learning.recording`); ``correction`` — a
+switch given in testing mode to correct the agent.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ class ExampleKind(str, enum.Enum):
     SWITCH = "switch"
     DEFAULT = "default"
     CORRECTION = "correction"
+    STAY = "stay"
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,10 @@ correction — otherwise the demonstrator's intervention would leave no trace.
 ``once``, and a flag state (it returns to the start state at once, docs/semantics.md S6, so its
 transition function is never consulted and a default example for it would teach nothing).
 
+That is the ``paper`` rule; :mod:`hitab_dsl.learning.recording` has the others (``stays``
+records what the demonstrator shows while keeping a state). A :class:`Recorder` records by
+the rule it is given.
+
 Feature values are recorded as the 32-bit floats scikit-learn learns from (it casts every
 feature to float32 before fitting, and the tree walker compares float32-cast features): the
 trees are exactly those full precision would give, and a trace no longer carries the last bits
@@ -37,6 +41,8 @@ from typing import Mapping
 import numpy as np
 
 from hitab_dsl.learning.examples import Example, ExampleKind
+from hitab_dsl.learning.ranges import ColumnRange
+from hitab_dsl.learning.recording import PAPER, RecordingRule, RuleState
 
 
 def record(previous: str, chosen: str, features: Mapping[str, float], *, once: bool,
@@ -69,22 +75,32 @@ FLOAT32_MAX = float(np.finfo(np.float32).max)
 class Recorder:
     """Turns the demonstrator's decisions for one agent's HFA into numbered examples.
 
-    ``next_id`` is the id the next example gets; ids increase by one per example.
+    ``next_id`` is the id the next example gets; ids increase by one per example. ``rule`` is
+    the recording rule (the paper's unless given); ``ranges`` the HFA's column ranges
+    (:func:`~hitab_dsl.learning.ranges.column_ranges`), which the ``stays`` rule measures
+    moves against.
     """
 
     hfa: str  # qualified HFA name
     agent: int = 0
     bindings: Mapping[str, str | float | bool] = field(default_factory=dict)
     next_id: int = 0
+    rule: RecordingRule = PAPER
+    ranges: Mapping[str, ColumnRange] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._follow = RuleState(self.rule, self.ranges)
 
     def observe(self, tick: int, previous: str, chosen: str, features: Mapping[str, float], *,
                 once: bool, correction: bool = False) -> list[Example]:
-        """The examples of one tick's decision (maybe none), with ids assigned."""
+        """The examples of one tick's decision (maybe none), with ids assigned. Call it for
+        every tick the demonstrator decides, keeping the state too (the ``stays`` rule records
+        some of those)."""
         out = []
-        for source, target, kind in record(previous, chosen, features, once=once,
-                                           correction=correction):
-            out.append(Example(self.next_id, tick, self.agent, self.hfa, dict(self.bindings),
-                               source, target, {k: as_learned(v) for k, v in features.items()},
-                               kind))
+        learned = {k: as_learned(v) for k, v in features.items()}
+        for source, target, kind, at, values in self._follow.decide(
+                tick, previous, chosen, learned, once=once, correction=correction):
+            out.append(Example(self.next_id, at, self.agent, self.hfa, dict(self.bindings),
+                               source, target, dict(values), kind))
             self.next_id += 1
         return out

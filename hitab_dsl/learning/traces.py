@@ -2,9 +2,12 @@
 
 A trace is the record of one demonstration of one HFA (DESIGN.md section 4):
 
-- **line 1, the header**: ``{"format": "hitab-trace", "version": 1, "library_hash": ...,
-  "hfa": "Goto", "hfa_signature": ..., "created_by": "hitab_dsl 0.1.0"}``, optionally with
-  ``"seed"`` (a non-negative integer), ``"world"`` and ``"notes"`` (strings). ``library_hash``
+- **line 1, the header**: ``{"format": "hitab-trace", "version": 2, "library_hash": ...,
+  "hfa": "Goto", "hfa_signature": ..., "recording": {"rule": "stays", ...}, "created_by":
+  "hitab_dsl 0.1.0"}``, optionally with ``"seed"`` (a non-negative integer), ``"world"`` and
+  ``"notes"`` (strings). ``recording`` is the recording rule that made the examples
+  (:class:`~hitab_dsl.learning.recording.RecordingRule`); version 1 traces have none and were
+  all made by the paper's rule, which is how they are read. ``library_hash``
   (:func:`library_hash`) fixes the library text the demonstration ran against;
   ``hfa_signature`` (:func:`hfa_signature`) fixes what an example of the HFA means: its
   parameters, its states in order and its feature columns in order.
@@ -12,7 +15,7 @@ A trace is the record of one demonstration of one HFA (DESIGN.md section 4):
   "to", "features", "kind"}`` — :class:`~hitab_dsl.learning.examples.Example` with ``source``
   written ``from`` and ``target`` written ``to``. ``features`` maps every column key of the HFA
   to a number (booleans 0/1, categoricals the index of the value; docs/semantics.md S2).
-  ``kind`` is ``switch``, ``default`` or ``correction``.
+  ``kind`` is ``switch``, ``default``, ``stay`` (version 2) or ``correction``.
 
 Lines are written with sorted keys, one object per line, each ending in a newline; floats are
 written with ``repr`` so they read back as the identical float. The schema of both kinds of
@@ -58,16 +61,20 @@ from hitab_dsl.atomic import atomic_write
 from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
 from hitab_dsl.diagnostics import Diagnostic, Related, Span, did_you_mean
 from hitab_dsl.learning.examples import Example, ExampleKind
+from hitab_dsl.learning.recording import PAPER, STAYS, RecordingError, RecordingRule, as_rule
 from hitab_dsl.model import model as m
 
 TRACE_FORMAT = "hitab-trace"
-TRACE_VERSION = 1
-"""The newest trace format version this hitab_dsl reads and the one it writes."""
+TRACE_VERSION = 2
+"""The newest trace format version this hitab_dsl reads and the one it writes (version 2 added
+the header's ``recording`` and the ``stay`` kind; version 1 traces are read as recorded by the
+paper's rule)."""
 MAX_TRACE_BYTES = 64 * 1024 * 1024
 """Default size limit of :func:`read_trace`, checked before reading (T101)."""
 SIGNATURE_VERSION = 1
 
 HEADER_REQUIRED = ("format", "version", "library_hash", "hfa", "hfa_signature", "created_by")
+HEADER_REQUIRED_SINCE = {"recording": 2}  # keys a header must have from that version on
 HEADER_OPTIONAL = ("seed", "world", "notes")
 EXAMPLE_KEYS = ("id", "tick", "agent", "hfa", "bindings", "from", "to", "features", "kind")
 
@@ -86,6 +93,8 @@ CODES: dict[str, str] = {
     "T109": "the HFA changed since recording: hfa_signature differs",
     "T110": "the library changed since recording: library_hash differs (WT110 with allow_stale)",
     "T111": "the trace records another HFA than the one asked for",
+    "T112": "the header's `recording` is not a recording rule (its rule or parameters)",
+    "T113": "traces recorded by different rules given together (WT113 with --mix-recordings)",
     # JSON Lines.
     "T120": "not one JSON object: syntax error, blank line, another value, nesting too deep",
     "T121": "NaN, Infinity or -Infinity token",
@@ -101,7 +110,7 @@ CODES: dict[str, str] = {
     "T135": "a feature value that is not a number (true, \"true\", null, a list...)",
     "T136": "a feature value outside its column's domain (boolean not 0/1, categorical index)",
     "T137": "bindings: unknown or missing parameter, wrong type, unknown target, out of range",
-    "T138": "unknown kind (not switch, default or correction)",
+    "T138": "unknown kind (not switch, default, stay or correction; stay from version 2)",
     # Between examples.
     "T140": "an agent's tick smaller than one of its earlier examples",
     "T141": "duplicate example: same agent, tick, kind and source state",
@@ -109,6 +118,7 @@ CODES: dict[str, str] = {
     # Warnings: accepted, reported.
     "WT110": "library_hash differs, accepted because of allow_stale / --allow-stale",
     "WT124": "truncated last line dropped (drop_truncated_last_line / --drop-truncated)",
+    "WT113": "traces recorded by different rules, accepted because of --mix-recordings",
     "WT201": "a state with fewer examples than the minimum (none: it stays in itself)",
     "WT202": "contradictory examples: identical features in one state, different next states",
     "WT203": "a feature constant over a state's examples",
@@ -250,11 +260,14 @@ class TraceHeader:
     notes: str | None = None
     format: str = TRACE_FORMAT
     version: int = TRACE_VERSION
+    recording: RecordingRule = PAPER  # the rule that made the examples (version 1: the paper's)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"format": self.format, "version": self.version,
                                "library_hash": self.library_hash, "hfa": self.hfa,
                                "hfa_signature": self.hfa_signature, "created_by": self.created_by}
+        if self.version >= HEADER_REQUIRED_SINCE["recording"]:
+            out["recording"] = self.recording.to_json()
         for key in HEADER_OPTIONAL:
             value = getattr(self, key)
             if value is not None:
@@ -263,12 +276,14 @@ class TraceHeader:
 
 
 def make_header(library: m.Library, hfa: str | m.HfaDef, *, seed: int | None = None,
-                world: str | None = None, notes: str | None = None) -> TraceHeader:
-    """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)."""
+                world: str | None = None, notes: str | None = None,
+                recording: RecordingRule | str = PAPER) -> TraceHeader:
+    """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)
+    whose examples were recorded by ``recording`` (a rule or its text)."""
     definition = library.hfa(hfa) if isinstance(hfa, str) else hfa
     return TraceHeader(library_hash=library_hash(library, definition), hfa=definition.qualified,
                        hfa_signature=hfa_signature(definition), created_by=_created_by(),
-                       seed=seed, world=world, notes=notes)
+                       seed=seed, world=world, notes=notes, recording=as_rule(recording))
 
 
 # ---- writing --------------------------------------------------------------------------------
@@ -400,6 +415,7 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _DECODER = json.JSONDecoder(parse_constant=_reject_constant, parse_float=_finite_float,
                             object_pairs_hook=_no_duplicates)
 _KINDS = tuple(k.value for k in ExampleKind)
+_KINDS_V1 = ("switch", "default", "correction")
 _JSON_TYPES = {list: "array", str: "string", int: "number", float: "number", bool: "boolean",
                type(None): "null"}
 _FREE_KINDS = frozenset({"continuous", "angle"})  # column kinds whose every finite value is valid
@@ -454,6 +470,7 @@ class _Reader:
         self.header: TraceHeader | None = None
         self.hfa: m.HfaDef | None = None
         self.hfa_name: str | None = None
+        self.version = TRACE_VERSION
         self._offsets: list[int] = []  # byte offset of each line's start
         self._columns: dict[str, m.Column] | None = None  # the HFA's, by key
         self._target_names: set[str] | None = None
@@ -473,7 +490,7 @@ class _Reader:
         if not lines:
             if not self.diagnostics:
                 self.add("T103", "empty trace: no header line", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}')
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}')
             elif self.drop_truncated:
                 self.add("T103", "no header line: line 1 was cut short and dropped", 1,
                          "the recording stopped before its header was written")
@@ -589,11 +606,11 @@ class _Reader:
         if "format" not in obj:
             if {"from", "to"} <= set(obj) or "features" in obj:
                 self.add("T104", "line 1 is an example, not the trace header", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}; '
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}; '
                          "write traces with hitab_dsl.learning.traces")
             else:
                 self.add("T104", "line 1 is not a trace header: it has no `format`", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}')
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}')
             return False
         if obj["format"] != TRACE_FORMAT:
             self.add("T105", f"unknown format {_show(obj['format'])}", 1,
@@ -613,18 +630,35 @@ class _Reader:
                      f"reads (version {TRACE_VERSION})", 1,
                      "upgrade hitab_dsl to read it")
             return False
-        known = HEADER_REQUIRED + HEADER_OPTIONAL
+        since = [k for k, v in HEADER_REQUIRED_SINCE.items() if version >= v]
+        known = HEADER_REQUIRED + tuple(since) + HEADER_OPTIONAL
         ok = True
         for key in obj:
             if key not in known:
                 hint = did_you_mean(key, known)
+                if key in HEADER_REQUIRED_SINCE:
+                    hint = (f"`{key}` is a key of version {HEADER_REQUIRED_SINCE[key]} headers; "
+                            f"write \"version\": {HEADER_REQUIRED_SINCE[key]}")
                 self.add("T107", f"unknown header key `{key}`", 1,
                          hint or "header keys: " + ", ".join(known))
-        for key in HEADER_REQUIRED:
+        for key in HEADER_REQUIRED + tuple(since):
             if key not in obj:
-                self.add("T107", f"the header has no `{key}`", 1,
-                         "write traces with hitab_dsl.learning.traces.make_header")
+                hint = "write traces with hitab_dsl.learning.traces.make_header"
+                if key == "recording":
+                    hint = ('say which rule recorded the examples, e.g. "recording": {"rule": '
+                            '"paper"}; `hitab traces header` writes a header')
+                self.add("T107", f"the header has no `{key}`", 1, hint)
                 ok = False
+        recording = PAPER
+        if "recording" in obj and "recording" in since:
+            try:
+                recording = RecordingRule.from_json(obj["recording"])
+            except RecordingError as error:
+                self.add("T112", f"`recording`: {error}", 1,
+                         'e.g. "recording": {"rule": "paper"} or '
+                         + json.dumps(STAYS.to_json(), sort_keys=True))
+                ok = False
+        self.version = version
         for key in ("library_hash", "hfa_signature"):
             if key in obj and not (isinstance(obj[key], str) and _HEX64.match(obj[key])):
                 self.add("T107", f"`{key}` must be 64 lowercase hex digits (SHA-256), got "
@@ -647,7 +681,7 @@ class _Reader:
                 seed=obj["seed"] if _is_int(obj.get("seed")) else None,
                 world=obj["world"] if isinstance(obj.get("world"), str) else None,
                 notes=obj["notes"] if isinstance(obj.get("notes"), str) else None,
-                version=version)
+                version=version, recording=recording)
         every = self.library.all_hfas()
         self.hfa = every.get(name)
         if self.hfa is not None:
@@ -718,11 +752,13 @@ class _Reader:
                          or "states: " + ", ".join(self.hfa.states))
         if "kind" in obj:
             kind = obj["kind"]
-            kinds = _KINDS
+            kinds = _KINDS if self.version >= 2 else _KINDS_V1
             if not isinstance(kind, str) or kind not in kinds:
-                self.add("T138", f"unknown kind {_show(kind)}", line,
-                         (did_you_mean(kind, kinds) if isinstance(kind, str) else None)
-                         or "kinds: " + ", ".join(kinds))
+                hint = (did_you_mean(kind, kinds) if isinstance(kind, str) else None) \
+                    or "kinds: " + ", ".join(kinds)
+                if kind in _KINDS:
+                    hint = f"`{kind}` examples come with version 2 traces"
+                self.add("T138", f"unknown kind {_show(kind)}", line, hint)
         features: dict[str, float] = {}
         if "features" in obj:
             if isinstance(obj["features"], dict):

@@ -427,6 +427,13 @@ def _rule_target(hfa: m.HfaDef, state: str, x: np.ndarray, flags: frozenset[str]
     return None
 
 
+def rules_decide(hfa: m.HfaDef, state: str, x: np.ndarray,
+                 flags: frozenset[str] = frozenset()) -> str | None:
+    """S3's rules alone (the ``any`` block's, then the state's): the state the first rule that
+    holds chooses, or None when none does."""
+    return _rule_target(hfa, state, x, flags)
+
+
 def most_likely_next(hfa: m.HfaDef, state: str, x: np.ndarray,
                      flags: frozenset[str] = frozenset()) -> str:
     """S3 for an HFA as loaded, a learned leaf taken at its most likely state (S9's argmax):

@@ -14,8 +14,10 @@
     session.write_trace("out/seek.jsonl")     # unless overwrite=True
 
 Training mode (section 3 of the paper): the agent performs exactly the behaviors the
-demonstrator directs; each change records the switch ⟨S_t, f_t, S_t+1⟩ and, unless S_t+1 runs
-once, the default ⟨S_t+1, f_t, S_t+1⟩ (:mod:`hitab_dsl.learning.recorder`). Testing mode:
+demonstrator directs; each change records the switch ⟨S_t, f_t, S_t+1⟩, and what else is
+recorded is the session's recording rule (``recording=``, :mod:`hitab_dsl.learning.recording`):
+``"paper"``, the default ⟨S_t+1, f_t, S_t+1⟩ unless S_t+1 runs once; ``"stays"`` (the
+default), ``stay`` examples while the demonstrator keeps a state. Testing mode:
 ``testing()`` learns a tree per state (:class:`~hitab_dsl.learning.fit.StateTrees`) and the
 agent runs them. A choice given in testing mode is a correction: it overrides the trees for
 that tick, is recorded as ``correction`` examples, and switches back to training mode; the next
@@ -48,7 +50,9 @@ from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.learning import export, traces
 from hitab_dsl.learning.examples import Example
 from hitab_dsl.learning.fit import StateTrees
+from hitab_dsl.learning.ranges import column_ranges
 from hitab_dsl.learning.recorder import Recorder
+from hitab_dsl.learning.recording import RecordingRule, as_rule
 from hitab_dsl.learning.trees import TreeArrays, from_ast
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.interpreter import (
@@ -57,6 +61,7 @@ from hitab_dsl.runtime.interpreter import (
     Program,
     ReferenceInterpreter,
     StepRecord,
+    rules_decide,
 )
 from hitab_dsl.runtime.protocol import World
 
@@ -66,21 +71,44 @@ class Mode(str, enum.Enum):
     TESTING = "testing"
 
 
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    """What the HFA as the session runs it chooses from one state on one feature vector
+    (:meth:`TrainingSession.decide`): ``next`` is the state chosen (a learned leaf's most
+    likely state, ties to the one declared first, as S9's argmax), ``distribution`` the
+    leaf's next-state probabilities by state name (only states with some), and ``by`` what
+    decided: ``"rule"`` (a hand-written rule held), ``"tree"`` (the learned tree), or
+    ``"stay"`` (neither: the state keeps itself)."""
+
+    next: str
+    distribution: dict[str, float]
+    by: str
+
+
 class TrainingSession:
     """Train one HFA from demonstration in a live world (see the module docstring).
 
     ``seed`` seeds the run (sampled leaves, docs/semantics.md S10); ``random_state`` and the
     other tree parameters go to :class:`~hitab_dsl.learning.fit.StateTrees`. ``leaves`` is how
     learned trees choose in testing mode: ``"argmax"`` (the default: the most likely state, so a
-    test run is repeatable) or ``"sample"``.
+    test run is repeatable) or ``"sample"``. ``recording`` is the recording rule
+    (:class:`~hitab_dsl.learning.recording.RecordingRule` or its text: ``"paper"``,
+    ``"stays"``, ``"stays(moved=0.05, cap=8)"``; default
+    :data:`~hitab_dsl.learning.recording.DEFAULT_RECORDING`); the trace header records it.
     """
 
     def __init__(self, library: m.Library, hfa: str, world: World, *,
                  arguments: Mapping[str, str | float | bool] | None = None, agent: int = 0,
                  seed: int = 0, random_state: int = 0, leaves: str = ARGMAX,
                  criterion: str = "gini", min_samples_leaf: int = 1,
-                 max_depth: int | None = None, substitute: Mapping[str, str] | None = None):
+                 max_depth: int | None = None, substitute: Mapping[str, str] | None = None,
+                 recording: RecordingRule | str | None = None):
         self.library = library
+        self.recording = as_rule(recording)
+        if self.recording.rule == "custom":
+            raise ValueError("The 'recording' parameter of TrainingSession must be a rule a "
+                             "session records by ('paper' or 'stays'); 'custom' names traces "
+                             "written by other programs.")
         self.hfa = library.hfa(hfa)
         self.world = world
         self.arguments = dict(arguments or {})
@@ -103,7 +131,8 @@ class TrainingSession:
         self.examples: list[Example] = []
         self.last_record: StepRecord | None = None
         self._keys = tuple(c.key for c in self.hfa.columns)
-        self._recorder = Recorder(self.hfa.qualified, agent, self.arguments)
+        self._recorder = Recorder(self.hfa.qualified, agent, self.arguments,
+                                  rule=self.recording, ranges=column_ranges(self.hfa, library))
         self._library_trees = dict(self._compiled.trees)  # learned blocks already in the file
         self._columns = export.column_calls(self.hfa, export.hfa_decl(library, self.hfa))
         self._arrays: dict[str, tuple[object, TreeArrays]] = {}
@@ -160,6 +189,78 @@ class TrainingSession:
         return {state: export.tree_to_ast(classifier, self.estimator.classes_of(state),
                                           self._columns)
                 for state, classifier in self.estimator.trees_.items()}
+
+    # ---- the learned decision, by name -----------------------------------------------------
+
+    def decide(self, state: str, features: Mapping[str, float | bool | str],
+               flags: Iterable[str] = ()) -> Decision:
+        """What the HFA, as the session runs it now (its rules and the trees learned so far;
+        :attr:`running_hfa`), chooses from ``state`` seeing ``features`` — any state, any
+        values, without stepping the world. ``features`` maps every column key to a number
+        (a boolean may be given as True/False, a categorical as its value's name); ``flags``
+        are those the state's behavior raised on the previous tick (for ``raised(...)`` rules).
+        Raises ValueError for an unknown state or column, a missing column, or a value that is
+        not a number. Call :meth:`learn` first to include examples not yet learned."""
+        hfa = self.hfa
+        if state not in hfa.states:
+            hint = did_you_mean(state, hfa.states)
+            raise ValueError(f"`{state}` is not a state of `{hfa.qualified}`"
+                             + (f"; {hint}" if hint else ""))
+        x = self._vector(features)
+        running = self._compiled.hfa
+        by_rule = rules_decide(running, state, x, frozenset(flags))
+        if by_rule is not None:
+            return Decision(by_rule, {by_rule: 1.0}, "rule")
+        tree = self._compiled.trees.get(state)
+        if tree is None:
+            return Decision(state, {state: 1.0}, "stay")
+        row = tree.value[tree.leaf_of(x)]
+        order = self._compiled.order
+        return Decision(order[int(row.argmax())],
+                        {order[i]: float(p) for i, p in enumerate(row) if p > 0}, "tree")
+
+    def decide_many(self, state: str, X: Any) -> list[str]:
+        """:meth:`decide`'s ``next`` for many feature vectors at once: ``X`` has one row per
+        vector and one column per feature column, in the HFA's column order."""
+        import numpy as np
+
+        X = np.asarray(X, dtype=np.float64).reshape(-1, len(self._keys))
+        if state not in self.hfa.states:
+            raise ValueError(f"`{state}` is not a state of `{self.hfa.qualified}`")
+        running = self._compiled.hfa
+        order = self._compiled.order
+        if running.any_rules or running.rules.get(state):
+            return [self.decide(state, dict(zip(self._keys, row))).next for row in X]
+        tree = self._compiled.trees.get(state)
+        if tree is None:
+            return [state] * len(X)
+        return [order[i] for i in tree.predict(X)]
+
+    def _vector(self, features: Mapping[str, float | bool | str]) -> Any:
+        import numpy as np
+
+        columns = {c.key: c for c in self.hfa.columns}
+        unknown = [k for k in features if k not in columns]
+        if unknown:
+            hint = did_you_mean(unknown[0], columns)
+            raise ValueError(f"`{unknown[0]}` is not a feature column of `{self.hfa.qualified}`"
+                             + (f"; {hint}" if hint else "; columns: " + ", ".join(columns)))
+        missing = [k for k in columns if k not in features]
+        if missing:
+            raise ValueError(f"no value for feature column"
+                             f"{'s' if len(missing) > 1 else ''} "
+                             + ", ".join(f"`{k}`" for k in missing))
+        x = np.zeros(len(columns))
+        for i, (key, column) in enumerate(columns.items()):
+            value = features[key]
+            if isinstance(value, str) and column.kind == "categorical" and \
+                    value in column.values:
+                value = column.values.index(value)
+            if isinstance(value, str) or not isinstance(value, (int, float, np.number, bool)):
+                raise ValueError(f"feature `{key}` is {value!r}, not a number (booleans read 0 "
+                                 "or 1, categoricals their value's name or index)")
+            x[i] = float(value)
+        return x
 
     # ---- one tick ------------------------------------------------------------------------
 
@@ -359,7 +460,8 @@ class TrainingSession:
             notes = "demonstrated running " + ", ".join(
                 f"{old}={new}" for old, new in self.substitute.items())
         return traces.make_header(self.library, self.hfa, seed=self.seed,
-                                  world=getattr(self.world, "name", None), notes=notes)
+                                  world=getattr(self.world, "name", None), notes=notes,
+                                  recording=self.recording)
 
     def write_trace(self, path: str | Path, notes: str | None = None, *,
                     overwrite: bool = False) -> None:
@@ -392,4 +494,4 @@ class TrainingSession:
                 f"{len(self.examples)} examples, state {self.state}>")
 
 
-__all__ = ["Mode", "TrainingSession"]
+__all__ = ["Decision", "Mode", "TrainingSession"]

@@ -524,6 +524,22 @@ class PatrolWorld:
             self.space.reindex_shapes_for_body(body)
         self._sensed_tick = -1
 
+    @property
+    def boss_gone(self) -> bool:
+        """The boss has come and gone (and has not been called back)."""
+        return self._boss_phase == "gone"
+
+    def call_boss(self, after: int = 0) -> None:
+        """Have the boss walk in again ``after`` ticks from now, as on his first visit (a
+        demonstrator calling him back); only once he has gone."""
+        if self.config.boss is None:
+            raise ValueError("this world has no boss (its config has no [boss])")
+        if self._boss_phase != "gone":
+            raise ValueError(f"the boss is {self._boss_phase}; call him back once he has gone")
+        self.boss_enters = self.tick + int(after)
+        self._boss_phase = "waiting"
+        self._boss_stood = 0
+
     def place_intruder(self, position) -> None:
         """Bring an intruder in at ``position`` now (it counts as having appeared this tick)."""
         place = np.asarray(position, dtype=float)
