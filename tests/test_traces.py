@@ -372,7 +372,8 @@ def test_bad_input(lib: Library, tmp_path: Path, mutate: Mutation, code: str, li
 
 def test_every_code_is_exercised() -> None:
     tested = {p.values[1] for p in BAD} | {"T100", "T101", "T124", "T136", "WT110", "WT124",
-                                           "WT201", "WT202", "WT203", "WT204"}
+                                           "WT201", "WT202", "WT203", "WT204", "WT205", "WT206"}
+    tested |= {"T113", "T114", "WT113"}  # tests/test_recording.py
     assert set(tr.CODES) == tested
 
 
@@ -614,7 +615,8 @@ def test_analyse_report(lib: Library) -> None:
     first = examples[0]
     assert c.state == "Ahead" and c.count == 3 and c.ticks == sorted([first.tick, 7, 31])
     assert c.targets[first.target] == [first.tick]
-    assert [d.code for d in report.diagnostics] == ["WT202"]
+    # The late reactions (a turn to the wrong side) lie close to turns to the other side.
+    assert [d.code for d in report.diagnostics] == ["WT202", "WT205"]
 
 
 def test_analyse_skips_and_warns(lib: Library) -> None:
@@ -678,7 +680,7 @@ def test_check_cli_reports_contradiction_and_loo(lib: Library, tmp_path: Path,
         assert expected is not None
         row = next(line for line in out.splitlines() if line.split()[:1] == [state])
         assert f"{expected:.3f}" in row
-    assert "1 trace checked: 0 errors, 1 warning" in err
+    assert "1 trace checked: 0 errors, 2 warnings" in err
 
     code, out, err = run(capsys, str(path), "--library", str(FORAGE), "--format", "json")
     assert code == 0
@@ -692,7 +694,7 @@ def test_check_cli_reports_contradiction_and_loo(lib: Library, tmp_path: Path,
     (c,) = states["Ahead"]["contradictions"]
     assert c["count"] == 3 and c["ticks"] == sorted([first.tick, 7, 31])
     assert c["targets"] == {first.target: [first.tick], other: [7, 31]}
-    assert data["errors"] == 0 and data["warnings"] == 1
+    assert data["errors"] == 0 and data["warnings"] == 2
 
 
 def test_check_cli_skips_and_min_examples(lib: Library, tmp_path: Path,
@@ -745,3 +747,82 @@ def test_check_cli_errors_and_usage(lib: Library, tmp_path: Path,
     (broken / "a.hfa").write_text("hfa H { start state A: Nope; }\n")
     code, out, err = run(capsys, str(good), "--library", str(broken))
     assert code == 1 and "error[E202]" in err
+
+
+# ---- what to demonstrate next (issue 12) ------------------------------------------------------
+
+
+def goto_rows(rows: list[tuple[int, str, str, float, ExampleKind]]) -> list[Example]:
+    return [Example(i, tick, 0, "Goto", {"X": "Deposit"}, source, target, {"bearing": b}, kind)
+            for i, (tick, source, target, b, kind) in enumerate(rows)]
+
+
+def test_near_contradictions_low_accuracy_and_suggestions(lib: Library, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    hfa = lib.hfa("Goto")
+    rng = np.random.default_rng(5)
+    rows = []
+    tick = 0
+    for _ in range(12):  # Ahead kept within 0.3 of the target, left on either side of it
+        for b in rng.uniform(-0.28, 0.28, 3):
+            rows.append((tick, "Ahead", "Ahead", float(b), K.STAY))
+            tick += 3
+        side = rng.choice([-1.0, 1.0])
+        rows.append((tick, "Ahead", "Ahead", float(side * 0.299), K.STAY))  # the tick before
+        rows.append((tick + 1, "Ahead", "TurnLeft" if side > 0 else "TurnRight",
+                     float(side * 0.301), K.SWITCH))
+        tick += 10
+    rows.append((tick, "Ahead", "TurnLeft", 0.1002, K.SWITCH))  # a slip amid the stays
+    rows.append((tick + 40, "Ahead", "Ahead", 0.1, K.STAY))
+    rows += [(tick + 50 + i, "TurnLeft", "TurnLeft", 0.5 - 0.01 * i, K.STAY) for i in range(3)]
+    examples = goto_rows(rows)
+    report = tr.analyse(examples, hfa)
+    ahead = report.state("Ahead")
+    # Only the slip, closest first: the switches next to the tick before them, and the
+    # boundary shown a dozen times, are explained by the other examples.
+    near = ahead.near_contradictions[0]
+    assert {near.first.tick, near.second.tick} == {tick, tick + 40}
+    assert near.distance < 0.001
+    assert all(tick in (c.first.tick, c.second.tick) for c in ahead.near_contradictions)
+    warned = {d.code: d for d in report.diagnostics}
+    assert f"ticks {near.first.tick} (to `{near.first.target}`)" in warned["WT205"].message
+    # TurnLeft never leaves, TurnRight is entered but has no examples, nobody shows a turn
+    # from TurnLeft to Ahead, which the hand-written rules have.
+    kinds = {(g.state, g.kind) for g in report.suggestions}
+    assert ("TurnLeft", "never-leaves") in kinds and ("TurnLeft", "unshown") in kinds
+    assert ("TurnRight", "never-leaves") not in kinds  # it has hand-written rules
+    uncovered = next(g for g in ahead.suggestions if g.kind == "uncovered")
+    assert uncovered.column == "bearing" and uncovered.ranges[0][0] == pytest.approx(-math.pi)
+    assert uncovered.ranges[-1][1] == pytest.approx(math.pi)
+    # A dozen examples with labels at random: the leave-one-out warns.
+    noisy = goto_rows([(i, "TurnLeft", str(rng.choice(["Ahead", "TurnLeft"])),
+                        float(rng.uniform(-1, 1)), K.SWITCH) for i in range(14)])
+    low = tr.analyse(noisy, hfa, near=0.0)
+    assert low.state("TurnLeft").low_accuracy and "WT206" in {d.code for d in low.diagnostics}
+    assert not tr.analyse(noisy[:6], hfa).state("TurnLeft").low_accuracy  # too few to tell
+
+    path = write(tmp_path / "goto.jsonl", lib, examples)
+    code, out, err = run(capsys, str(path), "--library", str(FORAGE))
+    assert code == 0 and "warning[WT205]" in err
+    assert "near-contradiction in Ahead" in out and "what to demonstrate next:" in out
+    assert "TurnLeft: no example leaves `TurnLeft`" in out
+    assert "Ahead: never shown with bearing in [-3.14, -0.628]" in out
+    code, out, err = run(capsys, str(path), "--library", str(FORAGE), "--format", "json")
+    (data,) = json.loads(out)["reports"]
+    assert {(g["state"], g["kind"]) for g in data["suggestions"]} == kinds
+    state = next(s for s in data["states"] if s["state"] == "Ahead")
+    assert state["near_contradictions"][0]["examples"][0]["tick"] in (tick, tick + 40)
+
+
+def test_a_session_reports_what_traces_check_reports(lib: Library) -> None:
+    from hitab_dsl.runtime.session import TrainingSession
+    from hitab_dsl.worlds.tiny import TinyConfig, TinyWorld
+
+    session = TrainingSession(lib, "Goto", TinyWorld(TinyConfig(agents=1, seed=3, boxes=0)),
+                              arguments={"X": "Deposit"})
+    for _ in range(60):
+        b = session.observe()["bearing"]
+        session.step("TurnLeft" if b > 0.3 else "TurnRight" if b < -0.3 else None)
+    assert session.report().to_json() == tr.analyse(session.examples, session.hfa).to_json()
+    assert session.report().suggestions  # 60 ticks never show everything

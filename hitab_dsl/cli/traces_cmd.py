@@ -1,4 +1,5 @@
-"""`hitab traces check FILE... --library LIB`: read demonstration traces, report what they teach.
+"""`hitab traces check FILE... --library LIB`: read demonstration traces, report what they teach;
+`hitab traces header --library LIB --hfa NAME`: the header line of a trace another program writes.
 
 Diagnostics go to standard error, gcc-style (``trace.jsonl:12:1: error[T132]: ...``); the
 per-state report goes to standard output (or everything as one JSON document with
@@ -8,6 +9,7 @@ per-state report goes to standard output (or everything as one JSON document wit
 from __future__ import annotations
 
 import json
+import os
 
 import click
 
@@ -15,7 +17,7 @@ from hitab_dsl.cli.common import (InputPath, library_around, load_usable_library
                                   print_diagnostics)
 from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.learning.examples import Example, ExampleKind
-from hitab_dsl.learning.traces import Report, analyse, read_trace
+from hitab_dsl.learning.traces import Report, analyse, read_trace, suggestion_lines
 
 
 @click.group()
@@ -106,6 +108,53 @@ def check(files: tuple[str, ...], library_path: str, hfa_name: str | None, drop_
     return 1 if errors else 0
 
 
+@traces.command("header")
+@click.option("--library", "library_path", required=True, type=click.Path(exists=True),
+              help="The behavior library the examples are recorded against.")
+@click.option("--hfa", "hfa_name", required=True, metavar="NAME",
+              help="The HFA the examples teach (`Goto`, `ForageL1.ControlForage`).")
+@click.option("--recording", default="custom", show_default=True, metavar="RULE",
+              help="How the examples were recorded: paper, stays(...), or custom (your own "
+              "way; custom(name=value, ...) to describe it).")
+@click.option("--seed", type=click.IntRange(min=0), default=None, help="The run's seed.")
+@click.option("--world", default=None, help="The world the demonstration ran in.")
+@click.option("--notes", default=None, help="Free text kept in the header.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+              help="Write the header line to this new file (default: standard output).")
+def header(library_path: str, hfa_name: str, recording: str, seed: int | None,
+           world: str | None, notes: str | None, output: str | None) -> int:
+    """Write the header line of a trace of HFA NAME, for a program that records examples its
+    own way: append one example per line after it and give the file to `hitab train`."""
+    from hitab_dsl.atomic import atomic_write
+    from hitab_dsl.learning.recording import RecordingError, RecordingRule
+    from hitab_dsl.learning.traces import make_header
+
+    library = load_usable_library(library_path, f"{library_path}: no header written",
+                                  show_warnings=False)
+    if isinstance(library, int):
+        return library
+    try:
+        hfa = library.hfa(hfa_name)
+    except KeyError as error:
+        raise click.UsageError(str(error.args[0])) from None
+    try:
+        rule = RecordingRule.parse(recording)
+    except RecordingError as error:
+        raise click.UsageError(f"--recording {recording}: {error}") from None
+    line = json.dumps(make_header(library, hfa, seed=seed, world=world, notes=notes,
+                                  recording=rule).to_json(), sort_keys=True, ensure_ascii=True)
+    if output is None:
+        click.echo(line)
+        return 0
+    if os.path.lexists(output):
+        click.echo(f"error: {output} exists; a header starts a new trace (choose another path)",
+                   err=True)
+        return 1
+    atomic_write(output, line + "\n")
+    click.echo(f"wrote {output}: the header of a trace of `{hfa.qualified}`", err=True)
+    return 0
+
+
 def format_report(report: Report, traces: list[str]) -> str:
     """The per-state table of one HFA, then its contradictions and feature warnings."""
     kinds = [k.value for k in ExampleKind]
@@ -145,4 +194,15 @@ def format_report(report: Report, traces: list[str]) -> str:
             out.append(f"  duplicated in {s.state}: {a} == {b}")
         if s.few_examples:
             out.append(f"  few examples in {s.state}: {s.total} < {report.min_examples}")
+        if s.low_accuracy:
+            out.append(f"  low leave-one-out accuracy in {s.state}: {s.loo_accuracy:.3f} < "
+                       f"{report.min_accuracy:g}")
+    for c in report.near_contradictions:
+        a, b = c.first, c.second
+        shown = ", ".join(f"{k}={a.features[k]:.4g}/{b.features[k]:.4g}" for k in a.features)
+        out.append(f"  near-contradiction in {c.state} ({c.distance:.2%} apart): tick {a.tick} "
+                   f"to {a.target}, tick {b.tick} to {b.target} ({shown})")
+    if report.suggestions:
+        out.append("  what to demonstrate next:")
+        out.extend(f"    {line}" for line in suggestion_lines(report))
     return "\n".join(out)

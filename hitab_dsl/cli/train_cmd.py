@@ -59,11 +59,18 @@ from hitab_dsl.diagnostics import Diagnostic
               "(e.g. Goto=GotoTrained); repeatable.")
 @click.option("--allow-stale", is_flag=True,
               help="Accept traces recorded against another version of the library (reported).")
+@click.option("--recording", "recording", metavar="RULE", default=None,
+              help="Learn the examples this recording rule gives (paper, stays, "
+              "stays(moved=0.05, cap=8)), derived from the traces' own: the paper rule's from "
+              "any trace, any rule's from a trace of every decision (stays(every=1)). Default: "
+              "each trace's own rule.")
+@click.option("--mix-recordings", is_flag=True,
+              help="Accept traces recorded by different rules together (reported).")
 def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
           trace_files: tuple[str, ...], output: str | None, new_name: str | None,
           replace: bool, random_state: int, max_depth: int | None, min_samples_leaf: int,
           criterion: str, no_trim: bool, drop_truncated: bool, uses: tuple[str, ...],
-          allow_stale: bool) -> int:
+          allow_stale: bool, recording: str | None, mix_recordings: bool) -> int:
     """Learn an HFA's transitions from demonstration traces and write the trained HFA: to -o
     OUT.hfa, or with --replace into the HFA's own file (an HFA of a controller: beside the
     original when -o is not given)."""
@@ -71,6 +78,7 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.learning.export import save_trained_hfa, trace_hash
     from hitab_dsl.learning.fit import StateTrees, TrainingError
+    from hitab_dsl.learning.recording import RecordingError, RecordingRule
     from hitab_dsl.learning.traces import MAX_TRACE_BYTES, read_trace
     from hitab_dsl.reading import read_capped
 
@@ -90,6 +98,15 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
         raise click.UsageError(f"-o {output}: a trained HFA is written to a .hfa file (a library "
                                "loads only those)")
 
+    wanted_rule = None
+    if recording is not None:
+        try:
+            wanted_rule = RecordingRule.parse(recording)
+        except RecordingError as error:
+            raise click.UsageError(f"--recording {recording}: {error}") from None
+        if wanted_rule.rule == "custom":
+            raise click.UsageError("--recording custom: a custom rule cannot be derived; leave "
+                                   "--recording out to learn the traces' own examples")
     substitute: dict[str, str] = {}
     for use in uses:
         old, sep, new = use.partition("=")
@@ -113,14 +130,21 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     examples = []
     diagnostics: list[Diagnostic] = []
     hashes: list[str] = []
+    recorded: list[tuple[str, RecordingRule, list]] = []
     for file in files:
-        _, found, problems = read_trace(file, lib, hfa=hfa.qualified,
-                                        drop_truncated_last_line=drop_truncated,
-                                        allow_stale=allow_stale)
+        header, found, problems = read_trace(file, lib, hfa=hfa.qualified,
+                                             drop_truncated_last_line=drop_truncated,
+                                             allow_stale=allow_stale)
         diagnostics.extend(problems)
-        examples.extend(found)
+        if header is not None:
+            recorded.append((file, header.recording, found))
+        else:
+            examples.extend(found)
         if not any(d.is_error for d in problems):  # read once already: a regular file
             hashes.append(trace_hash(read_capped(file, MAX_TRACE_BYTES)))
+    found_examples, problems = recordings(recorded, hfa, wanted_rule, mix_recordings)
+    examples.extend(found_examples)
+    diagnostics.extend(problems)
     _print(diagnostics)
     errors = sum(d.is_error for d in diagnostics)
     if errors:
@@ -149,6 +173,54 @@ def train(library: str, more_traces: tuple[str, ...], hfa_name: str,
     _summary(hfa, estimator, examples, len(files), saved)
     click.echo(f"wrote {saved.path}: hfa `{saved.name}`", err=True)
     return 0
+
+
+def recordings(recorded: list, hfa, wanted, mix: bool  # type: ignore[no-untyped-def]
+               ) -> tuple[list, list[Diagnostic]]:
+    """The examples to learn from the traces ``recorded`` ((file, rule, examples) each): each
+    trace's own, or derived for the rule ``wanted`` (T114 where that is not exact); traces of
+    different rules are refused (T113) unless ``mix`` (WT113), or unless ``wanted`` makes them
+    one rule."""
+    from hitab_dsl.diagnostics import Related, Span
+    from hitab_dsl.learning.ranges import column_ranges
+    from hitab_dsl.learning.recording import derivable, derive
+
+    diagnostics: list[Diagnostic] = []
+    examples: list = []
+    at_header = Span(1, 1, 1, 1)
+    if wanted is not None:
+        once = {s: d.once or d.is_flag_state for s, d in hfa.states.items()}
+        ranges = column_ranges(hfa)
+        for file, rule, found in recorded:
+            if not derivable(rule, wanted):
+                diagnostics.append(Diagnostic(
+                    "T114", f"recorded by `{rule}`: its examples cannot be turned into those of "
+                    f"`{wanted}`", file, at_header,
+                    "the paper rule's examples derive from any trace, any rule's from a trace "
+                    "of every decision (record with stays(every=1)); leave --recording out to "
+                    "learn this trace's own"))
+                continue
+            examples.extend(derive(found, wanted, source=rule, once=once, ranges=ranges))
+        return examples, diagnostics
+    if recorded:
+        first_file, first_rule, _ = recorded[0]
+        for file, rule, _ in recorded[1:]:
+            if rule == first_rule:
+                continue
+            message = (f"recorded by `{rule}`, but {first_file} by `{first_rule}`: the traces "
+                       "were recorded by different rules")
+            related = (Related(first_file, at_header, f"recorded by `{first_rule}`"),)
+            if mix:
+                diagnostics.append(Diagnostic("WT113", message + "; mixed because of "
+                                              "--mix-recordings", file, at_header, None, related))
+            else:
+                diagnostics.append(Diagnostic(
+                    "T113", message, file, at_header,
+                    "give --recording paper to learn the paper rule's examples from all of them, "
+                    "or --mix-recordings to learn each trace's own together", related))
+    for _, _, found in recorded:
+        examples.extend(found)
+    return examples, diagnostics
 
 
 def _print(diagnostics: "list[Diagnostic] | tuple[Diagnostic, ...]") -> None:

@@ -453,21 +453,29 @@ def _servo_hand(session: TrainingSession, rng: np.random.Generator) -> Hand:
         behind = pd._ahead(world, 0, 1.5, math.pi)
         world.place_intruder(behind if pd._inside(world, behind, 0.3) else (0.4, 0.4))
         side = 1.0 if count[0] % 2 else -1.0  # held up on the left, then on the right, ...
-        place = pd._ahead(world, 0, rng.uniform(1.5, 3.0), side * rng.uniform(0.05, 0.5))
-        if not pd._inside(world, place):
-            place = np.array([1.0, 1.0]) if world.position[0][0] > 3 else np.array([5.0, 5.0])
+        distance, bearing = rng.uniform(1.5, 3.0), side * rng.uniform(0.05, 0.5)
         walk = rng.choice([-1.0, 1.0]) * rng.uniform(0.004, 0.012)
-        sideways = np.array([-math.sin(world.heading[0]), math.cos(world.heading[0])])
         snatch = count[0] % 4 in (2, 3)
-        scene = {"tick": 0, "held": place, "snatched": False}
+        scene: dict[str, Any] = {"tick": 0, "held": None, "snatched": False}
+
+        def hold_up() -> None:
+            # Where the robot looks now: it has turned while it searched.
+            place = pd._ahead(world, 0, distance, bearing)
+            if not pd._inside(world, place):
+                place = np.array([1.0, 1.0]) if world.position[0][0] > 3 else np.array([5.0, 5.0])
+            scene["held"] = place
+            scene["sideways"] = np.array([-math.sin(world.heading[0]),
+                                          math.cos(world.heading[0])])
 
         def tick() -> bool:
             scene["tick"] += 1
             t = scene["tick"]
             if t > 165:
                 return True
-            if t < 15 and not world.blob("Intruder")[1][0] > 0:
-                return False  # hidden: the robot searches
+            if scene["held"] is None:
+                if t < 15 and not world.blob("Intruder")[1][0] > 0:
+                    return False  # hidden: the robot searches
+                hold_up()
             if snatch and not scene["snatched"] and t > 20 and session.state.startswith("Turn"):
                 gone = pd._ahead(world, 0, 1.5, math.pi)
                 scene["held"] = gone if pd._inside(world, gone, 0.3) else np.array([0.4, 0.4])
@@ -475,7 +483,7 @@ def _servo_hand(session: TrainingSession, rng: np.random.Generator) -> Hand:
                 world.place_intruder(scene["held"])
                 return False
             if not scene["snatched"]:
-                nxt = scene["held"] + walk * sideways
+                nxt = scene["held"] + walk * scene["sideways"]
                 if pd._inside(world, nxt):
                     scene["held"] = nxt
                 world.place_intruder(scene["held"])

@@ -44,6 +44,7 @@ states with too few examples, constant and duplicated features.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -95,6 +96,7 @@ CODES: dict[str, str] = {
     "T111": "the trace records another HFA than the one asked for",
     "T112": "the header's `recording` is not a recording rule (its rule or parameters)",
     "T113": "traces recorded by different rules given together (WT113 with --mix-recordings)",
+    "T114": "--recording asks for examples the trace's own rule cannot give",
     # JSON Lines.
     "T120": "not one JSON object: syntax error, blank line, another value, nesting too deep",
     "T121": "NaN, Infinity or -Infinity token",
@@ -123,6 +125,8 @@ CODES: dict[str, str] = {
     "WT202": "contradictory examples: identical features in one state, different next states",
     "WT203": "a feature constant over a state's examples",
     "WT204": "two features equal over a state's examples",
+    "WT205": "near-contradictions: close features in one state, different next states",
+    "WT206": "a state's leave-one-out accuracy is under the minimum",
 }
 
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
@@ -1000,6 +1004,55 @@ class Contradiction:
 
 
 @dataclass(frozen=True)
+class NearContradiction:
+    """Two examples of one source state with different next states whose features are close:
+    no column further apart than ``distance``, a share of its declared range (booleans and
+    categoricals equal). The tick before a switch and the switch itself are the boundary the
+    demonstrator showed, not a contradiction, and are never listed."""
+
+    state: str
+    distance: float
+    first: Example
+    second: Example
+
+    def to_json(self) -> dict[str, Any]:
+        return {"state": self.state, "distance": self.distance,
+                "examples": [{"id": e.id, "agent": e.agent, "tick": e.tick, "to": e.target,
+                              "kind": e.kind.value, "features": dict(e.features),
+                              "trace": e.trace, "line": e.line}
+                             for e in (self.first, self.second)]}
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """What to demonstrate next, for one state: ``kind`` is ``"never-leaves"`` (no example
+    leaves it: its tree stays for ever), ``"never-entered"`` (no example switches into it),
+    ``"unshown"`` (a hand-written rule goes to ``to`` and no example does), or
+    ``"uncovered"`` (values of ``column`` no example of the state has: ``ranges`` of a
+    continuous column, ``values`` of a boolean or categorical one)."""
+
+    state: str
+    kind: str
+    text: str
+    column: str | None = None
+    ranges: tuple[tuple[float, float], ...] = ()
+    values: tuple[str, ...] = ()
+    to: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"state": self.state, "kind": self.kind, "text": self.text}
+        if self.column is not None:
+            out["column"] = self.column
+        if self.ranges:
+            out["ranges"] = [list(r) for r in self.ranges]
+        if self.values:
+            out["values"] = list(self.values)
+        if self.to is not None:
+            out["to"] = self.to
+        return out
+
+
+@dataclass(frozen=True)
 class StateReport:
     state: str
     flag_state: bool
@@ -1012,6 +1065,10 @@ class StateReport:
     constant_features: dict[str, float]  # column key -> its only value
     duplicated_features: tuple[tuple[str, str], ...]  # column pairs equal in every example
     few_examples: bool  # fewer than the minimum (flag states are never flagged)
+    loo_missed: tuple[int, ...] | None = None  # ids the leave-one-out got wrong (None: skipped)
+    near_contradictions: tuple[NearContradiction, ...] = ()  # closest first
+    low_accuracy: bool = False  # leave-one-out accuracy under the minimum
+    suggestions: tuple[Suggestion, ...] = ()
 
     @property
     def total(self) -> int:
@@ -1025,7 +1082,11 @@ class StateReport:
                 "contradictions": [c.to_json() for c in self.contradictions],
                 "constant_features": dict(self.constant_features),
                 "duplicated_features": [list(p) for p in self.duplicated_features],
-                "few_examples": self.few_examples}
+                "few_examples": self.few_examples,
+                "loo_missed": list(self.loo_missed) if self.loo_missed is not None else None,
+                "near_contradictions": [c.to_json() for c in self.near_contradictions],
+                "low_accuracy": self.low_accuracy,
+                "suggestions": [g.to_json() for g in self.suggestions]}
 
 
 @dataclass(frozen=True)
@@ -1039,6 +1100,8 @@ class Report:
     random_state: int
     states: tuple[StateReport, ...]
     diagnostics: tuple[Diagnostic, ...] = field(default=())  # errors for rejected, WT2xx
+    near: float = 0.0  # near-contradictions: within this share of each column's range
+    min_accuracy: float = 0.0  # leave-one-out accuracies under this are warned (WT206)
 
     def state(self, name: str) -> StateReport:
         for s in self.states:
@@ -1050,10 +1113,21 @@ class Report:
     def contradictions(self) -> list[Contradiction]:
         return [c for s in self.states for c in s.contradictions]
 
+    @property
+    def near_contradictions(self) -> list[NearContradiction]:
+        return [c for s in self.states for c in s.near_contradictions]
+
+    @property
+    def suggestions(self) -> list[Suggestion]:
+        """What to demonstrate next, state by state."""
+        return [g for s in self.states for g in s.suggestions]
+
     def to_json(self) -> dict[str, Any]:
         return {"hfa": self.hfa, "examples": self.examples, "rejected": self.rejected,
                 "min_examples": self.min_examples, "random_state": self.random_state,
+                "near": self.near, "min_accuracy": self.min_accuracy,
                 "states": [s.to_json() for s in self.states],
+                "suggestions": [g.to_json() for g in self.suggestions],
                 "diagnostics": [d.to_json() for d in self.diagnostics]}
 
 
@@ -1103,30 +1177,175 @@ LOO_LIMIT = 2000
 tree per example (about 7 s at 2,000 examples on this machine, growing with the square)."""
 
 
+NEAR = 0.01
+"""Near-contradictions: examples within this share of every column's declared range."""
+MIN_ACCURACY = 0.8
+"""Leave-one-out accuracies under this are warned (WT206)."""
+LOO_WARNED_FROM = 10
+"""States with fewer examples are not warned for their leave-one-out accuracy (with a
+handful of examples each one left out is a boundary of its own; WT201 covers thin states)."""
+NEAR_SHOWN = 5
+"""Near-contradictions kept per state (the closest)."""
+COVERAGE_BINS = 10
+"""A continuous column's declared range is cut in this many bins to say which no example of
+a state reaches."""
+
+
 def analyse(examples: Iterable[Example], hfa: m.HfaDef, *, min_examples: int = 3,
-            random_state: int = 0, loo_limit: int | None = LOO_LIMIT) -> Report:
+            random_state: int = 0, loo_limit: int | None = LOO_LIMIT, near: float = NEAR,
+            min_accuracy: float = MIN_ACCURACY) -> Report:
     """Per state of ``hfa``: examples by kind and next state, contradictions, leave-one-out
     accuracy of ``DecisionTreeClassifier(random_state=random_state)`` fitted on the state's
-    examples, too few examples, constant and duplicated features. Examples that do not fit the
-    HFA (:func:`check_examples`) are left out and reported as errors in ``diagnostics``; the
-    findings are ``WT2xx`` warnings there, pointing at the trace line or the state in the .hfa.
-    States with more than ``loo_limit`` examples skip the leave-one-out (None: never skip).
+    examples, too few examples, constant and duplicated features; near-contradictions
+    (examples with different next states within ``near`` of each column's declared range);
+    and suggestions of what to demonstrate next (:class:`Suggestion`: states never left or
+    never entered, transitions of hand-written rules no example shows, values of each column
+    no example of the state covers). Examples that do not fit the HFA
+    (:func:`check_examples`) are left out and reported as errors in ``diagnostics``; the
+    findings are ``WT2xx`` warnings there, pointing at the trace line or the state in the .hfa
+    (a leave-one-out accuracy under ``min_accuracy`` is WT206). States with more than
+    ``loo_limit`` examples skip the leave-one-out (None: never skip).
     """
+    from hitab_dsl.learning.ranges import column_ranges
+
     given = list(examples)
     good, diagnostics = check_examples(given, hfa)
     keys = [c.key for c in hfa.columns]
+    ranges = list(column_ranges(hfa).values())
     by_state: dict[str, list[Example]] = {s: [] for s in hfa.states}
     for e in good:
         by_state[e.source].append(e)
+    entered = {e.target for e in good if e.target != e.source}
     states = []
     for name, state in hfa.states.items():
         report = _state_report(name, state, by_state[name], keys, list(hfa.states),
                                min_examples, random_state, loo_limit)
+        report = dataclasses.replace(
+            report, near_contradictions=_near_contradictions(name, by_state[name], ranges, near,
+                                                             report.loo_missed),
+            low_accuracy=(report.loo_accuracy is not None and report.loo_accuracy < min_accuracy
+                          and report.total >= LOO_WARNED_FROM),
+            suggestions=_suggestions(name, state, hfa, by_state[name], ranges, entered))
         states.append(report)
-        diagnostics.extend(_state_diagnostics(report, state, hfa, min_examples))
+        diagnostics.extend(_state_diagnostics(report, state, hfa, min_examples, min_accuracy))
     return Report(hfa=hfa.qualified, examples=len(good), rejected=len(given) - len(good),
                   min_examples=min_examples, random_state=random_state, states=tuple(states),
-                  diagnostics=tuple(sorted(diagnostics, key=Diagnostic.sort_key)))
+                  diagnostics=tuple(sorted(diagnostics, key=Diagnostic.sort_key)), near=near,
+                  min_accuracy=min_accuracy)
+
+
+def _near_contradictions(name: str, group: list[Example], ranges: list[Any], near: float,
+                         missed: tuple[int, ...] | None) -> tuple[NearContradiction, ...]:
+    """The closest pairs with different next states within ``near`` (not identical vectors:
+    those are contradictions; not an agent's tick before a switch and the switch) that the
+    other examples do not explain: one of the two is among those the leave-one-out got wrong
+    (``missed``; None when it was skipped: every close pair). Close pairs on either side of a
+    threshold shown many times are each predicted right by the rest, and are not listed."""
+    if len(group) < 2 or not ranges or near <= 0 or missed == ():
+        return ()
+    doubtful = set(missed) if missed is not None else None
+    # Distances as the tree sees the values (float32, and an angle's -pi and pi far apart: no
+    # split can join them), as shares of the declared ranges.
+    X = _matrix(group, [r.key for r in ranges]).astype(np.float32).astype(np.float64)
+    scale = np.array([(r.width or 1.0) if not r.discrete else 1.0 for r in ranges])
+    discrete = np.array([r.discrete for r in ranges])
+    targets = np.array([e.target for e in group], dtype=object)
+    found: list[tuple[float, int, int]] = []
+    for i in range(len(group) - 1):
+        d = np.abs(X[i + 1:] - X[i]) / scale
+        d[:, discrete] = np.where(d[:, discrete] > 0, np.inf, 0.0)
+        worst = d.max(axis=1)
+        hits = np.flatnonzero((worst <= near) & (worst > 0) & (targets[i + 1:] != targets[i]))
+        a = group[i]
+        for j in hits:
+            b = group[i + 1 + j]
+            if a.agent == b.agent and a.trace == b.trace and abs(a.tick - b.tick) <= 1:
+                continue  # the last tick kept and the switch: the boundary itself
+            if doubtful is not None and a.id not in doubtful and b.id not in doubtful:
+                continue
+            found.append((float(worst[j]), i, i + 1 + int(j)))
+    found.sort()
+    return tuple(NearContradiction(name, d, group[i], group[j]) for d, i, j in found[:NEAR_SHOWN])
+
+
+def _suggestions(name: str, state: m.StateDef, hfa: m.HfaDef, group: list[Example],
+                 ranges: list[Any], entered: set[str]) -> tuple[Suggestion, ...]:
+    out: list[Suggestion] = []
+    if name != hfa.start and name not in entered:
+        what = (f"raising `{', '.join(state.raises)}`" if state.is_flag_state and state.raises
+                else "it")
+        out.append(Suggestion(name, "never-entered", f"`{name}` is never entered: show a switch "
+                              f"into {what} from the state it should follow"))
+    if state.is_flag_state or (not group and name in hfa.rules):
+        return tuple(out)
+    if group and all(e.target == name for e in group) and len(hfa.states) > 1:
+        out.append(Suggestion(name, "never-leaves", f"no example leaves `{name}`: its tree "
+                              "stays there for ever; show a switch away from it"))
+    elif not group and (name == hfa.start or name in entered) and len(hfa.states) > 1:
+        out.append(Suggestion(name, "never-leaves", f"`{name}` has no examples and no rules: "
+                              "once entered it stays; show what to do there"))
+    shown = {e.target for e in group}
+    for rule in hfa.rules.get(name, []) + list(hfa.any_rules):
+        if rule.target != name and rule.target not in shown and group:
+            out.append(Suggestion(name, "unshown", f"the hand-written rules go from `{name}` "
+                                  f"to `{rule.target}`; no example does", to=rule.target))
+            shown.add(rule.target)
+    if not group:
+        return tuple(out)
+    for j, r in enumerate(ranges):
+        values = np.array([float(e.features[r.key]) for e in group])
+        if r.discrete:
+            count = 2 if r.kind == "boolean" else len(r.values)
+            seen = {int(round(v)) for v in values}
+            missing = [i for i in range(count) if i not in seen]
+            if missing and len(seen) < count:
+                names = [("false", "true")[i] if r.kind == "boolean" else r.values[i]
+                         for i in missing]
+                out.append(Suggestion(name, "uncovered", f"`{r.key}` is never "
+                                      + " or ".join(names) + f" in `{name}`", column=r.key,
+                                      values=tuple(names)))
+            continue
+        if not r.bounded or not r.width:
+            continue
+        edges = np.linspace(float(r.low), float(r.high), COVERAGE_BINS + 1)
+        bins = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, COVERAGE_BINS - 1)
+        empty = [b for b in range(COVERAGE_BINS) if b not in set(bins.tolist())]
+        if not empty:
+            continue
+        spans: list[tuple[float, float]] = []
+        for b in empty:
+            lo, hi = float(edges[b]), float(edges[b + 1])
+            if spans and spans[-1][1] == lo:
+                spans[-1] = (spans[-1][0], hi)
+            else:
+                spans.append((lo, hi))
+        shown_spans = ", ".join(f"[{_g(lo)}, {_g(hi)}]" for lo, hi in spans)
+        out.append(Suggestion(name, "uncovered", f"no example of `{name}` has `{r.key}` in "
+                              + shown_spans, column=r.key, ranges=tuple(spans)))
+    return tuple(out)
+
+
+def suggestion_lines(report: Report) -> list[str]:
+    """The report's suggestions as text: states never left, never entered and transitions never
+    shown first, then per state the values no example covers, on one line."""
+    lines = [f"{g.state}: {g.text}" for g in report.suggestions if g.kind != "uncovered"]
+    for s in report.states:
+        parts = []
+        for g in s.suggestions:
+            if g.kind != "uncovered":
+                continue
+            if g.ranges:
+                parts.append(f"{g.column} in " + " or ".join(
+                    f"[{lo:.3g}, {hi:.3g}]" for lo, hi in g.ranges))
+            else:
+                parts.append(f"{g.column} " + " or ".join(g.values))
+        if parts:
+            lines.append(f"{s.state}: never shown with " + "; ".join(parts))
+    return lines
+
+
+def _g(value: float) -> str:
+    return f"{value:.3g}"
 
 
 def _matrix(group: list[Example], keys: list[str]) -> np.ndarray:
@@ -1171,6 +1390,7 @@ def _state_report(name: str, state: m.StateDef, group: list[Example], keys: list
     accuracy: float | None = None
     correct: int | None = None
     skipped: str | None = None
+    missed: tuple[int, ...] | None = None  # ids of the examples the leave-one-out got wrong
     if not group:
         skipped = "no examples"
     elif len(group) == 1:
@@ -1183,30 +1403,33 @@ def _state_report(name: str, state: m.StateDef, group: list[Example], keys: list
         skipped = (f"{len(group)} examples, more than the limit of {loo_limit} "
                    "(leave-one-out fits one tree per example)")
     else:
-        correct = _leave_one_out(X, [e.target for e in group], random_state)
+        right = _leave_one_out(X, [e.target for e in group], random_state)
+        correct = int(right.sum())
         accuracy = correct / len(group)
+        missed = tuple(e.id for e, ok in zip(group, right) if not ok)
     return StateReport(state=name, flag_state=state.is_flag_state, counts=counts,
                        targets=targets, loo_accuracy=accuracy, loo_correct=correct,
                        loo_skipped=skipped, contradictions=tuple(contradictions),
                        constant_features=constant, duplicated_features=tuple(duplicated),
-                       few_examples=len(group) < min_examples and not state.is_flag_state)
+                       few_examples=len(group) < min_examples and not state.is_flag_state,
+                       loo_missed=missed)
 
 
-def _leave_one_out(X: np.ndarray, y: list[str], random_state: int) -> int:
-    """How many examples a tree fitted on all the others predicts right."""
+def _leave_one_out(X: np.ndarray, y: list[str], random_state: int) -> np.ndarray:
+    """For each example, whether a tree fitted on all the others predicts it right."""
     from sklearn.tree import DecisionTreeClassifier  # lazy: scikit-learn takes ~1 s to import
 
     labels = np.array(y, dtype=object)
-    correct = 0
+    right = np.zeros(len(labels), dtype=bool)
     for i in range(len(labels)):
         keep = np.arange(len(labels)) != i
         tree = DecisionTreeClassifier(random_state=random_state).fit(X[keep], labels[keep])
-        correct += int(tree.predict(X[i:i + 1])[0] == labels[i])
-    return correct
+        right[i] = tree.predict(X[i:i + 1])[0] == labels[i]
+    return right
 
 
 def _state_diagnostics(report: StateReport, state: m.StateDef, hfa: m.HfaDef,
-                       min_examples: int) -> list[Diagnostic]:
+                       min_examples: int, min_accuracy: float = MIN_ACCURACY) -> list[Diagnostic]:
     out = []
     name, where = report.state, hfa.path or "<hfa>"
     if report.few_examples:
@@ -1243,11 +1466,32 @@ def _state_diagnostics(report: StateReport, state: m.StateDef, hfa: m.HfaDef,
             "WT204", f"features `{a}` and `{b}` are equal in every example of state `{name}`",
             where, state.span,
             "which of them the tree tests depends on random_state (stored with the tree)"))
+    if report.near_contradictions:
+        c = report.near_contradictions[0]
+        a, b = c.first, c.second
+        pairs = "; ".join(f"ticks {x.first.tick} (to `{x.first.target}`) and {x.second.tick} "
+                          f"(to `{x.second.target}`)" for x in report.near_contradictions)
+        out.append(Diagnostic(
+            "WT205", f"state `{name}`: examples with different next states lie within "
+            f"{c.distance:.2%} of each feature's range of each other: {pairs}",
+            a.trace or where, Span(a.line, 1, a.line, 1) if a.line else state.span,
+            "the tree draws a boundary between each pair; if the demonstration was meant to be "
+            "the same there, drop the wrong one (unlearn it by tick)",
+            (Related(b.trace or "<examples>", Span(b.line or 0, 1, b.line or 0, 1),
+                     f"tick {b.tick}, agent {b.agent}: to `{b.target}`"),)))
+    if report.low_accuracy:
+        out.append(Diagnostic(
+            "WT206", f"state `{name}`: a tree fitted on its other examples predicts only "
+            f"{report.loo_correct} of {report.total} ({report.loo_accuracy:.0%}) left out, "
+            f"under {min_accuracy:.0%}", where, state.span,
+            "the examples disagree or are too few for what the state must tell apart; see its "
+            "near-contradictions and what to demonstrate next (hitab traces check)"))
     return out
 
 
 __all__ = [
-    "CODES", "Contradiction", "LOO_LIMIT", "MAX_TRACE_BYTES", "Report", "StateReport", "TRACE_FORMAT",
+    "CODES", "Contradiction", "LOO_LIMIT", "MAX_TRACE_BYTES", "MIN_ACCURACY", "NEAR",
+    "NearContradiction", "Report", "StateReport", "Suggestion", "TRACE_FORMAT", "suggestion_lines",
     "TRACE_VERSION", "TraceHeader", "TraceWriter", "analyse", "check_examples",
     "example_to_json", "hfa_signature", "library_hash", "make_header", "read_trace", "schema",
     "write_trace",

@@ -20,7 +20,9 @@ adds what a live panel needs on top of it:
 - **unlearning.** :meth:`unlearn_last` removes the examples of the last tick that recorded any
   (a switch and its default); :meth:`unlearn_ticks` a range of ticks.
 - **what the examples teach, live.** :meth:`report` is what ``hitab traces check`` reports
-  (per-state counts by kind, contradictions, thin states), recomputed when the examples change.
+  (per-state counts by kind, contradictions and near-contradictions, thin states, low
+  leave-one-out accuracy, and what to demonstrate next; ``session.report()``), recomputed when
+  the examples change.
 - **a log** of every action with the tick it took effect on, and a status :attr:`message`.
 - **saving** into a folder (:func:`hitab_dsl.notebook.saving.save_training`).
 
@@ -35,7 +37,7 @@ from typing import Any, Callable
 
 from hitab_dsl.diagnostics import HitabError, did_you_mean
 from hitab_dsl.learning.examples import Example
-from hitab_dsl.learning.traces import Report, analyse
+from hitab_dsl.learning.traces import Report
 from hitab_dsl.notebook.saving import Saved, SaveRefused, save_training
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.runtime.session import Mode, TrainingSession
@@ -141,8 +143,8 @@ class LiveDemonstration:
         """What the examples teach (``hitab traces check``), recomputed when they change."""
         key = tuple(e.id for e in self.session.examples)
         if self._report is None or self._report[0] != key:
-            report = analyse(self.session.examples, self.session.hfa,
-                             min_examples=self.min_examples, loo_limit=self.loo_limit)
+            report = self.session.report(min_examples=self.min_examples,
+                                         loo_limit=self.loo_limit)
             self._report = (key, report)
         return self._report[1]
 

@@ -38,6 +38,7 @@ import html
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from hitab_dsl.learning.traces import suggestion_lines
 from hitab_dsl.model import model as m
 from hitab_dsl.notebook.diagram import LiveDiagram
 from hitab_dsl.notebook.live import SPEEDS, LiveDemonstration
@@ -319,7 +320,7 @@ class Demonstrator:
         if self._shown.get("report") == key:
             return
         self._shown["report"] = key
-        kinds = ("switch", "default", "correction")
+        kinds = ("switch", "stay", "default", "correction")
         rows = ["<tr><th>state</th>" + "".join(f"<th>{k}</th>" for k in kinds)
                 + "<th>total</th><th>LOO</th></tr>"]
         for s in report.states:
@@ -334,10 +335,15 @@ class Demonstrator:
         notes = [f"{html.escape(d.code)}: {html.escape(d.message)}" for d in report.diagnostics]
         if len(notes) > WARNING_LINES:
             notes = notes[:WARNING_LINES] + [f"... and {len(notes) - WARNING_LINES} more"]
+        ideas = [html.escape(line) for line in suggestion_lines(report)]
+        if len(ideas) > WARNING_LINES:
+            ideas = ideas[:WARNING_LINES] + [f"... and {len(ideas) - WARNING_LINES} more"]
         self._set(self.warnings, "value",
                   "<div class='hitab-warnings' style='font-size:12px;max-width:460px'>"
                   + ("<b>warnings</b><br>" + "<br>".join(notes) if notes else
-                     "no warnings") + "</div>")
+                     "no warnings")
+                  + ("<br><b>what to demonstrate next</b><br>" + "<br>".join(ideas)
+                     if ideas else "") + "</div>")
 
     def draw(self) -> None:
         """Draw the world now."""

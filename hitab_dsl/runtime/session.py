@@ -483,6 +483,16 @@ class TrainingSession:
                        + "\n" for e in self.examples)
         return "session:sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
 
+    def report(self, *, min_examples: int = 3, loo_limit: int | None = traces.LOO_LIMIT,
+               near: float = traces.NEAR,
+               min_accuracy: float = traces.MIN_ACCURACY) -> traces.Report:
+        """What the examples so far teach, state by state: what ``hitab traces check`` reports
+        for a trace of them (counts, contradictions and near-contradictions, leave-one-out
+        accuracy, thin states, and the suggestions of what to demonstrate next;
+        :func:`~hitab_dsl.learning.traces.analyse`)."""
+        return traces.analyse(self.examples, self.hfa, min_examples=min_examples,
+                              loo_limit=loo_limit, near=near, min_accuracy=min_accuracy)
+
     def features_now(self) -> dict[str, float]:
         """The trained HFA's feature vector as of the last tick (empty before the first)."""
         if self.last_record is None:
