@@ -54,17 +54,19 @@ from hitab_dsl.learning.recording import (
     DEFAULT_RECORDING,
     EVERY_DECISION,
     PAPER,
+    STAYS,
     RecordingRule,
     derive,
 )
-
-RULES = [PAPER, DEFAULT_RECORDING] if DEFAULT_RECORDING != PAPER else [PAPER]
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
+
+RULES = [PAPER, STAYS]  # measured in both modes; --extra adds more, training mode only
 
 ROOT = Path(__file__).resolve().parent.parent
 GRID = (5, 10, 20, 30, 40, 80)
 CORRECTIONS = 5
+TASK_AT = 30  # task performance is measured for the HFA taught from this many switches
 HELD_SEEDS = (9001, 9002)
 UNIFORM_COUNT = 500
 
@@ -171,7 +173,7 @@ def with_corrections(lesson: Lesson, blank: m.Library, seed: int, grid, rules, h
             row = {**measure(taught.session, held), "corrections": taught.corrections,
                    "examples": counts(taught.session.examples),
                    "ticks": taught.session.tick}
-            if task is not None:
+            if task is not None and n == TASK_AT:
                 row["task"] = task_metric(lesson, learned(task["library"], taught.session), task)
             by_n[n] = row
         out[str(rule)] = by_n

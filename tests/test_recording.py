@@ -207,8 +207,12 @@ def test_traces_record_their_rule_and_train_refuses_to_mix(thermostat, tmp_path:
         session.write_trace(paths[rule])
         header, _, problems = tr.read_trace(paths[rule], lib)
         assert not problems and header.recording == RecordingRule.parse(rule)
-        assert json.loads(paths[rule].read_text().splitlines()[0])["recording"] == \
-            RecordingRule.parse(rule).to_json()
+        written = json.loads(paths[rule].read_text().splitlines()[0])
+        if rule == "paper":  # version 1, which means the paper's rule: what earlier releases wrote
+            assert written["version"] == 1 and "recording" not in written
+        else:
+            assert written["version"] == 2
+            assert written["recording"] == RecordingRule.parse(rule).to_json()
 
     def train(*args: str) -> tuple[int, str]:
         out = tmp_path / "out.hfa"
@@ -244,12 +248,10 @@ def test_version_1_traces_read_as_the_paper_rule(thermostat, tmp_path: Path) -> 
     _, lib = thermostat
     session = demonstrate(lib, "paper", switches=4)
     path = tmp_path / "v1.jsonl"
-    session.write_trace(path)
+    session.write_trace(path)  # the paper rule's traces are written as version 1
     lines = path.read_text().splitlines()
     head = json.loads(lines[0])
-    head.pop("recording")
-    head["version"] = 1
-    path.write_text("\n".join([json.dumps(head, sort_keys=True), *lines[1:]]) + "\n")
+    assert head["version"] == 1 and "recording" not in head
     header, examples, problems = tr.read_trace(path, lib)
     assert not problems and header.recording == PAPER and header.version == 1
     stay = json.loads(lines[1])

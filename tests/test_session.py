@@ -145,7 +145,7 @@ def session_for(library, world, **kw) -> TrainingSession:
 
 def test_training_records_the_paper_rule(library) -> None:
     world = ScriptWorld()
-    s = session_for(library, world)
+    s = session_for(library, world, recording="paper")
     assert s.mode is Mode.TRAINING and s.state == "Ahead"
     s.step("Left")
     f0 = {k: world.value(q, 0) for k, q in zip(KEYS, ("DirectionTo(Deposit)",
@@ -295,7 +295,7 @@ def test_unlearning_before_the_first_fit(library) -> None:
 
 def test_nan_features_stop_learning(library) -> None:
     world = ScriptWorld(nan_at=3)
-    s = session_for(library, world)
+    s = session_for(library, world, recording="paper")
     s.step()
     s.step("Left")
     s.step()
@@ -460,7 +460,8 @@ def test_learned_trees_replace_hand_written_rules(tmp_path: Path) -> None:
         moves[before].append((draw, s.state))
     # A follows its tree (high draws leave), not its rule (low draws would leave).
     low = [after for draw, after in moves["A"] if draw < 0.2]
-    high = [after for draw, after in moves["A"] if draw > 0.8]
+    # (Clear of 0.8: the learned threshold lies between the demonstrated draws either side.)
+    high = [after for draw, after in moves["A"] if draw > 0.85]
     assert low and high and set(low) == {"A"} and set(high) == {"B"}
     # Unlearn B's examples: B's own rules are back in force.
     s.unlearn(ids=[e.id for e in s.examples if e.source == "B"])

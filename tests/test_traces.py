@@ -89,7 +89,9 @@ def fetch_demo() -> list[Example]:
 
 
 def write(path: Path, lib: Library, examples: list[Example], hfa: str = "Goto") -> Path:
-    tr.write_trace(path, tr.make_header(lib, hfa, seed=3, world="forage"), examples)
+    stays = any(e.kind is K.STAY for e in examples)  # only the stays rule records those
+    tr.write_trace(path, tr.make_header(lib, hfa, seed=3, world="forage",
+                                        recording="stays" if stays else "paper"), examples)
     return path
 
 
@@ -273,15 +275,15 @@ BAD = [
     case("T105-unknown-format", edit(1, format="hitab-trail"), "T105", 1, "hitab-trail"),
     case("T106-newer-version", edit(1, version=3), "T106", 1,
          "version 3 is newer than this hitab_dsl reads (version 2)", "upgrade"),
-    case("T107-no-recording", edit(1, recording=DELETE), "T107", 1, "no `recording`",
+    case("T107-no-recording", edit(1, version=2), "T107", 1, "no `recording`",
          '"rule": "paper"'),
-    case("T107-recording-in-version-1", edit(1, version=1), "T107", 1,
+    case("T107-recording-in-version-1", edit(1, recording={"rule": "paper"}), "T107", 1,
          "unknown header key `recording`", '"version": 2'),
-    case("T112-unknown-rule", edit(1, recording={"rule": "stay"}), "T112", 1,
+    case("T112-unknown-rule", edit(1, version=2, recording={"rule": "stay"}), "T112", 1,
          "unknown recording rule `stay`; did you mean `stays`?", '"rule": "paper"'),
-    case("T112-bad-parameter", edit(1, recording={"rule": "stays", "cap": -1}), "T112", 1,
+    case("T112-bad-parameter", edit(1, version=2, recording={"rule": "stays", "cap": -1}), "T112", 1,
          "`cap` of the stays rule must be a whole number"),
-    case("T112-paper-with-parameter", edit(1, recording={"rule": "paper", "cap": 3}), "T112",
+    case("T112-paper-with-parameter", edit(1, version=2, recording={"rule": "paper", "cap": 3}), "T112",
          1, "the `paper` rule has no `cap`"),
     case("T106-version-string", edit(1, version="1"), "T106", 1, 'invalid version "1"'),
     case("T106-version-missing", edit(1, version=DELETE), "T106", 1, "no `version`"),

@@ -22,9 +22,17 @@ from typing import Mapping
 
 import numpy as np
 
+from hitab_dsl.learning.recording import PAPER
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.session import TrainingSession
 from hitab_dsl.worlds.tiny import TinyConfig, TinyWorld
+
+# The scripted demonstrators record by the paper's rule, whatever a session's default: the
+# shipped traces and trained libraries they make are the paper's reproduction (the experiments
+# of library/forage/experiments run them), and regenerate byte for byte. What another rule
+# saves is measured on the same teachers by hitab_dsl.demonstrators.lessons and
+# benchmarks/learning_curves.py (docs/training.md, "Measured").
+SHIPPED_RECORDING = PAPER
 
 # The demonstrator's idea of Goto(X): turn when the target is more than TURN_AT off the nose,
 # stop turning once it is within FACE_AT (hysteresis, so the agent does not wobble).
@@ -71,7 +79,8 @@ def demonstrate_goto(library: m.Library, *, seed: int = 0, target: str = "Deposi
     """Teach Goto(X) with at most ``max_switches`` switches; the ``mistake_at``-th switch is
     first made the wrong way round (left for right), then taken back and done right."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=0, size=40.0))
-    session = TrainingSession(library, "Goto", world, arguments={"X": target}, seed=seed)
+    session = TrainingSession(library, "Goto", world, arguments={"X": target}, seed=seed,
+                              recording=SHIPPED_RECORDING)
     switches = mistakes = 0
     while switches < max_switches and session.tick < max_ticks:
         bearing = session.interpreter.observe(0)["bearing"]
@@ -122,7 +131,7 @@ def demonstrate_wander(library: m.Library, *, seed: int = 0, shown: int = 8,
     (or a run) the die did not call for and says "keep turning" (or "keep going"), a correction
     that names the state it is in."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=0, size=60.0))
-    session = TrainingSession(library, "Wander", world, seed=seed)
+    session = TrainingSession(library, "Wander", world, seed=seed, recording=SHIPPED_RECORDING)
 
     def wanted(state: str) -> str:
         return wander_teacher(state, session.observe()["RandomDraw"])
@@ -311,7 +320,8 @@ def demonstrate_return_with_box(library: m.Library, *, seed: int = 0, shown: int
     not to grab yet."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=4, size=20.0, speed=0.1, turn=0.1,
                                  keep_out=KEEP_OUT))
-    session = TrainingSession(library, "ReturnWithBox", world, seed=seed, substitute=substitute)
+    session = TrainingSession(library, "ReturnWithBox", world, seed=seed, substitute=substitute,
+                              recording=SHIPPED_RECORDING)
     flag_states = {s for s, d in session.hfa.states.items() if d.is_flag_state}
 
     def wanted_now() -> str:
@@ -392,7 +402,8 @@ def demonstrate_forage(library: m.Library, *, seed: int = 0, shown: int = 3, los
     what the learned HFA is about to do when the demonstrator would not, until ``watched``
     boxes in a row are delivered without a correction."""
     world = TinyWorld(TinyConfig(agents=1, seed=seed, boxes=3, size=40.0, keep_out=KEEP_OUT))
-    session = TrainingSession(library, "Forage", world, seed=seed, substitute=substitute)
+    session = TrainingSession(library, "Forage", world, seed=seed, substitute=substitute,
+                              recording=SHIPPED_RECORDING)
 
     def wanted_now() -> str:
         f = session.observe()

@@ -14,6 +14,7 @@ the learned controller agrees with it on feature vectors it never showed.
 from __future__ import annotations
 
 from hitab_dsl.demonstrators.drive import Demonstrated, drive, trained_stand_ins
+from hitab_dsl.demonstrators.forage import SHIPPED_RECORDING
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.worlds.config import BoxKind, ForageConfig
@@ -80,7 +81,8 @@ def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: i
     """Teach ForageL1.ControlForage with five agents running the trained Forage."""
     world = l1_world(seed)
     session = ControllerTrainingSession(library, "ForageL1.ControlForage", "TrainL1", world,
-                                        seed=seed, stand_ins=_trained_agents(library))
+                                        seed=seed, stand_ins=_trained_agents(library),
+                                        recording=SHIPPED_RECORDING)
     return drive(session, **control_forage_l1_lesson(session, hauls, tested_hauls),
                  max_ticks=max_ticks)
 
@@ -113,7 +115,8 @@ def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: i
     stand_ins = {**_trained_agents(library),
                  **trained_stand_ins(library, ("ForageL1.ControlForage",))}
     session = ControllerTrainingSession(library, "ForageLN.ControlForage", "TrainLN", world,
-                                        seed=seed, stand_ins=stand_ins)
+                                        seed=seed, stand_ins=stand_ins,
+                                        recording=SHIPPED_RECORDING)
 
     def wanted(state: str) -> str:
         f = session.observe()

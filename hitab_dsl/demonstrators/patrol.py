@@ -29,7 +29,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from hitab_dsl.demonstrators.forage import take_back
+from hitab_dsl.demonstrators.forage import SHIPPED_RECORDING, take_back
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.session import TrainingSession
 from hitab_dsl.worlds.config import DEFAULT_OBSTACLES, BossConfig, IntruderConfig, PatrolConfig
@@ -350,7 +350,7 @@ def _session(library: m.Library, hfa: str, world: PatrolWorld, *, seed: int,
     sub-behaviors in place of the hand-coded ones."""
     substitute = dict(substitute or {})
     session = TrainingSession(library, hfa, world, arguments=arguments, seed=seed,
-                              substitute=substitute)
+                              substitute=substitute, recording=SHIPPED_RECORDING)
     return Demonstration(session, substituted=substitute)
 
 

@@ -18,6 +18,7 @@ from dataclasses import replace
 from typing import Mapping
 
 from hitab_dsl.demonstrators.drive import Demonstrated, drive, trained_stand_ins
+from hitab_dsl.demonstrators.forage import SHIPPED_RECORDING
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.controller_session import ControllerTrainingSession
 from hitab_dsl.worlds.config import BossConfig, IntruderConfig, PatrolConfig
@@ -69,7 +70,8 @@ def demonstrate_collective_patrol(library: m.Library, *, seed: int = 0, captures
     before the capture, taken back), two more with the learned controller in charge."""
     world = intruder_world(seed, captures + tested_captures)
     session = ControllerTrainingSession(library, "PatrolController.CollectivePatrol", LAYOUT,
-                                        world, seed=seed, stand_ins=trained_robots(library))
+                                        world, seed=seed, stand_ins=trained_robots(library),
+                                        recording=SHIPPED_RECORDING)
 
     def wanted(state: str) -> str:
         f = session.observe()
@@ -101,7 +103,8 @@ def demonstrate_collective_patrol_and_defer(library: m.Library, *, seed: int = 0
     world = boss_world(seed)
     session = ControllerTrainingSession(library, "PatrolController.CollectivePatrolAndDefer",
                                         LAYOUT, world, seed=seed, substitute=substitute,
-                                        stand_ins=trained_robots(library))
+                                        stand_ins=trained_robots(library),
+                                        recording=SHIPPED_RECORDING)
     visits = {"left": False, "until": max_ticks}
 
     def wanted(state: str) -> str:

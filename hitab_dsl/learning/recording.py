@@ -210,12 +210,13 @@ def _parse_value(raw: str) -> Any:
 PAPER = RecordingRule("paper")
 """The paper's rule (section 3)."""
 
-STAYS = RecordingRule("stays", every=0, moved=0.1, cap=4, before=True)
-"""The ``stays`` rule with the parameters the learning curves favour
-(benchmarks/learning_curves.py; docs/training.md section 2)."""
+STAYS = RecordingRule("stays", every=0, moved=0.1, cap=8, before=True)
+"""The ``stays`` rule with the parameters the learning curves favour: of the variants
+``benchmarks/learning_curves.py --explore`` measures, the best agreement at 10 to 30 switches
+for no more examples than the others of its agreement (docs/training.md, "Measured")."""
 
-DEFAULT_RECORDING = PAPER  # TEMPORARY while measuring
-"""The rule a session records by when none is given."""
+DEFAULT_RECORDING = STAYS
+"""The rule a session records by when none is given (docs/training.md says why)."""
 
 
 def as_rule(value: "RecordingRule | str | None") -> RecordingRule:

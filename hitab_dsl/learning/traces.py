@@ -67,9 +67,11 @@ from hitab_dsl.model import model as m
 
 TRACE_FORMAT = "hitab-trace"
 TRACE_VERSION = 2
-"""The newest trace format version this hitab_dsl reads and the one it writes (version 2 added
-the header's ``recording`` and the ``stay`` kind; version 1 traces are read as recorded by the
-paper's rule)."""
+"""The newest trace format version this hitab_dsl reads (version 2 added the header's
+``recording`` and the ``stay`` kind; version 1 traces are read as recorded by the paper's rule).
+It writes the oldest version that says what a trace holds: version 1 for the paper's rule
+(:func:`make_header`), so a paper-rule trace is byte for byte what earlier releases wrote and
+the shipped traces, which the trained libraries name by hash, regenerate exactly."""
 MAX_TRACE_BYTES = 64 * 1024 * 1024
 """Default size limit of :func:`read_trace`, checked before reading (T101)."""
 SIGNATURE_VERSION = 1
@@ -283,11 +285,14 @@ def make_header(library: m.Library, hfa: str | m.HfaDef, *, seed: int | None = N
                 world: str | None = None, notes: str | None = None,
                 recording: RecordingRule | str = PAPER) -> TraceHeader:
     """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)
-    whose examples were recorded by ``recording`` (a rule or its text)."""
+    whose examples were recorded by ``recording`` (a rule or its text). The paper's rule gets
+    version 1, which means that rule and has no ``recording`` key; any other version 2."""
     definition = library.hfa(hfa) if isinstance(hfa, str) else hfa
+    rule = as_rule(recording)
     return TraceHeader(library_hash=library_hash(library, definition), hfa=definition.qualified,
                        hfa_signature=hfa_signature(definition), created_by=_created_by(),
-                       seed=seed, world=world, notes=notes, recording=as_rule(recording))
+                       seed=seed, world=world, notes=notes, recording=rule,
+                       version=1 if rule == PAPER else TRACE_VERSION)
 
 
 # ---- writing --------------------------------------------------------------------------------
