@@ -123,10 +123,10 @@ layout Nothing {}
 COMPACT = (
     "behavior B;behavior C(n:int[1,9]);feature f:boolean;feature g(x:target):continuous[0,1];"
     "target T=closest(f);\r\n"
-    "hfa H(x:target){features f,g(x);start state A:B;state Z:direct C(n=2);any{f->A;}"
+    "hfa H(x:target){features f,g(x);start state A:B;state Z:direct C(n=2);state W:B;any{f->A;}"
     "from A{ // rules of A\n not(f and g(x)<=5e1)or raised(r)->Z;/*x*/}"
     "from Z learned{provenance{k \"v\",1,w;}if g(x)<=1{->A samples 0;}else{/*e*/->{A:0.5,Z:1};}}"
-    "}\t// after H\n"
+    "from W learned/*to train*/;}\t// after H\n"
     "controller K over H{hfa M{state S:direct H(x=T);}}layout L{roots 1;level 0:H runs H(T);}"
 )
 

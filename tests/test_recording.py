@@ -312,3 +312,60 @@ def test_traces_header_command(thermostat, tmp_path: Path, capsys) -> None:
     assert main(["traces", "header", "--library", str(folder), "--hfa", "Thermo"]) == 2
     assert main(["traces", "header", "--library", str(folder), "--hfa", "Thermostat",
                  "--recording", "sometimes"]) == 2
+
+
+# ---- a library ready to be trained, and a trace another program writes -----------------------
+
+READY = THERMOSTAT.replace("    state On: Heat;\n", "    state On: Heat;\n\n"
+                           "    from Off learned;\n    from On learned;\n")
+
+
+def test_a_library_awaiting_training_validates_strictly(tmp_path: Path, capsys) -> None:
+    bare, ready = tmp_path / "bare", tmp_path / "ready"
+    for folder, text in ((bare, THERMOSTAT), (ready, READY)):
+        folder.mkdir()
+        (folder / "thermostat.hfa").write_text(text, encoding="utf-8")
+    # Without the marks: an unused feature, a state never left, a state never entered.
+    assert main(["validate", "--strict", str(bare)]) == 1
+    warned = capsys.readouterr().err
+    assert all(code in warned for code in ("W212", "W221", "W222"))
+    assert main(["validate", "--strict", str(ready)]) == 0
+    assert "warning[" not in capsys.readouterr().err
+    assert main(["fmt", str(ready)]) == 0  # the formatter keeps the marks as they are written
+    assert "    from Off learned;\n    from On learned;\n}" in (ready / "thermostat.hfa").read_text()
+    assert main(["fmt", "--check", str(ready)]) == 0
+    # One block per state: a mark and rules for the same state is the usual E220.
+    (ready / "twice.hfa").write_text(READY.replace("Thermostat", "Twice").replace(
+        "from On learned;", "from On learned;\n    from On { temp > 0.5 -> Off; }"))
+    assert main(["validate", str(ready)]) == 1
+    assert "error[E220]" in capsys.readouterr().err
+    (ready / "twice.hfa").unlink()
+
+
+def test_another_program_writes_a_trace_hitab_train_takes(tmp_path: Path, capsys) -> None:
+    """docs/training.md section 5: the header from `hitab traces header`, then one example per
+    line, as a program with its own way of recording would write them."""
+    (tmp_path / "thermostat.hfa").write_text(READY, encoding="utf-8")
+    trace = tmp_path / "mine.jsonl"
+    assert main(["traces", "header", "--library", str(tmp_path), "--hfa", "Thermostat",
+                 "--recording", "custom(tool=sweep, step=0.05)", "-o", str(trace)]) == 0
+    capsys.readouterr()
+    rows, tick = [], 0
+    for state in ("Off", "On"):
+        for temp in np.arange(0.0, 1.0001, 0.05):
+            rows.append({"id": len(rows), "tick": tick, "agent": 0, "hfa": "Thermostat",
+                         "bindings": {}, "from": state,
+                         "to": thermostat_teacher(state, float(temp)),
+                         "features": {"temp": float(temp)}, "kind": "switch"})
+            tick += 1
+    with trace.open("a", encoding="utf-8") as out:
+        out.writelines(json.dumps(row) + "\n" for row in rows)
+    assert main(["traces", "check", str(trace), "--library", str(tmp_path)]) == 0
+    assert main(["train", str(tmp_path), "--hfa", "Thermostat", "--traces", str(trace),
+                 "--replace"]) == 0
+    text = (tmp_path / "thermostat.hfa").read_text()
+    assert "from Off learned {" in text and "from On learned {" in text
+    assert "learned;" not in text  # both states trained: the marks give way to the trees
+    assert main(["validate", "--strict", str(tmp_path)]) == 0
+    trained = load_library(tmp_path).hfa("Thermostat")
+    assert set(trained.learned) == {"Off", "On"} and not trained.awaiting

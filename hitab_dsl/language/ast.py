@@ -394,7 +394,16 @@ class LearnedBlock(Node):
     span: Span = _span()
 
 
-HfaItem = Union[FeaturesDecl, StateDecl, AnyBlock, RulesBlock, LearnedBlock]
+@node
+class AwaitsTraining(Node):
+    """``from State learned;``: the state's transitions are to be learned from demonstration;
+    until then it has none (it stays in itself), and no check warns about that."""
+
+    state: Name
+    span: Span = _span()
+
+
+HfaItem = Union[FeaturesDecl, StateDecl, AnyBlock, RulesBlock, LearnedBlock, AwaitsTraining]
 
 
 @node

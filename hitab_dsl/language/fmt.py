@@ -258,6 +258,8 @@ def _item(item: ast.Item | ast.HfaItem | ast.ControllerItem | ast.LayoutItem) ->
     if isinstance(item, ast.RulesBlock):
         return _Block(f"from {item.state}", _place(item.span), kind,
                       [[_rule(r) for r in item.rules]])
+    if isinstance(item, ast.AwaitsTraining):
+        return _Line(f"from {item.state} learned;", _place(item.span), kind)
     if isinstance(item, ast.LearnedBlock):
         provenance = _Block("provenance", None, "provenance",
                             [[_Line(_entry(e), _place(e.span), "entry") for e in item.provenance]])

@@ -305,6 +305,9 @@ class AstBuilder:
         state, provenance, tree = children
         return ast.LearnedBlock(_name(state), provenance, tree, span_of(meta))
 
+    def awaits_block(self, meta: Meta, children: list[Any]) -> ast.AwaitsTraining:
+        return ast.AwaitsTraining(_name(children[0]), span_of(meta))
+
     def provenance(self, meta: Meta, children: list[Any]) -> tuple[ast.ProvenanceEntry, ...]:
         return tuple(children)
 

@@ -288,12 +288,14 @@ def trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees, *, name: s
         elif isinstance(item, ast.AnyBlock):
             if not moving:
                 items.append(item)
-        elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock)):
+        elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock, ast.AwaitsTraining)):
             state = item.state.text
             if state not in kept:
                 continue
             if state in new_blocks:
                 items.append(new_blocks[state])
+            elif moving and isinstance(item, ast.AwaitsTraining):
+                continue  # still untrained: it gets the any block's rules below
             elif moving and isinstance(item, ast.RulesBlock):
                 items.append(ast.RulesBlock(item.state, any_block.rules + item.rules, item.span))
             else:

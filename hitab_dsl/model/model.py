@@ -175,6 +175,8 @@ class HfaDef:
     any_rules: list[RuleDef] = field(default_factory=list)
     rules: dict[str, list[RuleDef]] = field(default_factory=dict)
     learned: dict[str, LearnedTree] = field(default_factory=dict)
+    # States written `from S learned;`: their transitions are still to be learned.
+    awaiting: set[str] = field(default_factory=set)
     path: str = ""
     span: Span = NOWHERE
     # The library it belongs to, so a notebook can draw it; set when the library is resolved.

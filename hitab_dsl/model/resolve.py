@@ -599,7 +599,7 @@ class _Resolver:
                 for rule in item.rules:
                     hfa.any_rules.append(self._rule(rule, hfa, None, scope))
                 self._check_shadowed_rules(item.rules, path, hfa)
-            elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock)):
+            elif isinstance(item, (ast.RulesBlock, ast.LearnedBlock, ast.AwaitsTraining)):
                 state = item.state.text
                 if state not in hfa.states:
                     self._unknown("state", item.state, path, hfa.states,
@@ -616,10 +616,13 @@ class _Resolver:
                 if isinstance(item, ast.RulesBlock):
                     hfa.rules[state] = [self._rule(r, hfa, state, scope) for r in item.rules]
                     self._check_shadowed_rules(item.rules, path, hfa)
+                elif isinstance(item, ast.AwaitsTraining):
+                    hfa.awaiting.add(state)
                 else:
                     hfa.learned[state] = self._learned(item, hfa, scope)
         for column in hfa.columns:
-            if (hfa.qualified, column.index) not in self._used_columns:
+            # A state awaiting training will have a tree over these columns.
+            if (hfa.qualified, column.index) not in self._used_columns and not hfa.awaiting:
                 self.sink.warning("W212", f"feature `{column.key}` is declared but no rule or "
                                   "tree uses it", path, column.span,
                                   hint="remove it from the features line, or use it")
@@ -1134,6 +1137,8 @@ class _Resolver:
                         for p in p.distribution if p.state.text in hfa.states}
             if state.is_flag_state:
                 out.add(hfa.start)
+            if state.name in hfa.awaiting:  # its tree, once learned, may lead anywhere
+                out |= set(hfa.states)
         reached = {hfa.start}
         queue = [hfa.start]
         while queue:
