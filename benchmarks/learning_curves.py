@@ -226,9 +226,9 @@ def run_lesson(lesson: Lesson, args) -> dict:
     library = library_of(lesson.task)
     blank = untrained(library, lesson.hfa)
     hfa = blank.hfa(lesson.hfa)
-    held_ticks = HELD_TICKS.get(lesson.name, 2000)
+    held_ticks = args.held_ticks or HELD_TICKS.get(lesson.name, 2000)
     held = {"runs": situations(lesson, blank, seeds=HELD_SEEDS[:args.held], ticks=held_ticks),
-            "uniform": uniform(lesson, hfa, count=UNIFORM_COUNT, seed=1)}
+            "uniform": uniform(lesson, hfa, count=args.uniform, seed=1)}
     rules_corr = [RecordingRule.parse(r) for r in args.rules]
     rules_train = rules_corr + [RecordingRule.parse(r) for r in args.extra]
     if args.explore:
@@ -382,7 +382,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "images")
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--from-json", type=Path, default=None)
+    parser.add_argument("--held-ticks", type=int, default=0,
+                        help="ticks per held-out run (0: the lesson's)")
+    parser.add_argument("--uniform", type=int, default=UNIFORM_COUNT,
+                        help="uniform held-out vectors per state")
+    parser.add_argument("--quick", action="store_true",
+                        help="a check that runs in seconds: Goto, N = 5 and 10, one seed, "
+                             "short held-out runs, no task (tests/test_learning_curves.py)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.lessons, args.seeds, args.held, args.grid = ["Goto"], 1, 1, (5, 10)
+        args.held_ticks, args.uniform, args.task = 600, 100, False
 
     if args.from_json is not None:
         results = json.loads(args.from_json.read_text())["results"]

@@ -137,3 +137,18 @@ def test_trained_forage_leaves_fetch_when_the_box_is_gone() -> None:
     run.step()
     assert run.stack(0)[0] == "Search"  # and it stays searching while it sees no box
     assert all(run.step().agents[0].states[0] == "Search" for _ in range(50))
+
+
+def test_the_goto_demonstration_regenerates_its_committed_trace(tmp_path: Path) -> None:
+    """The scripted demonstrators record by the paper's rule whatever a session's default
+    (the shipped traces are the paper's reproduction, named by hash in the trained files): a
+    demonstration writes its committed trace again, header included, byte for byte."""
+    from hitab_dsl.demonstrators.forage import SHIPPED_RECORDING, demonstrate_goto
+    from hitab_dsl.learning.recording import DEFAULT_RECORDING, PAPER
+
+    assert SHIPPED_RECORDING == PAPER and DEFAULT_RECORDING != PAPER
+    demo = demonstrate_goto(load_library(LIBRARY), seed=3)  # tools/make_trained_library.py
+    assert demo.session.recording == PAPER
+    demo.session.write_trace(tmp_path / "goto.jsonl")
+    committed = LIBRARY / "traces" / "goto.jsonl"
+    assert (tmp_path / "goto.jsonl").read_bytes() == committed.read_bytes()
