@@ -51,7 +51,7 @@ def expected(lib, tmp_path_factory) -> bytes:
 def scripted_session_trace(lib, tmp_path: Path, seed: int = 0) -> bytes:
     """The reference: demonstrators.drive.drive on a plain TrainingSession."""
     session = TrainingSession(lib, "Goto", goto_world(seed), arguments={"X": "Deposit"},
-                              seed=seed)
+                              seed=seed, recording=PAPER_RULE)
     lesson = goto_lesson(session)
     drive(session, lesson.wanted, slip_now=lesson.slip_now, slip=lesson.slip,
           training_done=lesson.training_done, testing_done=lesson.testing_done,
@@ -61,13 +61,19 @@ def scripted_session_trace(lib, tmp_path: Path, seed: int = 0) -> bytes:
     return path.read_bytes()
 
 
+# The panel's mechanics are checked under the paper's rule, whose examples (a switch and its
+# default, nothing while a state is kept) are easy to count, and whose trees need corrections;
+# test_the_default_rule_and_what_to_demonstrate_next checks the default rule.
+PAPER_RULE = "paper"
+
+
 def new_panel(lib, seed: int = 0, **options) -> Demonstrator:
     return Demonstrator(lib, "Goto", world=goto_world(seed), arguments={"X": "Deposit"},
                         seed=seed, **options)
 
 
 def test_the_panel_records_what_the_session_records_byte_for_byte(lib, tmp_path, expected):
-    panel = new_panel(lib)
+    panel = new_panel(lib, recording=PAPER_RULE)
     teacher = PanelTeacher(goto_lesson(panel.session))
     panel.drive(teacher)
     path = tmp_path / "panel.jsonl"
@@ -86,7 +92,7 @@ def test_the_panel_records_what_the_session_records_byte_for_byte(lib, tmp_path,
 @pytest.mark.parametrize("speed", [1, 7])
 def test_the_asyncio_loop_records_the_same_whatever_the_frame_size(lib, tmp_path, speed,
                                                                   expected):
-    panel = new_panel(lib, fps=1000.0)
+    panel = new_panel(lib, fps=1000.0, recording=PAPER_RULE)
     panel.core.set_speed(speed)
     teacher = PanelTeacher(goto_lesson(panel.session))
     panel.before_tick.append(teacher)
@@ -111,7 +117,7 @@ def test_the_asyncio_loop_records_the_same_whatever_the_frame_size(lib, tmp_path
 
 
 def test_a_choice_waits_for_the_next_tick_and_the_last_one_wins(lib):
-    panel = new_panel(lib)
+    panel = new_panel(lib, recording=PAPER_RULE)
     assert panel.core.paused and panel.session.tick == 0
     assert Path(panel.folder.value) == ROOT / "out" / "panels" / "Goto"  # the default folder
     panel.click("TurnLeft")
@@ -185,7 +191,7 @@ def test_the_diagram_shows_the_current_state_and_the_learned_conditions_rounded(
 
 
 def test_counts_and_warnings_follow_the_examples(lib):
-    panel = new_panel(lib)
+    panel = new_panel(lib, recording=PAPER_RULE)
     panel.click("TurnLeft")
     panel.click_step()
     assert "2 examples" in panel.counts.value
@@ -338,9 +344,31 @@ def test_contradictions_show_as_warnings_in_a_world_the_panel_cannot_draw(lib, t
                     "    state Turn: RotateLeft;\n}\n", encoding="utf-8")
     seek = load(path)
     assert seek.ok, seek.errors
-    panel = Demonstrator(seek, "Seek", world=ScriptedWorld([{"Near": 1}]))
+    panel = Demonstrator(seek, "Seek", world=ScriptedWorld([{"Near": 1}]), recording=PAPER_RULE)
     assert "cannot draw a ScriptedWorld" in panel.scene.title  # said, and training goes on
     for state in ("Turn", "Go", "Turn", "Go"):  # the same features, each way: contradictions
         panel.click(state)
         panel.click_step()
     assert "WT202" in panel.warnings.value and "identical features" in panel.warnings.value
+
+
+def test_the_default_rule_and_what_to_demonstrate_next(lib):
+    """A panel records by the session's default rule (stays) and shows, as the examples come,
+    the report of `hitab traces check` with its suggestions of what to demonstrate next."""
+    panel = new_panel(lib)
+    assert panel.session.recording.rule == "stays"
+    panel.click("TurnLeft")
+    panel.click_step()
+    assert "what to demonstrate next" in panel.warnings.value
+    before = panel.warnings.value
+    for _ in range(40):  # keeping TurnLeft while the bearing sweeps: stay examples
+        panel.click_step()
+    kinds = {e.kind.value for e in panel.session.examples}
+    assert kinds == {"switch", "stay"}
+    report = panel.core.report()
+    assert report.state("TurnLeft").counts["stay"] >= 2
+    assert "<th>stay</th>" in panel.counts.value
+    assert panel.warnings.value != before  # recomputed live
+    ideas = [s for s in report.suggestions if s.state == "TurnLeft"]
+    assert any(s.kind == "never-leaves" for s in ideas)  # TurnLeft was never left yet
+    assert "TurnLeft" in panel.warnings.value.split("what to demonstrate next")[1]
