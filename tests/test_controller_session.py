@@ -121,14 +121,20 @@ def _demonstrate(session: ControllerTrainingSession, world: TinyWorld, ticks: in
 SCRIPT = {2: (12.0, 14.0), 8: (200.0, 200.0), 20: (52.0, 13.0), 26: (200.0, 200.0)}
 
 
-def test_a_demonstrated_controller_learns_the_teachers_switches(team) -> None:
+@pytest.mark.parametrize("recording", ["paper", None])  # None: the default, stays
+def test_a_demonstrated_controller_learns_the_teachers_switches(team, recording) -> None:
     world = _world()
-    session = ControllerTrainingSession(team, "Squad.Drill", "Team", world, seed=0)
+    session = ControllerTrainingSession(team, "Squad.Drill", "Team", world, seed=0,
+                                        recording=recording)
     assert session.level == 1 and session.state == "Spread"
     switches = _demonstrate(session, world, 40, SCRIPT)
     assert switches == 4  # two sightings: Spread -> Gather, and back once the window empties
     kinds = [e.kind for e in session.examples]
-    assert kinds.count(ExampleKind.SWITCH) == 4 and kinds.count(ExampleKind.DEFAULT) == 4
+    assert kinds.count(ExampleKind.SWITCH) == 4
+    if recording == "paper":  # a default per switch, at the switch's features
+        assert kinds.count(ExampleKind.DEFAULT) == 4 and ExampleKind.STAY not in kinds
+    else:  # what the demonstrator showed while keeping a state
+        assert ExampleKind.DEFAULT not in kinds and kinds.count(ExampleKind.STAY) >= 4
     # Examples hold the controller's own features (statistics over its agents), by key.
     gather = [e for e in session.examples if e.kind is ExampleKind.SWITCH and e.target == "Gather"]
     assert all(e.features["SomeoneSees"] == 1.0 for e in gather)
