@@ -286,7 +286,7 @@ def table(results: list[dict], rules: list[str]) -> str:
     grid = sorted({int(n) for r in results for s in r["seeds"].values()
                    for mode in s.values() for by_n in mode.values() for n in by_n})
     head = ("| behavior | rule | " + " | ".join(f"N = {n}" for n in grid)
-            + " | uniform, N = 30 | task, N = 30 (hand-coded) |")
+            + " | uniform, N = 30 (with corrections) | task, N = 30 (hand-coded) |")
     lines = [head, "|" + "---|" * (len(grid) + 4)]
     for result in results:
         for rule in rules:
@@ -303,16 +303,61 @@ def table(results: list[dict], rules: list[str]) -> str:
                     text += f" / {corr[n]:.2f} ({used[n]:.0f})"
                 cells.append(text)
             uni = curve(result, "corrections", rule, "uniform")
-            task = ""
-            seed1 = result["seeds"].get("1") or result["seeds"].get(1)
-            row30 = (seed1 or {}).get("corrections", {}).get(rule, {}).get(
-                "30") or (seed1 or {}).get("corrections", {}).get(rule, {}).get(30)
-            if row30 is not None and "task" in row30:
-                task = f"{sum(row30['task'])} ({sum(result['hand_coded'])})"
+            measured = task_at(result, rule)
+            task = "" if measured is None else \
+                f"{sum(measured)} ({sum(result['hand_coded'])})"
             short = rule.split("(")[0]
             lines.append(f"| {result['lesson']} | {short} | " + " | ".join(cells)
                          + f" | {uni.get(30, float('nan')):.2f} | {task} |")
     return "\n".join(lines)
+
+
+TARGET_AGREEMENT, TARGET_SWITCHES = 0.95, 30
+
+
+def targets(results: list[dict], rule: str) -> str:
+    """Per lesson, the issue's target under ``rule``: the fewest switch examples of the grid,
+    at most 30, after which the median agreement on the teacher's runs, with at most 5
+    corrections, is 0.95 or more; the corrections and examples that took (medians), or the
+    best reached by 30 when the target is not met."""
+    lines = [f"| behavior | target met ({rule.split('(')[0]}) | switches | corrections | "
+             "examples (switch / stay / default / correction) | agreement |",
+             "|---|---|---|---|---|---|"]
+    for result in results:
+        corr = curve(result, "corrections", rule)
+        within = [n for n in sorted(corr) if n <= TARGET_SWITCHES]
+        met = [n for n in within if corr[n] >= TARGET_AGREEMENT]
+        n = met[0] if met else (max(within, key=lambda k: corr[k]) if within else None)
+        if n is None:
+            lines.append(f"| {result['lesson']} | not measured | | | | |")
+            continue
+        used = curve(result, "corrections", rule, "corrections")[n]
+        kinds = [statistics.median(row["examples"][k] for s in result["seeds"].values()
+                                   if (row := s["corrections"][rule].get(str(n)) or
+                                       s["corrections"][rule].get(n)))
+                 for k in ("switch", "stay", "default", "correction")]
+        lines.append(f"| {result['lesson']} | {'yes' if met else 'no'} | {n} | {used:.0f} | "
+                     + " / ".join(f"{k:.0f}" for k in kinds) + f" | {corr[n]:.3f} |")
+    return "\n".join(lines)
+
+
+def task_at(result: dict, rule: str) -> list[int] | None:
+    """The task metric per run of the HFA taught under ``rule`` from TASK_AT switches (seed 1)."""
+    seed1 = result["seeds"].get("1") or result["seeds"].get(1) or {}
+    by_n = seed1.get("corrections", {}).get(rule, {})
+    row = by_n.get(str(TASK_AT)) or by_n.get(TASK_AT)
+    return row.get("task") if row else None
+
+
+def task_note(result: dict, rules: list[str]) -> str:
+    """``"\n task at N=30: paper 16, stays 16, hand-coded 17"`` (sums over runs), if measured."""
+    found = [(rule.split("(")[0], task_at(result, rule)) for rule in rules]
+    if "hand_coded" not in result or not any(v is not None for _, v in found):
+        return ""
+    what = "boxes" if result["task"] == "forage" else "captures"
+    return (f"\n{what} at N = {TASK_AT}: " + ", ".join(f"{r} {sum(v)}" for r, v in found
+                                                      if v is not None)
+            + f", hand-coded {sum(result['hand_coded'])}")
 
 
 def figures(results: list[dict], rules: list[str], folder: Path) -> list[Path]:
@@ -344,7 +389,7 @@ def figures(results: list[dict], rules: list[str], folder: Path) -> list[Path]:
             ax.set_xscale("log", base=2)
             ax.set_xticks(list(GRID), [str(n) for n in GRID])
             ax.set_ylim(0.3, 1.01)
-            ax.set_title(result["lesson"], fontsize=10)
+            ax.set_title(result["lesson"] + task_note(result, rules), fontsize=9)
             ax.set_xlabel("switch examples", fontsize=8)
             ax.set_ylabel("agreement, teacher's runs", fontsize=8)
             ax.tick_params(labelsize=7)
@@ -414,6 +459,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     rules = list(next(iter(results[0]["seeds"].values()))["corrections"])
     print(table(results, rules))
+    print()
+    for rule in rules:
+        print(targets(results, rule))
+        print()
     for path in figures(results, rules, args.figures):
         print(f"wrote {path}", file=sys.stderr)
     return 0

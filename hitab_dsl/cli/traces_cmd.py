@@ -44,7 +44,9 @@ def traces() -> None:
 def check(files: tuple[str, ...], library_path: str, hfa_name: str | None, drop_truncated: bool,
           allow_stale: bool, min_examples: int, output: str) -> int:
     """Check traces against a library and report, per state of each HFA: examples by kind,
-    contradictions, leave-one-out accuracy of a decision tree, thin states, constant features."""
+    contradictions and near-contradictions, leave-one-out accuracy of a decision tree (warned
+    when low), thin states, constant features, and what to demonstrate next: states never left
+    or entered, transitions never shown, feature values no example covers."""
     if library_path is None:
         found = {library_around(path) for path in files}
         if None in found or len(found) != 1:
