@@ -24,10 +24,15 @@ the learned HFA in place of the hand-coded one in the paper's worlds on the batc
 patrol room under the controller, or by four independent robots for Patrol), against the
 hand-coded library with the same seeds.
 
-    .venv/bin/python benchmarks/learning_curves.py                 # everything (about an hour)
-    .venv/bin/python benchmarks/learning_curves.py --lessons Goto Servo --seeds 1 --no-task
-    .venv/bin/python benchmarks/learning_curves.py --explore       # rule variants, training only
+    .venv/bin/python benchmarks/learning_curves.py --quick         # a check, seconds (a test runs it)
+    .venv/bin/python benchmarks/learning_curves.py                 # everything, 2 seeds (hours)
+    # what docs/training.md quotes: the agents over 2 seeds, the controllers over 1
+    .venv/bin/python benchmarks/learning_curves.py --seeds 2 --out agents.json \
+        --lessons Goto Wander ReturnWithBox Forage Servo Scatter RunAway Attack Disperse Patrol
+    .venv/bin/python benchmarks/learning_curves.py --seeds 1 --out controllers.json \
+        --lessons ControlForageL1 ControlForageLN CollectivePatrol CollectivePatrolAndDefer
     .venv/bin/python benchmarks/learning_curves.py --from-json benchmarks/results/learning_curves.json
+    .venv/bin/python benchmarks/learning_curves.py --explore       # rule variants, training only
 
 Results go to ``--out`` (JSON, written after each lesson; ``--resume`` keeps lessons already
 there), figures to ``--figures`` (one PNG per task), and the markdown table of docs/training.md
@@ -426,7 +431,9 @@ def main(argv: list[str] | None = None) -> int:
                         / "learning_curves.json")
     parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "images")
     parser.add_argument("--resume", action="store_true")
-    parser.add_argument("--from-json", type=Path, default=None)
+    parser.add_argument("--from-json", type=Path, nargs="+", default=None,
+                        help="print the table and draw the figures from saved results (several "
+                             "files: their lessons together)")
     parser.add_argument("--held-ticks", type=int, default=0,
                         help="ticks per held-out run (0: the lesson's)")
     parser.add_argument("--uniform", type=int, default=UNIFORM_COUNT,
@@ -440,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         args.held_ticks, args.uniform, args.task = 600, 100, False
 
     if args.from_json is not None:
-        results = json.loads(args.from_json.read_text())["results"]
+        results = [r for path in args.from_json for r in json.loads(path.read_text())["results"]]
     else:
         results = []
         if args.resume and args.out.exists():
