@@ -393,7 +393,7 @@ def figures(results: list[dict], rules: list[str], folder: Path) -> list[Path]:
             ax.axhline(0.95, color="grey", lw=0.8, ls=":")
             ax.set_xscale("log", base=2)
             ax.set_xticks(list(GRID), [str(n) for n in GRID])
-            ax.set_ylim(0.3, 1.01)
+            ax.set_ylim(0.0, 1.02)  # the paper rule's worst (Attack 0.02) in view
             ax.set_title(result["lesson"] + task_note(result, rules), fontsize=9)
             ax.set_xlabel("switch examples", fontsize=8)
             ax.set_ylabel("agreement, teacher's runs", fontsize=8)
@@ -401,10 +401,10 @@ def figures(results: list[dict], rules: list[str], folder: Path) -> list[Path]:
         for ax in list(axes.flat)[len(mine):]:
             ax.axis("off")
         handles, labels = axes.flat[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower right", fontsize=8)
+        fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
         fig.suptitle(f"{task}: agreement with the teacher on held-out ticks of its own runs "
                      "(median over seeds)", fontsize=11)
-        fig.tight_layout(rect=(0, 0.03, 1, 0.96))
+        fig.tight_layout(rect=(0, 0.05, 1, 0.96))
         path = folder / f"learning-curves-{task}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
