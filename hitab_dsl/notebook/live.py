@@ -18,7 +18,7 @@ adds what a live panel needs on top of it:
   does); :meth:`correct` takes over without choosing (back to training mode, the agent keeps
   its state until a state is chosen).
 - **unlearning.** :meth:`unlearn_last` removes the examples of the last tick that recorded any
-  (a switch and its default); :meth:`unlearn_ticks` a range of ticks.
+  (a switch and, under the paper rule, its default); :meth:`unlearn_ticks` a range of ticks.
 - **what the examples teach, live.** :meth:`report` is what ``hitab traces check`` reports
   (per-state counts by kind, contradictions and near-contradictions, thin states, low
   leave-one-out accuracy, and what to demonstrate next; ``session.report()``), recomputed when
