@@ -211,9 +211,9 @@ PAPER = RecordingRule("paper")
 """The paper's rule (section 3)."""
 
 STAYS = RecordingRule("stays", every=0, moved=0.1, cap=8, before=True)
-"""The ``stays`` rule with the parameters the learning curves favour: of the variants
-``benchmarks/learning_curves.py --explore`` measures, the best agreement at 10 to 30 switches
-for no more examples than the others of its agreement (docs/training.md, "Measured")."""
+"""The ``stays`` rule as the learning curves measured it (docs/training.md, section 7): of the
+variants ``benchmarks/learning_curves.py --explore`` measures, ``before`` is what raises
+agreement; ``moved`` and ``cap`` mostly change how many examples are recorded."""
 
 DEFAULT_RECORDING = STAYS
 """The rule a session records by when none is given (docs/training.md says why)."""
