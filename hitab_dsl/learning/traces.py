@@ -2,9 +2,12 @@
 
 A trace is the record of one demonstration of one HFA (DESIGN.md section 4):
 
-- **line 1, the header**: ``{"format": "hitab-trace", "version": 1, "library_hash": ...,
-  "hfa": "Goto", "hfa_signature": ..., "created_by": "hitab_dsl 0.1.0"}``, optionally with
-  ``"seed"`` (a non-negative integer), ``"world"`` and ``"notes"`` (strings). ``library_hash``
+- **line 1, the header**: ``{"format": "hitab-trace", "version": 2, "library_hash": ...,
+  "hfa": "Goto", "hfa_signature": ..., "recording": {"rule": "stays", ...}, "created_by":
+  "hitab_dsl 0.1.0"}``, optionally with ``"seed"`` (a non-negative integer), ``"world"`` and
+  ``"notes"`` (strings). ``recording`` is the recording rule that made the examples
+  (:class:`~hitab_dsl.learning.recording.RecordingRule`); version 1 traces have none and were
+  all made by the paper's rule, which is how they are read. ``library_hash``
   (:func:`library_hash`) fixes the library text the demonstration ran against;
   ``hfa_signature`` (:func:`hfa_signature`) fixes what an example of the HFA means: its
   parameters, its states in order and its feature columns in order.
@@ -12,7 +15,7 @@ A trace is the record of one demonstration of one HFA (DESIGN.md section 4):
   "to", "features", "kind"}`` — :class:`~hitab_dsl.learning.examples.Example` with ``source``
   written ``from`` and ``target`` written ``to``. ``features`` maps every column key of the HFA
   to a number (booleans 0/1, categoricals the index of the value; docs/semantics.md S2).
-  ``kind`` is ``switch``, ``default`` or ``correction``.
+  ``kind`` is ``switch``, ``default``, ``stay`` (version 2) or ``correction``.
 
 Lines are written with sorted keys, one object per line, each ending in a newline; floats are
 written with ``repr`` so they read back as the identical float. The schema of both kinds of
@@ -41,6 +44,7 @@ states with too few examples, constant and duplicated features.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -58,16 +62,22 @@ from hitab_dsl.atomic import atomic_write
 from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
 from hitab_dsl.diagnostics import Diagnostic, Related, Span, did_you_mean
 from hitab_dsl.learning.examples import Example, ExampleKind
+from hitab_dsl.learning.recording import PAPER, STAYS, RecordingError, RecordingRule, as_rule
 from hitab_dsl.model import model as m
 
 TRACE_FORMAT = "hitab-trace"
-TRACE_VERSION = 1
-"""The newest trace format version this hitab_dsl reads and the one it writes."""
+TRACE_VERSION = 2
+"""The newest trace format version this hitab_dsl reads (version 2 added the header's
+``recording`` and the ``stay`` kind; version 1 traces are read as recorded by the paper's rule).
+It writes the oldest version that says what a trace holds: version 1 for the paper's rule
+(:func:`make_header`), so a paper-rule trace is byte for byte what earlier releases wrote and
+the shipped traces, which the trained libraries name by hash, regenerate exactly."""
 MAX_TRACE_BYTES = 64 * 1024 * 1024
 """Default size limit of :func:`read_trace`, checked before reading (T101)."""
 SIGNATURE_VERSION = 1
 
 HEADER_REQUIRED = ("format", "version", "library_hash", "hfa", "hfa_signature", "created_by")
+HEADER_REQUIRED_SINCE = {"recording": 2}  # keys a header must have from that version on
 HEADER_OPTIONAL = ("seed", "world", "notes")
 EXAMPLE_KEYS = ("id", "tick", "agent", "hfa", "bindings", "from", "to", "features", "kind")
 
@@ -86,6 +96,9 @@ CODES: dict[str, str] = {
     "T109": "the HFA changed since recording: hfa_signature differs",
     "T110": "the library changed since recording: library_hash differs (WT110 with allow_stale)",
     "T111": "the trace records another HFA than the one asked for",
+    "T112": "the header's `recording` is not a recording rule (its rule or parameters)",
+    "T113": "traces recorded by different rules given together (WT113 with --mix-recordings)",
+    "T114": "--recording asks for examples the trace's own rule cannot give",
     # JSON Lines.
     "T120": "not one JSON object: syntax error, blank line, another value, nesting too deep",
     "T121": "NaN, Infinity or -Infinity token",
@@ -101,7 +114,7 @@ CODES: dict[str, str] = {
     "T135": "a feature value that is not a number (true, \"true\", null, a list...)",
     "T136": "a feature value outside its column's domain (boolean not 0/1, categorical index)",
     "T137": "bindings: unknown or missing parameter, wrong type, unknown target, out of range",
-    "T138": "unknown kind (not switch, default or correction)",
+    "T138": "unknown kind (not switch, default, stay or correction; stay from version 2)",
     # Between examples.
     "T140": "an agent's tick smaller than one of its earlier examples",
     "T141": "duplicate example: same agent, tick, kind and source state",
@@ -109,10 +122,13 @@ CODES: dict[str, str] = {
     # Warnings: accepted, reported.
     "WT110": "library_hash differs, accepted because of allow_stale / --allow-stale",
     "WT124": "truncated last line dropped (drop_truncated_last_line / --drop-truncated)",
+    "WT113": "traces recorded by different rules, accepted because of --mix-recordings",
     "WT201": "a state with fewer examples than the minimum (none: it stays in itself)",
     "WT202": "contradictory examples: identical features in one state, different next states",
     "WT203": "a feature constant over a state's examples",
     "WT204": "two features equal over a state's examples",
+    "WT205": "near-contradictions: close features in one state, different next states",
+    "WT206": "a state's leave-one-out accuracy is under the minimum",
 }
 
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
@@ -250,11 +266,14 @@ class TraceHeader:
     notes: str | None = None
     format: str = TRACE_FORMAT
     version: int = TRACE_VERSION
+    recording: RecordingRule = PAPER  # the rule that made the examples (version 1: the paper's)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"format": self.format, "version": self.version,
                                "library_hash": self.library_hash, "hfa": self.hfa,
                                "hfa_signature": self.hfa_signature, "created_by": self.created_by}
+        if self.version >= HEADER_REQUIRED_SINCE["recording"]:
+            out["recording"] = self.recording.to_json()
         for key in HEADER_OPTIONAL:
             value = getattr(self, key)
             if value is not None:
@@ -263,12 +282,17 @@ class TraceHeader:
 
 
 def make_header(library: m.Library, hfa: str | m.HfaDef, *, seed: int | None = None,
-                world: str | None = None, notes: str | None = None) -> TraceHeader:
-    """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)."""
+                world: str | None = None, notes: str | None = None,
+                recording: RecordingRule | str = PAPER) -> TraceHeader:
+    """The header of a trace of ``hfa`` (a name as :meth:`Library.hfa` takes, or the def)
+    whose examples were recorded by ``recording`` (a rule or its text). The paper's rule gets
+    version 1, which means that rule and has no ``recording`` key; any other version 2."""
     definition = library.hfa(hfa) if isinstance(hfa, str) else hfa
+    rule = as_rule(recording)
     return TraceHeader(library_hash=library_hash(library, definition), hfa=definition.qualified,
                        hfa_signature=hfa_signature(definition), created_by=_created_by(),
-                       seed=seed, world=world, notes=notes)
+                       seed=seed, world=world, notes=notes, recording=rule,
+                       version=1 if rule == PAPER else TRACE_VERSION)
 
 
 # ---- writing --------------------------------------------------------------------------------
@@ -400,6 +424,7 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _DECODER = json.JSONDecoder(parse_constant=_reject_constant, parse_float=_finite_float,
                             object_pairs_hook=_no_duplicates)
 _KINDS = tuple(k.value for k in ExampleKind)
+_KINDS_V1 = ("switch", "default", "correction")
 _JSON_TYPES = {list: "array", str: "string", int: "number", float: "number", bool: "boolean",
                type(None): "null"}
 _FREE_KINDS = frozenset({"continuous", "angle"})  # column kinds whose every finite value is valid
@@ -454,6 +479,7 @@ class _Reader:
         self.header: TraceHeader | None = None
         self.hfa: m.HfaDef | None = None
         self.hfa_name: str | None = None
+        self.version = TRACE_VERSION
         self._offsets: list[int] = []  # byte offset of each line's start
         self._columns: dict[str, m.Column] | None = None  # the HFA's, by key
         self._target_names: set[str] | None = None
@@ -473,7 +499,7 @@ class _Reader:
         if not lines:
             if not self.diagnostics:
                 self.add("T103", "empty trace: no header line", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}')
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}')
             elif self.drop_truncated:
                 self.add("T103", "no header line: line 1 was cut short and dropped", 1,
                          "the recording stopped before its header was written")
@@ -589,11 +615,11 @@ class _Reader:
         if "format" not in obj:
             if {"from", "to"} <= set(obj) or "features" in obj:
                 self.add("T104", "line 1 is an example, not the trace header", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}; '
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}; '
                          "write traces with hitab_dsl.learning.traces")
             else:
                 self.add("T104", "line 1 is not a trace header: it has no `format`", 1,
-                         'a trace starts with {"format": "hitab-trace", "version": 1, ...}')
+                         'a trace starts with {"format": "hitab-trace", "version": 2, ...}')
             return False
         if obj["format"] != TRACE_FORMAT:
             self.add("T105", f"unknown format {_show(obj['format'])}", 1,
@@ -613,18 +639,35 @@ class _Reader:
                      f"reads (version {TRACE_VERSION})", 1,
                      "upgrade hitab_dsl to read it")
             return False
-        known = HEADER_REQUIRED + HEADER_OPTIONAL
+        since = [k for k, v in HEADER_REQUIRED_SINCE.items() if version >= v]
+        known = HEADER_REQUIRED + tuple(since) + HEADER_OPTIONAL
         ok = True
         for key in obj:
             if key not in known:
                 hint = did_you_mean(key, known)
+                if key in HEADER_REQUIRED_SINCE:
+                    hint = (f"`{key}` is a key of version {HEADER_REQUIRED_SINCE[key]} headers; "
+                            f"write \"version\": {HEADER_REQUIRED_SINCE[key]}")
                 self.add("T107", f"unknown header key `{key}`", 1,
                          hint or "header keys: " + ", ".join(known))
-        for key in HEADER_REQUIRED:
+        for key in HEADER_REQUIRED + tuple(since):
             if key not in obj:
-                self.add("T107", f"the header has no `{key}`", 1,
-                         "write traces with hitab_dsl.learning.traces.make_header")
+                hint = "write traces with hitab_dsl.learning.traces.make_header"
+                if key == "recording":
+                    hint = ('say which rule recorded the examples, e.g. "recording": {"rule": '
+                            '"paper"}; `hitab traces header` writes a header')
+                self.add("T107", f"the header has no `{key}`", 1, hint)
                 ok = False
+        recording = PAPER
+        if "recording" in obj and "recording" in since:
+            try:
+                recording = RecordingRule.from_json(obj["recording"])
+            except RecordingError as error:
+                self.add("T112", f"`recording`: {error}", 1,
+                         'e.g. "recording": {"rule": "paper"} or '
+                         + json.dumps(STAYS.to_json(), sort_keys=True))
+                ok = False
+        self.version = version
         for key in ("library_hash", "hfa_signature"):
             if key in obj and not (isinstance(obj[key], str) and _HEX64.match(obj[key])):
                 self.add("T107", f"`{key}` must be 64 lowercase hex digits (SHA-256), got "
@@ -647,7 +690,7 @@ class _Reader:
                 seed=obj["seed"] if _is_int(obj.get("seed")) else None,
                 world=obj["world"] if isinstance(obj.get("world"), str) else None,
                 notes=obj["notes"] if isinstance(obj.get("notes"), str) else None,
-                version=version)
+                version=version, recording=recording)
         every = self.library.all_hfas()
         self.hfa = every.get(name)
         if self.hfa is not None:
@@ -718,11 +761,13 @@ class _Reader:
                          or "states: " + ", ".join(self.hfa.states))
         if "kind" in obj:
             kind = obj["kind"]
-            kinds = _KINDS
+            kinds = _KINDS if self.version >= 2 else _KINDS_V1
             if not isinstance(kind, str) or kind not in kinds:
-                self.add("T138", f"unknown kind {_show(kind)}", line,
-                         (did_you_mean(kind, kinds) if isinstance(kind, str) else None)
-                         or "kinds: " + ", ".join(kinds))
+                hint = (did_you_mean(kind, kinds) if isinstance(kind, str) else None) \
+                    or "kinds: " + ", ".join(kinds)
+                if kind in _KINDS:
+                    hint = f"`{kind}` examples come with version 2 traces"
+                self.add("T138", f"unknown kind {_show(kind)}", line, hint)
         features: dict[str, float] = {}
         if "features" in obj:
             if isinstance(obj["features"], dict):
@@ -964,6 +1009,55 @@ class Contradiction:
 
 
 @dataclass(frozen=True)
+class NearContradiction:
+    """Two examples of one source state with different next states whose features are close:
+    no column further apart than ``distance``, a share of its declared range (booleans and
+    categoricals equal). The tick before a switch and the switch itself are the boundary the
+    demonstrator showed, not a contradiction, and are never listed."""
+
+    state: str
+    distance: float
+    first: Example
+    second: Example
+
+    def to_json(self) -> dict[str, Any]:
+        return {"state": self.state, "distance": self.distance,
+                "examples": [{"id": e.id, "agent": e.agent, "tick": e.tick, "to": e.target,
+                              "kind": e.kind.value, "features": dict(e.features),
+                              "trace": e.trace, "line": e.line}
+                             for e in (self.first, self.second)]}
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """What to demonstrate next, for one state: ``kind`` is ``"never-leaves"`` (no example
+    leaves it: its tree stays for ever), ``"never-entered"`` (no example switches into it),
+    ``"unshown"`` (a hand-written rule goes to ``to`` and no example does), or
+    ``"uncovered"`` (values of ``column`` no example of the state has: ``ranges`` of a
+    continuous column, ``values`` of a boolean or categorical one)."""
+
+    state: str
+    kind: str
+    text: str
+    column: str | None = None
+    ranges: tuple[tuple[float, float], ...] = ()
+    values: tuple[str, ...] = ()
+    to: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"state": self.state, "kind": self.kind, "text": self.text}
+        if self.column is not None:
+            out["column"] = self.column
+        if self.ranges:
+            out["ranges"] = [list(r) for r in self.ranges]
+        if self.values:
+            out["values"] = list(self.values)
+        if self.to is not None:
+            out["to"] = self.to
+        return out
+
+
+@dataclass(frozen=True)
 class StateReport:
     state: str
     flag_state: bool
@@ -976,6 +1070,10 @@ class StateReport:
     constant_features: dict[str, float]  # column key -> its only value
     duplicated_features: tuple[tuple[str, str], ...]  # column pairs equal in every example
     few_examples: bool  # fewer than the minimum (flag states are never flagged)
+    loo_missed: tuple[int, ...] | None = None  # ids the leave-one-out got wrong (None: skipped)
+    near_contradictions: tuple[NearContradiction, ...] = ()  # closest first
+    low_accuracy: bool = False  # leave-one-out accuracy under the minimum
+    suggestions: tuple[Suggestion, ...] = ()
 
     @property
     def total(self) -> int:
@@ -989,7 +1087,11 @@ class StateReport:
                 "contradictions": [c.to_json() for c in self.contradictions],
                 "constant_features": dict(self.constant_features),
                 "duplicated_features": [list(p) for p in self.duplicated_features],
-                "few_examples": self.few_examples}
+                "few_examples": self.few_examples,
+                "loo_missed": list(self.loo_missed) if self.loo_missed is not None else None,
+                "near_contradictions": [c.to_json() for c in self.near_contradictions],
+                "low_accuracy": self.low_accuracy,
+                "suggestions": [g.to_json() for g in self.suggestions]}
 
 
 @dataclass(frozen=True)
@@ -1003,6 +1105,8 @@ class Report:
     random_state: int
     states: tuple[StateReport, ...]
     diagnostics: tuple[Diagnostic, ...] = field(default=())  # errors for rejected, WT2xx
+    near: float = 0.0  # near-contradictions: within this share of each column's range
+    min_accuracy: float = 0.0  # leave-one-out accuracies under this are warned (WT206)
 
     def state(self, name: str) -> StateReport:
         for s in self.states:
@@ -1014,10 +1118,21 @@ class Report:
     def contradictions(self) -> list[Contradiction]:
         return [c for s in self.states for c in s.contradictions]
 
+    @property
+    def near_contradictions(self) -> list[NearContradiction]:
+        return [c for s in self.states for c in s.near_contradictions]
+
+    @property
+    def suggestions(self) -> list[Suggestion]:
+        """What to demonstrate next, state by state."""
+        return [g for s in self.states for g in s.suggestions]
+
     def to_json(self) -> dict[str, Any]:
         return {"hfa": self.hfa, "examples": self.examples, "rejected": self.rejected,
                 "min_examples": self.min_examples, "random_state": self.random_state,
+                "near": self.near, "min_accuracy": self.min_accuracy,
                 "states": [s.to_json() for s in self.states],
+                "suggestions": [g.to_json() for g in self.suggestions],
                 "diagnostics": [d.to_json() for d in self.diagnostics]}
 
 
@@ -1067,30 +1182,175 @@ LOO_LIMIT = 2000
 tree per example (about 7 s at 2,000 examples on this machine, growing with the square)."""
 
 
+NEAR = 0.01
+"""Near-contradictions: examples within this share of every column's declared range."""
+MIN_ACCURACY = 0.8
+"""Leave-one-out accuracies under this are warned (WT206)."""
+LOO_WARNED_FROM = 10
+"""States with fewer examples are not warned for their leave-one-out accuracy (with a
+handful of examples each one left out is a boundary of its own; WT201 covers thin states)."""
+NEAR_SHOWN = 5
+"""Near-contradictions kept per state (the closest)."""
+COVERAGE_BINS = 10
+"""A continuous column's declared range is cut in this many bins to say which no example of
+a state reaches."""
+
+
 def analyse(examples: Iterable[Example], hfa: m.HfaDef, *, min_examples: int = 3,
-            random_state: int = 0, loo_limit: int | None = LOO_LIMIT) -> Report:
+            random_state: int = 0, loo_limit: int | None = LOO_LIMIT, near: float = NEAR,
+            min_accuracy: float = MIN_ACCURACY) -> Report:
     """Per state of ``hfa``: examples by kind and next state, contradictions, leave-one-out
     accuracy of ``DecisionTreeClassifier(random_state=random_state)`` fitted on the state's
-    examples, too few examples, constant and duplicated features. Examples that do not fit the
-    HFA (:func:`check_examples`) are left out and reported as errors in ``diagnostics``; the
-    findings are ``WT2xx`` warnings there, pointing at the trace line or the state in the .hfa.
-    States with more than ``loo_limit`` examples skip the leave-one-out (None: never skip).
+    examples, too few examples, constant and duplicated features; near-contradictions
+    (examples with different next states within ``near`` of each column's declared range);
+    and suggestions of what to demonstrate next (:class:`Suggestion`: states never left or
+    never entered, transitions of hand-written rules no example shows, values of each column
+    no example of the state covers). Examples that do not fit the HFA
+    (:func:`check_examples`) are left out and reported as errors in ``diagnostics``; the
+    findings are ``WT2xx`` warnings there, pointing at the trace line or the state in the .hfa
+    (a leave-one-out accuracy under ``min_accuracy`` is WT206). States with more than
+    ``loo_limit`` examples skip the leave-one-out (None: never skip).
     """
+    from hitab_dsl.learning.ranges import column_ranges
+
     given = list(examples)
     good, diagnostics = check_examples(given, hfa)
     keys = [c.key for c in hfa.columns]
+    ranges = list(column_ranges(hfa).values())
     by_state: dict[str, list[Example]] = {s: [] for s in hfa.states}
     for e in good:
         by_state[e.source].append(e)
+    entered = {e.target for e in good if e.target != e.source}
     states = []
     for name, state in hfa.states.items():
         report = _state_report(name, state, by_state[name], keys, list(hfa.states),
                                min_examples, random_state, loo_limit)
+        report = dataclasses.replace(
+            report, near_contradictions=_near_contradictions(name, by_state[name], ranges, near,
+                                                             report.loo_missed),
+            low_accuracy=(report.loo_accuracy is not None and report.loo_accuracy < min_accuracy
+                          and report.total >= LOO_WARNED_FROM),
+            suggestions=_suggestions(name, state, hfa, by_state[name], ranges, entered))
         states.append(report)
-        diagnostics.extend(_state_diagnostics(report, state, hfa, min_examples))
+        diagnostics.extend(_state_diagnostics(report, state, hfa, min_examples, min_accuracy))
     return Report(hfa=hfa.qualified, examples=len(good), rejected=len(given) - len(good),
                   min_examples=min_examples, random_state=random_state, states=tuple(states),
-                  diagnostics=tuple(sorted(diagnostics, key=Diagnostic.sort_key)))
+                  diagnostics=tuple(sorted(diagnostics, key=Diagnostic.sort_key)), near=near,
+                  min_accuracy=min_accuracy)
+
+
+def _near_contradictions(name: str, group: list[Example], ranges: list[Any], near: float,
+                         missed: tuple[int, ...] | None) -> tuple[NearContradiction, ...]:
+    """The closest pairs with different next states within ``near`` (not identical vectors:
+    those are contradictions; not an agent's tick before a switch and the switch) that the
+    other examples do not explain: one of the two is among those the leave-one-out got wrong
+    (``missed``; None when it was skipped: every close pair). Close pairs on either side of a
+    threshold shown many times are each predicted right by the rest, and are not listed."""
+    if len(group) < 2 or not ranges or near <= 0 or missed == ():
+        return ()
+    doubtful = set(missed) if missed is not None else None
+    # Distances as the tree sees the values (float32, and an angle's -pi and pi far apart: no
+    # split can join them), as shares of the declared ranges.
+    X = _matrix(group, [r.key for r in ranges]).astype(np.float32).astype(np.float64)
+    scale = np.array([(r.width or 1.0) if not r.discrete else 1.0 for r in ranges])
+    discrete = np.array([r.discrete for r in ranges])
+    targets = np.array([e.target for e in group], dtype=object)
+    found: list[tuple[float, int, int]] = []
+    for i in range(len(group) - 1):
+        d = np.abs(X[i + 1:] - X[i]) / scale
+        d[:, discrete] = np.where(d[:, discrete] > 0, np.inf, 0.0)
+        worst = d.max(axis=1)
+        hits = np.flatnonzero((worst <= near) & (worst > 0) & (targets[i + 1:] != targets[i]))
+        a = group[i]
+        for j in hits:
+            b = group[i + 1 + j]
+            if a.agent == b.agent and a.trace == b.trace and abs(a.tick - b.tick) <= 1:
+                continue  # the last tick kept and the switch: the boundary itself
+            if doubtful is not None and a.id not in doubtful and b.id not in doubtful:
+                continue
+            found.append((float(worst[j]), i, i + 1 + int(j)))
+    found.sort()
+    return tuple(NearContradiction(name, d, group[i], group[j]) for d, i, j in found[:NEAR_SHOWN])
+
+
+def _suggestions(name: str, state: m.StateDef, hfa: m.HfaDef, group: list[Example],
+                 ranges: list[Any], entered: set[str]) -> tuple[Suggestion, ...]:
+    out: list[Suggestion] = []
+    if name != hfa.start and name not in entered:
+        what = (f"raising `{', '.join(state.raises)}`" if state.is_flag_state and state.raises
+                else "it")
+        out.append(Suggestion(name, "never-entered", f"`{name}` is never entered: show a switch "
+                              f"into {what} from the state it should follow"))
+    if state.is_flag_state or (not group and name in hfa.rules):
+        return tuple(out)
+    if group and all(e.target == name for e in group) and len(hfa.states) > 1:
+        out.append(Suggestion(name, "never-leaves", f"no example leaves `{name}`: its tree "
+                              "stays there for ever; show a switch away from it"))
+    elif not group and (name == hfa.start or name in entered) and len(hfa.states) > 1:
+        out.append(Suggestion(name, "never-leaves", f"`{name}` has no examples and no rules: "
+                              "once entered it stays; show what to do there"))
+    shown = {e.target for e in group}
+    for rule in hfa.rules.get(name, []) + list(hfa.any_rules):
+        if rule.target != name and rule.target not in shown and group:
+            out.append(Suggestion(name, "unshown", f"the hand-written rules go from `{name}` "
+                                  f"to `{rule.target}`; no example does", to=rule.target))
+            shown.add(rule.target)
+    if not group:
+        return tuple(out)
+    for j, r in enumerate(ranges):
+        values = np.array([float(e.features[r.key]) for e in group])
+        if r.discrete:
+            count = 2 if r.kind == "boolean" else len(r.values)
+            seen = {int(round(v)) for v in values}
+            missing = [i for i in range(count) if i not in seen]
+            if missing and len(seen) < count:
+                names = [("false", "true")[i] if r.kind == "boolean" else r.values[i]
+                         for i in missing]
+                out.append(Suggestion(name, "uncovered", f"`{r.key}` is never "
+                                      + " or ".join(names) + f" in `{name}`", column=r.key,
+                                      values=tuple(names)))
+            continue
+        if not r.bounded or not r.width:
+            continue
+        edges = np.linspace(float(r.low), float(r.high), COVERAGE_BINS + 1)
+        bins = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, COVERAGE_BINS - 1)
+        empty = [b for b in range(COVERAGE_BINS) if b not in set(bins.tolist())]
+        if not empty:
+            continue
+        spans: list[tuple[float, float]] = []
+        for b in empty:
+            lo, hi = float(edges[b]), float(edges[b + 1])
+            if spans and spans[-1][1] == lo:
+                spans[-1] = (spans[-1][0], hi)
+            else:
+                spans.append((lo, hi))
+        shown_spans = ", ".join(f"[{_g(lo)}, {_g(hi)}]" for lo, hi in spans)
+        out.append(Suggestion(name, "uncovered", f"no example of `{name}` has `{r.key}` in "
+                              + shown_spans, column=r.key, ranges=tuple(spans)))
+    return tuple(out)
+
+
+def suggestion_lines(report: Report) -> list[str]:
+    """The report's suggestions as text: states never left, never entered and transitions never
+    shown first, then per state the values no example covers, on one line."""
+    lines = [f"{g.state}: {g.text}" for g in report.suggestions if g.kind != "uncovered"]
+    for s in report.states:
+        parts = []
+        for g in s.suggestions:
+            if g.kind != "uncovered":
+                continue
+            if g.ranges:
+                parts.append(f"{g.column} in " + " or ".join(
+                    f"[{lo:.3g}, {hi:.3g}]" for lo, hi in g.ranges))
+            else:
+                parts.append(f"{g.column} " + " or ".join(g.values))
+        if parts:
+            lines.append(f"{s.state}: never shown with " + "; ".join(parts))
+    return lines
+
+
+def _g(value: float) -> str:
+    return f"{value:.3g}"
 
 
 def _matrix(group: list[Example], keys: list[str]) -> np.ndarray:
@@ -1135,6 +1395,7 @@ def _state_report(name: str, state: m.StateDef, group: list[Example], keys: list
     accuracy: float | None = None
     correct: int | None = None
     skipped: str | None = None
+    missed: tuple[int, ...] | None = None  # ids of the examples the leave-one-out got wrong
     if not group:
         skipped = "no examples"
     elif len(group) == 1:
@@ -1147,30 +1408,33 @@ def _state_report(name: str, state: m.StateDef, group: list[Example], keys: list
         skipped = (f"{len(group)} examples, more than the limit of {loo_limit} "
                    "(leave-one-out fits one tree per example)")
     else:
-        correct = _leave_one_out(X, [e.target for e in group], random_state)
+        right = _leave_one_out(X, [e.target for e in group], random_state)
+        correct = int(right.sum())
         accuracy = correct / len(group)
+        missed = tuple(e.id for e, ok in zip(group, right) if not ok)
     return StateReport(state=name, flag_state=state.is_flag_state, counts=counts,
                        targets=targets, loo_accuracy=accuracy, loo_correct=correct,
                        loo_skipped=skipped, contradictions=tuple(contradictions),
                        constant_features=constant, duplicated_features=tuple(duplicated),
-                       few_examples=len(group) < min_examples and not state.is_flag_state)
+                       few_examples=len(group) < min_examples and not state.is_flag_state,
+                       loo_missed=missed)
 
 
-def _leave_one_out(X: np.ndarray, y: list[str], random_state: int) -> int:
-    """How many examples a tree fitted on all the others predicts right."""
+def _leave_one_out(X: np.ndarray, y: list[str], random_state: int) -> np.ndarray:
+    """For each example, whether a tree fitted on all the others predicts it right."""
     from sklearn.tree import DecisionTreeClassifier  # lazy: scikit-learn takes ~1 s to import
 
     labels = np.array(y, dtype=object)
-    correct = 0
+    right = np.zeros(len(labels), dtype=bool)
     for i in range(len(labels)):
         keep = np.arange(len(labels)) != i
         tree = DecisionTreeClassifier(random_state=random_state).fit(X[keep], labels[keep])
-        correct += int(tree.predict(X[i:i + 1])[0] == labels[i])
-    return correct
+        right[i] = tree.predict(X[i:i + 1])[0] == labels[i]
+    return right
 
 
 def _state_diagnostics(report: StateReport, state: m.StateDef, hfa: m.HfaDef,
-                       min_examples: int) -> list[Diagnostic]:
+                       min_examples: int, min_accuracy: float = MIN_ACCURACY) -> list[Diagnostic]:
     out = []
     name, where = report.state, hfa.path or "<hfa>"
     if report.few_examples:
@@ -1207,11 +1471,32 @@ def _state_diagnostics(report: StateReport, state: m.StateDef, hfa: m.HfaDef,
             "WT204", f"features `{a}` and `{b}` are equal in every example of state `{name}`",
             where, state.span,
             "which of them the tree tests depends on random_state (stored with the tree)"))
+    if report.near_contradictions:
+        c = report.near_contradictions[0]
+        a, b = c.first, c.second
+        pairs = "; ".join(f"ticks {x.first.tick} (to `{x.first.target}`) and {x.second.tick} "
+                          f"(to `{x.second.target}`)" for x in report.near_contradictions)
+        out.append(Diagnostic(
+            "WT205", f"state `{name}`: examples with different next states lie within "
+            f"{c.distance:.2%} of each feature's range of each other: {pairs}",
+            a.trace or where, Span(a.line, 1, a.line, 1) if a.line else state.span,
+            "the tree draws a boundary between each pair; if the demonstration was meant to be "
+            "the same there, drop the wrong one (unlearn it by tick)",
+            (Related(b.trace or "<examples>", Span(b.line or 0, 1, b.line or 0, 1),
+                     f"tick {b.tick}, agent {b.agent}: to `{b.target}`"),)))
+    if report.low_accuracy:
+        out.append(Diagnostic(
+            "WT206", f"state `{name}`: a tree fitted on its other examples predicts only "
+            f"{report.loo_correct} of {report.total} ({report.loo_accuracy:.0%}) left out, "
+            f"under {min_accuracy:.0%}", where, state.span,
+            "the examples disagree or are too few for what the state must tell apart; see its "
+            "near-contradictions and what to demonstrate next (hitab traces check)"))
     return out
 
 
 __all__ = [
-    "CODES", "Contradiction", "LOO_LIMIT", "MAX_TRACE_BYTES", "Report", "StateReport", "TRACE_FORMAT",
+    "CODES", "Contradiction", "LOO_LIMIT", "MAX_TRACE_BYTES", "MIN_ACCURACY", "NEAR",
+    "NearContradiction", "Report", "StateReport", "Suggestion", "TRACE_FORMAT", "suggestion_lines",
     "TRACE_VERSION", "TraceHeader", "TraceWriter", "analyse", "check_examples",
     "example_to_json", "hfa_signature", "library_hash", "make_header", "read_trace", "schema",
     "write_trace",
