@@ -378,7 +378,7 @@ def test_ctrl_c_at_any_moment_is_one_line(tmp_path: Path) -> None:
     up: about 20 ms on which no program has a say), Ctrl-C ends in one line."""
     args = [*HITAB, "validate", str(ROOT / "library")]
     start = time.perf_counter()
-    subprocess.run(args, check=True, capture_output=True)
+    whole = subprocess.run(args, check=True, capture_output=True).stderr.decode()
     duration = time.perf_counter() - start
     codes = set()
     for fraction in (0.12, 0.2, 0.35, 0.5, 0.7, 0.9):
@@ -392,8 +392,10 @@ def test_ctrl_c_at_any_moment_is_one_line(tmp_path: Path) -> None:
             assert text.strip().splitlines()[-1] == "interrupted", text
         if process.returncode == -signal.SIGINT:
             # On a busy machine the signal can land while the interpreter itself is still
-            # starting, before it handles any signal: the system ends it, silently.
-            assert text == "", text
+            # starting, or already shutting down after the command finished (both are moments
+            # when Python handles no signal): the system ends it silently, with nothing or with
+            # exactly what the whole run prints.
+            assert text in ("", whole), text
         codes.add(process.returncode)
     assert codes <= {0, 130, -signal.SIGINT} and 130 in codes, codes
 
