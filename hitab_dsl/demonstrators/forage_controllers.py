@@ -68,6 +68,14 @@ def l1_world(seed: int) -> ForageWorld:
                                     boxes=(BoxKind(5, 2),), seed=seed))
 
 
+def l1_crowd_world(seed: int) -> ForageWorld:
+    """Twenty agents (four groups) and four size-5 boxes in a 126.5 x 126.5 arena: as dense
+    as experiment 1's world (50 agents and ten boxes in 200 x 200, 800 square units an agent),
+    so groups compete for boxes as they do there."""
+    return ForageWorld(ForageConfig(name="train-l1-crowd", arena=126.5, agents=20,
+                                    boxes=(BoxKind(5, 4),), seed=seed))
+
+
 def ln_world(seed: int) -> ForageWorld:
     """25 agents in five groups, one size-25 box (needs all groups) and two size-5 boxes
     (one group each) in a 100 x 100 arena: boxes as far apart as in the experiments."""
@@ -85,6 +93,34 @@ def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: i
                                         recording=SHIPPED_RECORDING)
     return drive(session, **control_forage_l1_lesson(session, hauls, tested_hauls),
                  max_ticks=max_ticks)
+
+
+def demonstrate_control_forage_l1_crowd(library: m.Library, *, seed: int = 0, hauls: int = 3,
+                                        tested_hauls: int = 2, lost: int = 1,
+                                        max_ticks: int = 30_000) -> Demonstrated:
+    """Teach ForageL1.ControlForage as controller 0 of ``TrainL1Crowd``, the other three
+    groups running the hand-coded ControlForage: the same teacher and lesson as
+    :func:`demonstrate_control_forage_l1`, except that training also waits until the
+    demonstrator has sent the group back to foraging from ``Gather`` ``lost`` times (a box
+    lost while gathering; the teacher already wants that), so the Gather tree has examples
+    of it."""
+    world = l1_crowd_world(seed)
+    session = ControllerTrainingSession(library, "ForageL1.ControlForage", "TrainL1Crowd",
+                                        world, seed=seed, stand_ins=_trained_agents(library),
+                                        others_run="ForageL1.ControlForage",
+                                        recording=SHIPPED_RECORDING)
+    lesson = control_forage_l1_lesson(session, hauls, tested_hauls)
+    seen = {"state": session.state, "lost": 0}
+    hauled = lesson["training_done"]
+
+    def training_done() -> bool:
+        if seen["state"] == "Gather" and session.state == "Foraging":
+            seen["lost"] += 1
+        seen["state"] = session.state
+        return hauled() and seen["lost"] >= lost
+
+    lesson["training_done"] = training_done
+    return drive(session, **lesson, max_ticks=max_ticks)
 
 
 def control_forage_l1_lesson(session: ControllerTrainingSession, hauls: int = 3,
@@ -162,4 +198,5 @@ def _trained_agents(library: m.Library) -> dict[str, str]:
 
 
 __all__ = ["control_forage_l1_lesson", "control_forage_l1_teacher", "control_forage_ln_teacher",
-           "demonstrate_control_forage_l1", "demonstrate_control_forage_ln"]
+           "demonstrate_control_forage_l1", "demonstrate_control_forage_l1_crowd",
+           "demonstrate_control_forage_ln"]

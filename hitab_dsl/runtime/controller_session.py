@@ -24,6 +24,14 @@ already trained behaviors run wherever their originals would start, below the de
 controller too — trained agents under a Level 1 controller, trained Level 1 controllers under
 the Level N one (:class:`~hitab_dsl.runtime.interpreter.Program`); it is not saved.
 ``substitute`` (of :class:`TrainingSession`) rebinds the trained HFA's own states, and is.
+
+``others_run`` puts the demonstrated controller among other groups that already work: the other
+controllers of its level run that HFA (e.g. the hand-coded ``ForageL1.ControlForage`` while the
+same HFA is being trained) instead of the one being trained, each its own copy as the library
+defines it, so what the session learns never reaches them
+(:class:`~hitab_dsl.runtime.hierarchy.HierarchyInterpreter`'s ``unit_runs``). It needs a level
+with more than one controller. The trace header does not record it (it records the HFA, the
+library and the seed, not the layout), so say so in the trace's notes.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from hitab_dsl.model import model as m
-from hitab_dsl.runtime.hierarchy import HierarchyInterpreter, HierarchyStep
+from hitab_dsl.runtime.hierarchy import HierarchyInterpreter, HierarchyStep, checked_runs
 from hitab_dsl.runtime.interpreter import Program, RuntimeFault
 from hitab_dsl.runtime.protocol import World
 from hitab_dsl.runtime.session import TrainingSession
@@ -44,10 +52,12 @@ class ControllerTrainingSession(TrainingSession):
 
     def __init__(self, library: m.Library, hfa: str, layout: str, world: World, *,
                  level: int | None = None, controller: int = 0,
-                 stand_ins: Mapping[str, str] | None = None, **options: Any):
+                 stand_ins: Mapping[str, str] | None = None, others_run: str | None = None,
+                 **options: Any):
         self.layout_name = layout
         self.level = level
         self.stand_ins = dict(stand_ins or {})
+        self.others_run = others_run
         super().__init__(library, hfa, world, agent=controller, **options)
 
     def _make_program(self) -> Program:
@@ -74,14 +84,28 @@ class ControllerTrainingSession(TrainingSession):
         elif self.level not in levels:
             raise ValueError(f"level {self.level} of layout `{layout.name}` is not a "
                              f"`{hfa.scope}` level (those are {', '.join(map(str, levels))})")
-        interpreter = HierarchyInterpreter(self.program, layout.name, self.world, seed=self.seed,
-                                           leaves=leaves, runs={self.level: hfa.qualified})
-        try:
-            interpreter.unit(self.level, self.agent)
-        except RuntimeFault as fault:
+        units = _units_at(layout, self.level)
+        if not 0 <= self.agent < units:
             raise ValueError(f"The 'controller' parameter of ControllerTrainingSession must be "
-                             f"a controller of level {self.level}: {fault}") from None
-        return interpreter
+                             f"a controller of level {self.level}, in [0, {units - 1}]. Got "
+                             f"{self.agent!r} instead.")
+        unit_runs = {}
+        if self.others_run is not None:
+            if units < 2:
+                raise ValueError(f"The 'others_run' parameter of ControllerTrainingSession needs "
+                                 f"other controllers, and level {self.level} of layout "
+                                 f"`{layout.name}` has one; use a layout with several groups "
+                                 "(e.g. TrainL1Crowd)")
+            try:
+                checked_runs(lib, layout, self.level, self.others_run)
+            except RuntimeFault as fault:
+                raise ValueError(f"The 'others_run' parameter of ControllerTrainingSession must "
+                                 f"be an HFA that level {self.level} can run: {fault}") from None
+            unit_runs = {(self.level, i): self.others_run for i in range(units)
+                         if i != self.agent}
+        return HierarchyInterpreter(self.program, layout.name, self.world, seed=self.seed,
+                                    leaves=leaves, runs={self.level: hfa.qualified},
+                                    unit_runs=unit_runs)
 
     @property
     def state(self) -> str:
@@ -110,6 +134,16 @@ class ControllerTrainingSession(TrainingSession):
         return (f"<ControllerTrainingSession {self.hfa.qualified} (level {self.level}, "
                 f"controller {self.agent} of {self.layout_name}) {self.mode.value} tick "
                 f"{self.tick}, {len(self.examples)} examples, state {self.state}>")
+
+
+def _units_at(layout: m.LayoutDef, number: int) -> int:
+    """How many controllers level ``number`` of ``layout`` has."""
+    count = layout.roots
+    for level in layout.levels[:-1]:
+        if level.level == number:
+            return count
+        count *= level.group or 1
+    raise AssertionError(f"layout `{layout.name}` has no controller level {number}")
 
 
 __all__ = ["ControllerTrainingSession"]

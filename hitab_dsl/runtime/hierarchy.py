@@ -19,7 +19,9 @@ then the agents decide and act as in :class:`~hitab_dsl.runtime.interpreter.Refe
   ``argmin(f)`` the subordinate with the largest / smallest ``f``; an agent target reaches the
   world as ``"agent:<index>"``. When no subordinate qualifies, the subordinate itself is the
   target.
-- H4: a unit that no superior has directed yet runs the behavior its layout level ``runs``.
+- H4: a unit that no superior has directed yet runs the behavior its layout level ``runs``
+  (``runs={level: hfa}`` overrides it for a whole level; ``unit_runs={(level, index): hfa}``
+  for single units, e.g. the other controllers around one being demonstrated).
 - H5: controllers decide top down, then agents; all against the same snapshot of the world.
 
 Over subordinate controllers, ``argmax``/``argmin`` descend level by level to one agent;
@@ -86,7 +88,8 @@ class HierarchyInterpreter:
 
     def __init__(self, library: m.Library | Program, layout: str, world: World, *,
                  seed: int | np.random.SeedSequence = 0, leaves: str = SAMPLE,
-                 runs: Mapping[int, str] | None = None, draws: str = BLOCK):
+                 runs: Mapping[int, str] | None = None, draws: str = BLOCK,
+                 unit_runs: Mapping[tuple[int, int], str] | None = None):
         program = library if isinstance(library, Program) else Program(library)
         lib = program.library
         if layout not in lib.layouts:
@@ -112,14 +115,29 @@ class HierarchyInterpreter:
         self.runs = {level.level: level.runs for level in self.layout.levels[:-1]}
         for number, name in (runs or {}).items():
             self.runs[number] = checked_runs(lib, self.layout, number, name)
+        # ``unit_runs`` overrides it for single units. Each such unit runs its own compiled
+        # copy of the HFA as the library defines it, so a training session relearning that HFA
+        # in place (TrainingSession._install) does not reach it.
+        self.unit_runs = {}
+        unit_counts, units_here = {}, count
+        for level in self.layout.levels[:-1]:
+            unit_counts[level.level] = units_here
+            units_here *= level.group or 1
+        for (number, index), name in (unit_runs or {}).items():
+            qualified = checked_runs(lib, self.layout, number, name)
+            if not 0 <= index < unit_counts[number]:
+                raise RuntimeFault(f"level {number} has {unit_counts[number]} controllers; no "
+                                   f"controller {index}")
+            self.unit_runs[(number, index)] = program.fresh(qualified)
         for level in self.layout.levels[:-1]:
             controller = lib.controllers[level.kind]
             group = level.group or 1
             units = [_Unit(level.level, i, controller, list(range(i * group, (i + 1) * group)))
                      for i in range(count)]
             for unit in units:
-                unit.instance = self._controller_instance(self.runs[level.level],
-                                                          level.arguments, unit)
+                unit.instance = self._controller_instance(
+                    self.runs[level.level], level.arguments, unit,
+                    code=self.unit_runs.get((level.level, unit.index)))
             self.levels.append(units)
             count *= group
         self.depth = program.stack_depths()[1]  # S9: numbers per controller per tick
@@ -162,9 +180,9 @@ class HierarchyInterpreter:
 
     # ---- set-up ------------------------------------------------------------------------------
 
-    def _controller_instance(self, name: str, bindings: dict[str, m.Bound],
-                             unit: _Unit) -> _Instance:
-        instance = _Instance(self.program.compiled(name), dict(bindings))
+    def _controller_instance(self, name: str, bindings: dict[str, m.Bound], unit: _Unit,
+                             code: _Compiled | None = None) -> _Instance:
+        instance = _Instance(code or self.program.compiled(name), dict(bindings))
         self._enter(instance, instance.code.hfa.start or "", unit)
         return instance
 

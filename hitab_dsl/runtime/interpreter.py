@@ -133,6 +133,15 @@ class Program:
             self._depths = (max(agents, default=1), max(controllers, default=1))
         return self._depths
 
+    def fresh(self, name: str) -> _Compiled:
+        """HFA ``name`` (after ``substitute``) compiled anew from the library, shared with
+        nothing: what :meth:`compiled` returns may be relearned in place by a training session
+        (TrainingSession._install), this copy never is."""
+        qualified = self.library.hfa(name).qualified
+        hfa = self.library.hfa(self.substitute.get(qualified, qualified))
+        trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
+        return _Compiled(hfa, trees, list(hfa.states))
+
     def compiled(self, name: str) -> _Compiled:
         if name not in self._compiled:  # qualified names, and runtime-made wrappers
             name = self.library.hfa(name).qualified
