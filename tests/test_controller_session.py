@@ -75,6 +75,14 @@ layout Team {
     level 1: Squad runs Lead over 3;
     level 0: Forager runs Roam;
 }
+
+layout Teams {
+    roots 2;
+    agents 6;
+    controllers 2;
+    level 1: Squad runs Lead over 3;
+    level 0: Forager runs Roam;
+}
 """
 
 
@@ -245,3 +253,57 @@ def test_upcoming_tells_the_next_decision_without_making_it(team) -> None:
         assert session.state == told[0]
     hierarchy = HierarchyInterpreter(team, "Team", _world(), seed=0)
     assert hierarchy.upcoming(1, 0) == "Spread"
+
+
+def _teams_world() -> TinyWorld:
+    world = TinyWorld(TinyConfig(agents=6, boxes=1, size=100.0, seed=0))
+    world.position[:] = [(10, 10), (30, 10), (50, 10), (10, 60), (30, 60), (50, 60)]
+    world.heading[:] = 0.0
+    world.boxes[0] = (200.0, 200.0)  # out of everyone's sight: Lead's rules keep Spread
+    return world
+
+
+@pytest.mark.parametrize("others_run", ["Squad.Lead", None])
+def test_the_other_controllers_can_run_another_hfa_that_learning_never_reaches(
+        team, others_run) -> None:
+    """Lead is demonstrated as controller 0 of Teams, always gathering though nobody sees a
+    box, which its hand-written rules never do. With ``others_run`` the other controller keeps
+    running Lead as the library defines it once the session has learned; without, every
+    controller of the level runs what was learned (the paper's way) and gathers too."""
+    session = ControllerTrainingSession(team, "Squad.Lead", "Teams", _teams_world(), seed=0,
+                                        others_run=others_run)
+    session.step("Gather")
+    for _ in range(4):
+        session.step()  # the demonstrator keeps Gather (examples: stays)
+    session.testing()
+    for _ in range(3):
+        record = session.step()
+    states = {c.index: c.states for c in record.controllers}
+    assert states[0] == ("Gather",)
+    assert states[1] == (("Spread",) if others_run else ("Gather",))
+    other = session.interpreter.unit(1, 1).instance.code
+    assert (other is not session._compiled) == bool(others_run)
+    # The demonstrated controller's examples only: the other one is never recorded.
+    assert {e.agent for e in session.examples} == {0}
+
+
+def test_others_run_refuses_what_it_cannot_run(team) -> None:
+    with pytest.raises(ValueError, match="needs other controllers.*has one"):
+        ControllerTrainingSession(team, "Squad.Drill", "Team", _world(), others_run="Lead")
+    with pytest.raises(ValueError, match="'others_run'.*no HFA `Lede`.*Lead"):
+        ControllerTrainingSession(team, "Squad.Drill", "Teams", _teams_world(),
+                                  others_run="Lede")
+    with pytest.raises(ValueError, match="'others_run'.*takes parameters"):
+        ControllerTrainingSession(team, "Squad.Drill", "Teams", _teams_world(),
+                                  others_run="Aim")
+    with pytest.raises(ValueError, match=r"'controller' parameter.*\[0, 1\]. Got 2"):
+        ControllerTrainingSession(team, "Squad.Drill", "Teams", _teams_world(), controller=2,
+                                  others_run="Lead")
+    # The interpreter's per-unit override checks the unit as well as the HFA.
+    with pytest.raises(RuntimeFault, match="level 1 has 2 controllers; no controller 2"):
+        HierarchyInterpreter(team, "Teams", _teams_world(), unit_runs={(1, 2): "Drill"})
+    with pytest.raises(RuntimeFault, match="no controller level 3"):
+        HierarchyInterpreter(team, "Teams", _teams_world(), unit_runs={(3, 0): "Drill"})
+    hierarchy = HierarchyInterpreter(team, "Teams", _teams_world(), unit_runs={(1, 1): "Drill"})
+    assert [hierarchy.unit(1, i).instance.code.hfa.qualified for i in (0, 1)] == \
+        ["Squad.Lead", "Squad.Drill"]
