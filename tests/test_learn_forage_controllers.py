@@ -17,6 +17,7 @@ from hitab_dsl.demonstrators.forage_controllers import (
     control_forage_l1_teacher,
     control_forage_ln_teacher,
     demonstrate_control_forage_l1,
+    demonstrate_control_forage_l1_crowd,
     demonstrate_control_forage_ln,
     l1_world,
     ln_world,
@@ -127,3 +128,24 @@ def test_trained_level_n_controller_gathers_groups_at_the_big_box(trained) -> No
     _delivered(library, "TrainLN", world, {2: "ControlForageTrained"}, stand_ins, 4000)
     # The size-25 box needs all 25 agents: it was collected (it respawned elsewhere).
     assert not np.allclose(world.box_position[big], start), "the big box never moved"
+
+
+def test_among_other_groups_the_demonstration_shows_a_gathering_whose_box_is_lost() -> None:
+    """TrainL1Crowd, the other three groups running the hand-coded ControlForage: training
+    runs until the teacher has sent the group from Gather back to Foraging once (hauls=0 keeps
+    it short), which a lone group in TrainL1 never shows; the learned Gather tree uses it."""
+    library = load_library(ROOT / "library" / "forage")
+    demo = demonstrate_control_forage_l1_crowd(library, seed=2, hauls=0, tested_hauls=0,
+                                               max_ticks=4_000)
+    session = demo.session
+    assert session.tick < 4_000  # stopped because the case happened, not at the cap
+    lost = [e for e in session.examples if e.kind is ExampleKind.SWITCH
+            and e.source == "Gather" and e.target == "Foraging"]
+    assert lost and all(e.features["SomeoneIsAttachedToABox"] == 0.0 for e in lost)
+    decision = session.decide("Gather", {"SomeoneIsAttachedToABox": 0.0,
+                                         "SomeoneIsFinished": 0.0, "ShareAtHeldBox": 0.0})
+    assert (decision.next, decision.by) == ("Foraging", "tree")
+    # Only controller 0 is demonstrated; the others kept the library's hand-coded HFA.
+    assert {e.agent for e in session.examples} == {0}
+    others = [session.interpreter.unit(1, i).instance.code for i in (1, 2, 3)]
+    assert all(code is not session._compiled and not code.trees for code in others)
