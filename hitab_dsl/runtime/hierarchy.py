@@ -123,12 +123,15 @@ class HierarchyInterpreter:
         for level in self.layout.levels[:-1]:
             unit_counts[level.level] = units_here
             units_here *= level.group or 1
+        copies = {}  # one fresh copy per HFA, shared by the units that run it
         for (number, index), name in (unit_runs or {}).items():
             qualified = checked_runs(lib, self.layout, number, name)
             if not 0 <= index < unit_counts[number]:
                 raise RuntimeFault(f"level {number} has {unit_counts[number]} controllers; no "
                                    f"controller {index}")
-            self.unit_runs[(number, index)] = program.fresh(qualified)
+            if qualified not in copies:
+                copies[qualified] = program.fresh(qualified)
+            self.unit_runs[(number, index)] = copies[qualified]
         for level in self.layout.levels[:-1]:
             controller = lib.controllers[level.kind]
             group = level.group or 1
