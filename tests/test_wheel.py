@@ -75,11 +75,20 @@ def test_wheel_installs_and_validates_the_library_outside_the_tree(tmp_path: Pat
         "the wheel ships only the package"
 
     env_dir = tmp_path / "venv"
-    venv.EnvBuilder(with_pip=True, clear=True, symlinks=True).create(env_dir)
+    venv.EnvBuilder(with_pip=False, clear=True, symlinks=True).create(env_dir)
     python = env_dir / "bin" / "python"
-    # Dependencies come from the registry as for any user; pip's cache keeps re-runs fast.
-    _check(_run([python, "-m", "pip", "install", "--quiet", wheel], tmp_path),
-           "pip install the wheel")
+    site_packages = sorted((env_dir / "lib").glob("python3*/site-packages"))
+    # The dependencies are this venv's, already installed by the set-up (installing them all
+    # again took three minutes of the suite): its site-packages goes on the new venv's path
+    # *after* the new venv's own, as a plain path, so the editable install's hook (a .pth file
+    # there, processed only for site directories) never runs and hitab_dsl can only come from
+    # the wheel. `pip check` then holds the wheel's declared requirements against them.
+    ours = [p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()]
+    (site_packages[0] / "zz_dependencies.pth").write_text("\n".join(ours) + "\n")
+    _check(_run([sys.executable, "-m", "pip", "--python", python, "install", "--quiet",
+                 "--no-deps", "--no-index", wheel], tmp_path), "pip install the wheel")
+    _check(_run([sys.executable, "-m", "pip", "--python", python, "check"], tmp_path),
+           "pip check: the wheel's requirements against the installed dependencies")
 
     probe = (
         "import json, sys, hitab_dsl\n"
@@ -93,12 +102,14 @@ def test_wheel_installs_and_validates_the_library_outside_the_tree(tmp_path: Pat
     _check(result, "import hitab_dsl in the new venv")
     seen = json.loads(result.stdout)
     installed = Path(seen["file"]).resolve()
-    site_packages = sorted((env_dir / "lib").glob("python3*/site-packages"))
     assert site_packages and installed.is_relative_to(site_packages[0].resolve()), \
         f"hitab_dsl imported from {installed}, not from the new venv's site-packages"
     assert not installed.is_relative_to(REPO), f"hitab_dsl imported from the source tree"
-    assert not any(p and Path(p).resolve().is_relative_to(REPO) for p in seen["sys_path"]), \
-        f"the source tree is on sys.path: {seen['sys_path']}"
+    # No other entry of the path could give the package hitab_dsl (the source tree, an
+    # editable hook; the editable install keeps only its data files in site-packages).
+    others = [p for p in seen["sys_path"] if p and Path(p).resolve() != site_packages[0].resolve()]
+    assert not any((Path(p) / "hitab_dsl" / "__init__.py").exists() or Path(p).resolve() == REPO
+                   for p in others), f"the source tree is on sys.path: {seen['sys_path']}"
     for name, present in seen["data"].items():
         assert present, f"hitab_dsl/{name} is not in the installed package"
 
