@@ -19,6 +19,7 @@ from hitab_dsl.demonstrators.forage_controllers import (
     demonstrate_control_forage_l1,
     demonstrate_control_forage_l1_crowd,
     demonstrate_control_forage_ln,
+    demonstrate_control_forage_ln_crowd,
     l1_world,
     ln_world,
 )
@@ -149,3 +150,49 @@ def test_among_other_groups_the_demonstration_shows_a_gathering_whose_box_is_los
     assert {e.agent for e in session.examples} == {0}
     others = [session.interpreter.unit(1, i).instance.code for i in (1, 2, 3)]
     assert all(code is not session._compiled and not code.trees for code in others)
+
+
+def test_beside_another_hierarchy_the_demonstration_shows_a_convergence_given_up() -> None:
+    """TrainLNCrowd, the other Level 2 controller running the hand-coded ControlForage over
+    trained Level 1 controllers: training runs until the teacher has sent the hierarchy from
+    Converge back to Independent once (the big box let go or taken), which TrainLN never shows;
+    the learned Converge tree uses it. Seed 3 shows it early (hauls=0 keeps it short)."""
+    library = load_library(ROOT / "library" / "forage")
+    demo = demonstrate_control_forage_ln_crowd(library, seed=3, hauls=0, tested_hauls=0,
+                                               max_ticks=3_000)
+    session = demo.session
+    assert session.tick < 3_000  # stopped because the case happened, not at the cap
+    given_up = [e for e in session.examples if e.kind is ExampleKind.SWITCH
+                and e.source == "Converge" and e.target == "Independent"]
+    assert given_up and all(e.features["SomeoneNeedsHelp"] == 0.0 for e in given_up)
+    decision = session.decide("Converge", {"SomeoneNeedsHelp": 0.0, "SomeoneIsFinished": 0.0,
+                                           "ShareAtHeldBox": 0.5})
+    assert (decision.next, decision.by) == ("Independent", "tree")
+    assert session.stand_ins["ForageL1.ControlForage"] == "ForageL1.ControlForageTrained"
+    other = session.interpreter.unit(2, 1).instance.code
+    assert other is not session._compiled and not other.trees  # the library's hand-coded HFA
+
+
+def test_the_shipped_trained_controllers_give_up_what_they_lost() -> None:
+    """The shipped trained controllers (demonstrated in crowds) leave Gather, and Converge, when
+    nobody holds the box any more, and otherwise go on as the teachers do: what the ones
+    demonstrated alone (TrainL1, TrainLN) never learned."""
+    library = load_library(ROOT / "library" / "forage")
+    for name, teacher, state, lost in (
+            (L1, control_forage_l1_teacher, "Gather", "Foraging"),
+            (LN, control_forage_ln_teacher, "Converge", "Independent")):
+        hfa = library.hfa(name + "Trained")
+        columns = [c.key for c in hfa.columns]
+        first = "SomeoneIsAttachedToABox" if name == L1 else "SomeoneNeedsHelp"
+        # Nobody holding a box: no share at one (Level 1); a Level N share may still come from
+        # a small box (its example showed 0.0; the tree's cut keeps Haul for shares near 1).
+        cases = [(1.0, share) for share in (0.0, 0.4, 1.0)] + [(0.0, 0.0)]
+        if name == LN:
+            cases.append((0.0, 0.4))
+        for held, share in cases:
+            values = {first: held, "SomeoneIsFinished": 0.0, "ShareAtHeldBox": share}
+            x = np.array([values[c] for c in columns])  # a trimmed feature is left out
+            wanted = teacher(state, held > 0.5, False, share)
+            assert most_likely_next(hfa, state, x) == wanted, (name, values)
+            if held == 0.0:
+                assert wanted == lost

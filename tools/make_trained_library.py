@@ -9,9 +9,10 @@ Forage running WanderTrained and ReturnWithBoxTrained), writes each session's tr
 that trace with the ``hitab train`` command line (``--name <Hfa>Trained``, and ``--use`` for
 the trained sub-behaviors it runs). Then the controllers of
 :mod:`hitab_dsl.demonstrators.forage_controllers`, in the pymunk world: the Level 1
-ControlForage over agents running their trained HFAs (in a crowd of hand-coded groups), the Level N one over trained Level 1
-controllers; each is saved beside the original in its controller block of controllers.hfa
-(``hitab train`` without ``-o``). Deterministic: running it again gives the same files.
+ControlForage over agents running their trained HFAs, the Level N one over trained Level 1
+controllers, each beside others of its level that run the hand-coded controller; each is saved
+beside the original in its controller block of controllers.hfa (``hitab train`` without
+``-o``). Deterministic: running it again gives the same files.
 
     .venv/bin/python tools/make_trained_library.py
 """
@@ -30,7 +31,7 @@ from hitab_dsl.demonstrators.forage import (
 )
 from hitab_dsl.demonstrators.forage_controllers import (
     demonstrate_control_forage_l1_crowd,
-    demonstrate_control_forage_ln,
+    demonstrate_control_forage_ln_crowd,
 )
 from hitab_dsl.learning.examples import ExampleKind
 from hitab_dsl.model import load_library
@@ -52,13 +53,13 @@ DEMONSTRATIONS = [
 
 # (controller HFA, trace stem, demonstrator, seed, substitutes), after the agents, lower levels
 # first. The trained HFA is saved as `<Name>Trained` beside the original in its controller.
-# Level 1 is taught in a crowd (layout TrainL1Crowd: three more groups running the hand-coded
-# controller take boxes away), because a group alone never loses its box while gathering, so a
-# controller taught alone (TrainL1) never learns to leave Gather and, in exp1, 86 of 100 groups
-# stick there by step 50,000 (docs/experiments.md).
+# Each level is taught in a crowd, beside others of its level running the hand-coded controller
+# (layouts TrainL1Crowd, TrainLNCrowd): alone, a group never loses the box it gathers at and a
+# hierarchy never the big box it converges on, so a controller taught alone (TrainL1, TrainLN)
+# never learns to give up, and in the experiments it stays stuck (docs/experiments.md).
 CONTROLLER_DEMONSTRATIONS = [
     ("ForageL1.ControlForage", "control_forage_l1", demonstrate_control_forage_l1_crowd, 2, {}),
-    ("ForageLN.ControlForage", "control_forage_ln", demonstrate_control_forage_ln, 2, {}),
+    ("ForageLN.ControlForage", "control_forage_ln", demonstrate_control_forage_ln_crowd, 2, {}),
 ]
 
 

@@ -83,6 +83,14 @@ def ln_world(seed: int) -> ForageWorld:
                                     boxes=(BoxKind(25, 1), BoxKind(5, 2)), seed=seed))
 
 
+def ln_crowd_world(seed: int) -> ForageWorld:
+    """50 agents (two hierarchies of five groups), two size-25 boxes and four size-5 ones in a
+    200 x 200 arena: experiment 2's density (800 square units an agent) with fewer small boxes,
+    so the two hierarchies meet at the big ones."""
+    return ForageWorld(ForageConfig(name="train-ln-crowd", arena=200.0, agents=50,
+                                    boxes=(BoxKind(25, 2), BoxKind(5, 4)), seed=seed))
+
+
 def demonstrate_control_forage_l1(library: m.Library, *, seed: int = 0, hauls: int = 3,
                                   tested_hauls: int = 2,
                                   max_ticks: int = 20_000) -> Demonstrated:
@@ -154,17 +162,54 @@ def demonstrate_control_forage_ln(library: m.Library, *, seed: int = 0, hauls: i
                                         seed=seed, stand_ins=stand_ins,
                                         recording=SHIPPED_RECORDING)
 
+    return _drive(session, world, _ln_wanted(session), _ln_slip_now(session),
+                  ("Haul", "Converge"), hauls, tested_hauls, max_ticks)
+
+
+def demonstrate_control_forage_ln_crowd(library: m.Library, *, seed: int = 0, hauls: int = 2,
+                                        tested_hauls: int = 2, lost: int = 1,
+                                        max_ticks: int = 40_000) -> Demonstrated:
+    """Teach ForageLN.ControlForage as Level 2 controller 0 of ``TrainLNCrowd``, the other
+    running the hand-coded ControlForage, over trained Level 1 controllers: the lesson of
+    :func:`demonstrate_control_forage_ln`, except that training also waits until the
+    demonstrator has sent the hierarchy back to ``Independent`` from ``Converge`` ``lost``
+    times (the big box let go or taken while the groups converge on it), so the Converge tree
+    has examples of it."""
+    world = ln_crowd_world(seed)
+    stand_ins = {**_trained_agents(library),
+                 **trained_stand_ins(library, ("ForageL1.ControlForage",))}
+    session = ControllerTrainingSession(library, "ForageLN.ControlForage", "TrainLNCrowd",
+                                        world, seed=seed, stand_ins=stand_ins,
+                                        others_run="ForageLN.ControlForage",
+                                        recording=SHIPPED_RECORDING)
+    lesson = _lesson(session, _ln_wanted(session), _ln_slip_now(session), ("Haul", "Converge"),
+                     hauls, tested_hauls)
+    seen = {"state": session.state, "lost": 0}
+    hauled = lesson["training_done"]
+
+    def training_done() -> bool:
+        if seen["state"] == "Converge" and session.state == "Independent":
+            seen["lost"] += 1
+        seen["state"] = session.state
+        return hauled() and seen["lost"] >= lost
+
+    lesson["training_done"] = training_done
+    return drive(session, **lesson, max_ticks=max_ticks)
+
+
+def _ln_wanted(session: ControllerTrainingSession):
     def wanted(state: str) -> str:
         f = session.observe()
         return control_forage_ln_teacher(state, f["SomeoneNeedsHelp"] > 0.5,
                                          f["SomeoneIsFinished"] > 0.5, f["ShareAtHeldBox"])
+    return wanted
 
+
+def _ln_slip_now(session: ControllerTrainingSession):
     def slip_now() -> bool:
         return (session.state == "Converge"
                 and SLIP_AT <= session.observe()["ShareAtHeldBox"] < HAUL_AT)
-
-    return _drive(session, world, wanted, slip_now, ("Haul", "Converge"), hauls, tested_hauls,
-                  max_ticks)
+    return slip_now
 
 
 def _drive(session: ControllerTrainingSession, world: ForageWorld, wanted, slip_now,
@@ -199,4 +244,4 @@ def _trained_agents(library: m.Library) -> dict[str, str]:
 
 __all__ = ["control_forage_l1_lesson", "control_forage_l1_teacher", "control_forage_ln_teacher",
            "demonstrate_control_forage_l1", "demonstrate_control_forage_l1_crowd",
-           "demonstrate_control_forage_ln"]
+           "demonstrate_control_forage_ln", "demonstrate_control_forage_ln_crowd"]
