@@ -118,16 +118,7 @@ def demonstrate_control_forage_l1_crowd(library: m.Library, *, seed: int = 0, ha
                                         others_run="ForageL1.ControlForage",
                                         recording=SHIPPED_RECORDING)
     lesson = control_forage_l1_lesson(session, hauls, tested_hauls)
-    seen = {"state": session.state, "lost": 0}
-    hauled = lesson["training_done"]
-
-    def training_done() -> bool:
-        if seen["state"] == "Gather" and session.state == "Foraging":
-            seen["lost"] += 1
-        seen["state"] = session.state
-        return hauled() and seen["lost"] >= lost
-
-    lesson["training_done"] = training_done
+    _until_given_up(session, lesson, ("Gather", "Foraging"), lost)
     return drive(session, **lesson, max_ticks=max_ticks)
 
 
@@ -184,17 +175,24 @@ def demonstrate_control_forage_ln_crowd(library: m.Library, *, seed: int = 0, ha
                                         recording=SHIPPED_RECORDING)
     lesson = _lesson(session, _ln_wanted(session), _ln_slip_now(session), ("Haul", "Converge"),
                      hauls, tested_hauls)
-    seen = {"state": session.state, "lost": 0}
+    _until_given_up(session, lesson, ("Converge", "Independent"), lost)
+    return drive(session, **lesson, max_ticks=max_ticks)
+
+
+def _until_given_up(session: ControllerTrainingSession, lesson: dict, switch: tuple[str, str],
+                    times: int) -> None:
+    """Make ``lesson``'s training last also until the controller has made ``switch`` (from,
+    to: giving up a box that was lost) ``times`` times."""
+    seen = {"state": session.state, "count": 0}
     hauled = lesson["training_done"]
 
     def training_done() -> bool:
-        if seen["state"] == "Converge" and session.state == "Independent":
-            seen["lost"] += 1
+        if (seen["state"], session.state) == switch:
+            seen["count"] += 1
         seen["state"] = session.state
-        return hauled() and seen["lost"] >= lost
+        return hauled() and seen["count"] >= times
 
     lesson["training_done"] = training_done
-    return drive(session, **lesson, max_ticks=max_ticks)
 
 
 def _ln_wanted(session: ControllerTrainingSession):

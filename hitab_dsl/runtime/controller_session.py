@@ -39,7 +39,12 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from hitab_dsl.model import model as m
-from hitab_dsl.runtime.hierarchy import HierarchyInterpreter, HierarchyStep, checked_runs
+from hitab_dsl.runtime.hierarchy import (
+    HierarchyInterpreter,
+    HierarchyStep,
+    checked_runs,
+    controllers_per_level,
+)
 from hitab_dsl.runtime.interpreter import Program, RuntimeFault
 from hitab_dsl.runtime.protocol import World
 from hitab_dsl.runtime.session import TrainingSession
@@ -84,7 +89,7 @@ class ControllerTrainingSession(TrainingSession):
         elif self.level not in levels:
             raise ValueError(f"level {self.level} of layout `{layout.name}` is not a "
                              f"`{hfa.scope}` level (those are {', '.join(map(str, levels))})")
-        units = _units_at(layout, self.level)
+        units = controllers_per_level(layout)[self.level]
         if not 0 <= self.agent < units:
             raise ValueError(f"The 'controller' parameter of ControllerTrainingSession must be "
                              f"a controller of level {self.level}, in [0, {units - 1}]. Got "
@@ -134,16 +139,6 @@ class ControllerTrainingSession(TrainingSession):
         return (f"<ControllerTrainingSession {self.hfa.qualified} (level {self.level}, "
                 f"controller {self.agent} of {self.layout_name}) {self.mode.value} tick "
                 f"{self.tick}, {len(self.examples)} examples, state {self.state}>")
-
-
-def _units_at(layout: m.LayoutDef, number: int) -> int:
-    """How many controllers level ``number`` of ``layout`` has."""
-    count = layout.roots
-    for level in layout.levels[:-1]:
-        if level.level == number:
-            return count
-        count *= level.group or 1
-    raise AssertionError(f"layout `{layout.name}` has no controller level {number}")
 
 
 __all__ = ["ControllerTrainingSession"]

@@ -119,10 +119,7 @@ class HierarchyInterpreter:
         # copy of the HFA as the library defines it, so a training session relearning that HFA
         # in place (TrainingSession._install) does not reach it.
         self.unit_runs = {}
-        unit_counts, units_here = {}, count
-        for level in self.layout.levels[:-1]:
-            unit_counts[level.level] = units_here
-            units_here *= level.group or 1
+        unit_counts = controllers_per_level(self.layout)
         copies = {}  # one fresh copy per HFA, shared by the units that run it
         for (number, index), name in (unit_runs or {}).items():
             qualified = checked_runs(lib, self.layout, number, name)
@@ -457,6 +454,15 @@ class HierarchyInterpreter:
         child = self.levels[depth + 1][subordinate]
         feature = child.controller.features[name]
         return self._controller_feature(depth + 1, child, name, cache), feature
+
+
+def controllers_per_level(layout: m.LayoutDef) -> dict[int, int]:
+    """How many controllers (units) each controller level of ``layout`` has, by level number."""
+    out, count = {}, layout.roots
+    for level in layout.levels[:-1]:
+        out[level.level] = count
+        count *= level.group or 1
+    return out
 
 
 def checked_runs(library: m.Library, layout: m.LayoutDef, number: int, name: str) -> str:

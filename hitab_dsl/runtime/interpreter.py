@@ -82,8 +82,7 @@ class Program:
         self.library = library
         self._compiled: dict[str, _Compiled] = {}
         for name, hfa in library.all_hfas().items():
-            trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
-            self._compiled[name] = _Compiled(hfa, trees, list(hfa.states))
+            self._compiled[name] = _compile(hfa)
         self.substitute = self._checked_substitutes(substitute or {})
         self._depths: tuple[int, int] | None = None
 
@@ -138,14 +137,18 @@ class Program:
         nothing: what :meth:`compiled` returns may be relearned in place by a training session
         (TrainingSession._install), this copy never is."""
         qualified = self.library.hfa(name).qualified
-        hfa = self.library.hfa(self.substitute.get(qualified, qualified))
-        trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
-        return _Compiled(hfa, trees, list(hfa.states))
+        return _compile(self.library.hfa(self.substitute.get(qualified, qualified)))
 
     def compiled(self, name: str) -> _Compiled:
         if name not in self._compiled:  # qualified names, and runtime-made wrappers
             name = self.library.hfa(name).qualified
         return self._compiled[self.substitute.get(name, name)]
+
+
+def _compile(hfa: m.HfaDef) -> _Compiled:
+    """An HFA as the interpreter runs it: its learned trees as flat arrays."""
+    trees = {state: from_ast(tree.root, hfa) for state, tree in hfa.learned.items()}
+    return _Compiled(hfa, trees, list(hfa.states))
 
 
 # ---- instances --------------------------------------------------------------------------------
