@@ -1,14 +1,15 @@
-"""The Level 1 controller demonstrated among other groups, against the shipped and hand-coded ones.
+"""The Level 1 controller demonstrated among other groups, against the one demonstrated alone.
 
-Demonstrates ForageL1.ControlForage as controller 0 of layout TrainL1Crowd (the three other
-groups running the hand-coded ControlForage: ``others_run``), in a temporary copy of
-library/forage (the shipped library is not touched), saves it there as ControlForageTrained,
-and runs exp1's Groups10x5 four ways on the batched engine: everything hand-coded (exp1's
+Demonstrates ForageL1.ControlForage twice, each in its own temporary copy of library/forage
+(the shipped library is not touched) and saved there as ControlForageTrained: as controller 0
+of layout TrainL1Crowd (the three other groups running the hand-coded ControlForage:
+``others_run``; what the shipped one is) and alone in TrainL1 (shipped until 2026-12-17). Then
+runs exp1's Groups10x5 four ways on the batched engine: everything hand-coded (exp1's
 groups-hand treatment); the agents' trained HFAs under the hand-coded ControlForage; and every
-trained HFA standing in, with the shipped ControlForageTrained (demonstrated alone, in
-TrainL1) and with the crowd-trained one. Prints the demonstration's counts, then per checkpoint the
-boxes collected (mean, median) and how many controllers sit in Gather with no agent of theirs
-attached to a box (what the shipped one gets stuck in, docs/experiments.md, Experiment 1).
+trained HFA standing in, with the TrainL1 ControlForageTrained and with the crowd-trained one.
+Prints the demonstrations' counts, then per checkpoint the boxes collected (mean, median) and
+how many controllers sit in Gather with no agent of theirs attached to a box (what the TrainL1
+one gets stuck in, docs/experiments.md, Experiment 1).
 
     .venv/bin/python benchmarks/crowd_l1.py                          # 10 runs, 20,000 ticks
     .venv/bin/python benchmarks/crowd_l1.py --runs 10 --steps 100000 --demo-seed 2
@@ -30,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from hitab_dsl.demonstrators.forage_controllers import (  # noqa: E402
+    demonstrate_control_forage_l1,
     demonstrate_control_forage_l1_crowd,
 )
 from hitab_dsl.engine.check import trained_stand_ins  # noqa: E402
@@ -43,10 +45,11 @@ CONFIG = SHIPPED / "worlds" / "exp1.toml"
 GROUP = 5  # agents per Level 1 controller in Groups10x5
 
 
-def demonstrate(folder: Path, seed: int) -> None:
+def demonstrate(folder: Path, seed: int,
+                demonstrator=demonstrate_control_forage_l1_crowd) -> None:
     library = load_library(folder)
     start = time.perf_counter()
-    demo = demonstrate_control_forage_l1_crowd(library, seed=seed)
+    demo = demonstrator(library, seed=seed)
     session = demo.session
     kinds = {k.value: sum(e.kind is k for e in session.examples) for k in ExampleKind}
     lost = sum(e.source == "Gather" and e.target == "Foraging" for e in session.examples)
@@ -109,13 +112,15 @@ def main(argv: list[str] | None = None) -> int:
     checkpoints = sorted({c for c in (5_000, 10_000, 20_000, 50_000) if c < args.steps}
                          | {args.steps})
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / "forage"
-        shutil.copytree(SHIPPED, folder)
-        demonstrate(folder, args.demo_seed)
+        folder, alone = Path(tmp) / "crowd" / "forage", Path(tmp) / "alone" / "forage"
+        for copy, demonstrator in ((folder, demonstrate_control_forage_l1_crowd),
+                                   (alone, demonstrate_control_forage_l1)):
+            shutil.copytree(SHIPPED, copy)
+            demonstrate(copy, args.demo_seed, demonstrator)
         for label, where, stand_ins in (
                 ("all hand-coded (exp1 groups-hand)", SHIPPED, "none"),
                 ("trained agents, hand-coded L1", SHIPPED, "agents"),
-                ("shipped ControlForageTrained", SHIPPED, "all"),
+                ("ControlForageTrained from TrainL1", alone, "all"),
                 ("crowd-trained ControlForageTrained", folder, "all")):
             measure(label, where, stand_ins, args.runs, args.steps, args.seed, checkpoints)
     return 0
