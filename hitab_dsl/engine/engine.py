@@ -29,11 +29,12 @@ agent per stack level. The engine reads the generator for many ticks at a time i
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+import gc
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from hitab_dsl.engine import kernels
+from hitab_dsl.engine import bundle, kernels
 from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
@@ -151,7 +152,7 @@ class BatchedEngine:
             rows = [(name, int(self.levels[li, 2]), int(self.levels[li, 0]),
                      int(self.levels[li, 3]), fi)
                     for li, fi, name in plan.world_controller_features]
-            self._world_table = tuple(list(column) for column in zip(*rows))
+            self._world_table = tuple(zip(*rows))  # tuples: the world may keep them
         # The agent features controllers read (aggregates, derived targets): every agent's.
         slots = np.unique([ref for kind, ref in plan.controller.refs if kind == 0]).astype(np.int64)
         self._controller_slots = slots
@@ -175,7 +176,34 @@ class BatchedEngine:
         self.draws = np.zeros((R, self._chunk * self._block if self._needs_draws else 1))
         self._chunk_start = -self._chunk  # the tick the buffered numbers start at
         self._allocate_records()
+        self._bundle = self._make_bundle()
         self._start()
+
+    def _make_bundle(self):
+        """The arrays as the kernels take them: one argument instead of forty (bundle.py)."""
+        plan, c = self.plan, self.plan.controller
+        tables = dict(zip(bundle.NAMES[:12], (np.ascontiguousarray(t) for t in plan.tables)))
+        return bundle.make_bundle(
+            **tables, levels=self.levels, c_features=c.features,
+            c_feature_offsets=c.feature_offsets, c_refs=c.refs, c_derived=c.derived,
+            c_chains=c.chains, c_directives=c.directives, c_directive_args=c.directive_args,
+            node=self.node, state=self.state, child_flags=self.child_flags, pulsed=self.pulsed,
+            entered=self.entered, raised_now=self.raised_now, params=self.params,
+            last_flags=self.last_flags, features=self.features, stamp=self.stamp,
+            pair_rows=self._pair_rows, pair_slots=self._pair_slots, active=self.active,
+            leaf=self.leaf, top_node=self.top_node, top_state=self.top_state,
+            behavior=self.behavior, behavior_args=self.behavior_args, flags=self.flags,
+            controller_slots=self._controller_slots, c_node=self.c_node, c_state=self.c_state,
+            c_entered=self.c_entered, c_params=self.c_params, unit_raised=self.unit_raised,
+            cfeat=self.cfeat, history=self.history, history_count=self.history_count,
+            history_next=self.history_next, draws=self.draws, rec_node=self.rec_node,
+            rec_state=self.rec_state, rec_entered=self.rec_entered, rec_x=self.rec_x,
+            crec_depth=self.crec_depth, crec_node=self.crec_node, crec_state=self.crec_state,
+            crec_x=self.crec_x, x=self._x, stack=self._stack, values=self._values,
+            window=self._window, scratch=self._scratch, runs=self.runs,
+            agents_per_run=self.agents_per_run, n_targets=len(plan.targets),
+            leaves=self.leaves, record=self.record, agent_draw_depth=self._depths[0],
+            unit_draw_depth=self._depths[1], unit_block=plan.units * self._depths[1])
 
     def _refs_width(self) -> int:
         c = self.plan.controller
@@ -239,9 +267,8 @@ class BatchedEngine:
 
     def step(self) -> list[HierarchyStep] | list[StepRecord] | None:
         """One tick of every run (S1, H5). Returns each run's records when recording."""
-        plan, world = self.plan, self.world
-        tables = plan.tables
-        R, N = self.runs, self.agents_per_run
+        plan, world, bundle = self.plan, self.world, self._bundle
+        R = self.runs
         tick = self.tick
         offset = self._draw_offset()
         if plan.levels:
@@ -255,64 +282,50 @@ class BatchedEngine:
             if len(self._controller_slots):
                 world.feature_pairs(plan.slots, self._controller_rows,
                                     self._controller_pair_slots, self.params, self.features)
-                self.stamp[:, self._controller_slots] = tick
-            c = plan.controller
-            kernels.controller_features(tables, self.levels, c.features, c.feature_offsets,
-                                        c.refs, R, N,
-                                        self.features, self.last_flags, self.unit_raised,
-                                        self.cfeat, self.history, self.history_count,
-                                        self.history_next, self._x, self._stack, self._values,
-                                        self._window)
+            positions = self._positions
             if plan.uses_positions:
-                self._positions = world.positions_all()
-            kernels.step_controllers(tables, self.levels, c.derived, c.chains, c.refs,
-                                     c.directives, c.directive_args, R, N,
-                                     len(plan.targets), self.features, self.last_flags,
-                                     self.cfeat, self._positions, self.c_node, self.c_state,
-                                     self.c_entered, self.c_params, self.unit_raised,
-                                     self.node, self.state, self.child_flags, self.pulsed,
-                                     self.entered, self.raised_now, self.params, self.leaves,
-                                     self.draws, offset, self._depths[1], self.record,
-                                     self.crec_depth, self.crec_node, self.crec_state,
-                                     self.crec_x, self._x, self._stack, self._scratch,
-                                     self._values)
-        nodes, cols = tables[0], tables[3]
-        self.active[:] = True
-        count = kernels.agent_demand(nodes, cols, self.node, self.active, 0, self.stamp, tick,
-                                     self._pair_rows, self._pair_slots)
-        agents_base = offset + plan.units * self._depths[1]
+                positions = np.ascontiguousarray(world.positions_all(), dtype=np.float64)
+            kernels.tick_controllers(bundle, positions, tick, offset)
+        count = kernels.begin_agents(bundle, tick)
+        pair_rows, pair_slots = self._pair_rows, self._pair_slots
         for d in range(plan.agent_depth):
-            if count:
-                world.feature_pairs(plan.slots, self._pair_rows[:count],
-                                    self._pair_slots[:count], self.params, self.features)
-            count = kernels.decide_agents(tables, d, self.node, self.state, self.child_flags,
-                                          self.pulsed, self.entered, self.raised_now,
-                                          self.params, self.features, self.active, self.leaf,
-                                          self.leaves, self.draws, agents_base,
-                                          self._depths[0], N, self.behavior,
-                                          self.behavior_args, self.record, self.rec_node,
-                                          self.rec_state, self.rec_entered, self.rec_x,
-                                          self.top_node, self.top_state, self._x, self._stack,
-                                          self.stamp, tick,
-                                          self._pair_rows, self._pair_slots)
-            if count == 0 and not self.active.any():
+            if count > 0:
+                world.feature_pairs(plan.slots, pair_rows[:count], pair_slots[:count],
+                                    self.params, self.features)
+            count = kernels.agents_at_level(bundle, d, tick, offset)
+            if count < 0:
                 break
-        kernels.finish_agents(nodes, tables[1], self.node, self.state, self.child_flags,
-                              self.pulsed, self.entered, self.raised_now, self.leaf, self.flags)
+        kernels.end_agents(bundle)
         world.act_all(self.behavior, self.behavior_args)
         world.advance()
-        self.last_flags[:] = self.flags
         records = self._records() if self.record else None
         self.tick += 1
         return records
 
-    def run(self, ticks: int) -> list:
-        """``ticks`` ticks; with recording, the records of every tick (a list per tick)."""
+    def run(self, ticks: int, every: int = 0,
+            progress: Callable[[int], None] | None = None) -> list:
+        """``ticks`` ticks; with recording, the records of every tick (a list per tick).
+        ``progress(tick)`` is called every ``every`` ticks (0: never).
+
+        Python's cyclic collector is paused meanwhile: a tick makes no reference cycles, but
+        its argument tuples would trigger collections that rescan the whole loaded library
+        (7% of an exp3 tick). The youngest generation is still collected every 1,000 ticks,
+        so anything cyclic a world's code makes is reclaimed as before."""
         out = []
-        for _ in range(ticks):
-            records = self.step()
-            if records is not None:
-                out.append(records)
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            for _ in range(ticks):
+                records = self.step()
+                if records is not None:
+                    out.append(records)
+                if self.tick % 1000 == 0 and collecting:
+                    gc.collect(0)
+                if progress is not None and every and self.tick % every == 0:
+                    progress(self.tick)
+        finally:
+            if collecting:
+                gc.enable()
         return out
 
     # ---- records -----------------------------------------------------------------------------

@@ -745,7 +745,73 @@ def _direct(tables, levels, derived_rows, chain, refs, directives, directive_arg
                              c_state, c_entered)
 
 
-__all__ = ["agent_demand", "controller_features", "decide_agents", "finish_agents", "holds",
-           "pairwise_sum",
+# ---- one call per phase, over the engine's bundle (bundle.py) -------------------------------
+
+
+@njit(cache=True)
+def _tables(b):
+    return (b.nodes, b.states, b.args, b.cols, b.rules, b.code_i, b.code_f, b.tree_nodes,
+            b.thresholds, b.trees, b.leaf_values, b.leaf_cumulative)
+
+
+@njit(cache=True)
+def tick_controllers(b, positions, tick, draw_base):
+    """Every controller of every run, one tick (H1-H5): the agent features their aggregates
+    read were just written (marked asked for this tick), then aggregates and windows, then
+    decisions and directives."""
+    for a in range(b.stamp.shape[0]):
+        for slot in b.controller_slots:
+            b.stamp[a, slot] = tick
+    tables = _tables(b)
+    controller_features(tables, b.levels, b.c_features, b.c_feature_offsets, b.c_refs, b.runs,
+                        b.agents_per_run, b.features, b.last_flags, b.unit_raised, b.cfeat,
+                        b.history, b.history_count, b.history_next, b.x, b.stack, b.values,
+                        b.window)
+    step_controllers(tables, b.levels, b.c_derived, b.c_chains, b.c_refs, b.c_directives,
+                     b.c_directive_args, b.runs, b.agents_per_run, b.n_targets, b.features,
+                     b.last_flags, b.cfeat, positions, b.c_node, b.c_state, b.c_entered,
+                     b.c_params, b.unit_raised, b.node, b.state, b.child_flags, b.pulsed,
+                     b.entered, b.raised_now, b.params, b.leaves, b.draws, draw_base,
+                     b.unit_draw_depth, b.record, b.crec_depth, b.crec_node, b.crec_state,
+                     b.crec_x, b.x, b.stack, b.scratch, b.values)
+
+
+@njit(cache=True)
+def begin_agents(b, tick):
+    """Every agent active at the top of its stack; the (row, slot) pairs level 0 reads."""
+    b.active[:] = True
+    return agent_demand(b.nodes, b.cols, b.node, b.active, 0, b.stamp, tick, b.pair_rows,
+                        b.pair_slots)
+
+
+@njit(cache=True)
+def agents_at_level(b, d, tick, draw_base):
+    """:func:`decide_agents` at stack level ``d``: how many (row, slot) pairs the next level
+    needs, or -1 when no agent's stack goes deeper."""
+    count = decide_agents(_tables(b), d, b.node, b.state, b.child_flags, b.pulsed, b.entered,
+                          b.raised_now, b.params, b.features, b.active, b.leaf, b.leaves,
+                          b.draws, draw_base + b.unit_block, b.agent_draw_depth,
+                          b.agents_per_run, b.behavior, b.behavior_args, b.record, b.rec_node,
+                          b.rec_state, b.rec_entered, b.rec_x, b.top_node, b.top_state, b.x,
+                          b.stack, b.stamp, tick, b.pair_rows, b.pair_slots)
+    if count == 0:
+        for a in range(b.active.shape[0]):
+            if b.active[a]:
+                return 0
+        return -1
+    return count
+
+
+@njit(cache=True)
+def end_agents(b):
+    """:func:`finish_agents`, and the flags become what controllers read next tick."""
+    finish_agents(b.nodes, b.states, b.node, b.state, b.child_flags, b.pulsed, b.entered,
+                  b.raised_now, b.leaf, b.flags)
+    b.last_flags[:] = b.flags
+
+
+__all__ = ["agent_demand", "agents_at_level", "begin_agents", "controller_features",
+           "decide_agents", "end_agents", "finish_agents", "holds", "pairwise_sum",
+           "tick_controllers",
            "step_controllers", "KIND_DIRECT", "REF_CFEAT", "REF_FLAG", "REF_LASTFLAG",
            "ARG_DERIVED", "N_NSTATES", "S_CHILD"]

@@ -136,6 +136,9 @@ class Simulation:
     def run(self, ticks: int, every: int = 0,
             progress: Callable[[int], None] | None = None) -> None:
         """``ticks`` ticks; ``progress(tick)`` is called every ``every`` ticks (0: never)."""
+        if self._batched is not None:
+            self._batched.run(ticks, every, progress)
+            return
         for _ in range(ticks):
             self.step()
             if progress is not None and every and self.tick % every == 0:

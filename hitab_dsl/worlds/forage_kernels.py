@@ -28,7 +28,10 @@ TWO_PI = 2 * math.pi
 
 @njit(cache=True)
 def wrap(angle):
-    return (angle + PI) % TWO_PI - PI
+    shifted = angle + PI
+    if 0.0 <= shifted < TWO_PI:  # already in range: ``%`` would return it unchanged (and
+        return shifted - PI      # costs an fmod call, a tenth of a feature pass)
+    return shifted % TWO_PI - PI
 
 
 @njit(cache=True)
