@@ -352,3 +352,55 @@ def test_the_docs_simulation_examples_run(doc, monkeypatch) -> None:
         exec(compile(block, doc, "exec"), scope)
         sim = scope["sim"]
         assert sim.engine == "batched" and sim.tick == 30 and sim.metric().shape[1] == 30
+
+
+# ---- the kernels' view of the arrays --------------------------------------------------------------
+
+
+def test_the_arrays_object_names_every_field_its_constructor_takes() -> None:
+    """arrays.FIELDS and the written-out constructor cannot drift apart: a field the
+    constructor does not set would be garbage in the kernels."""
+    import inspect
+
+    from hitab_dsl.engine import arrays
+
+    constructor = inspect.signature(arrays._construct.py_func)
+    assert tuple(constructor.parameters) == arrays.NAMES
+    source = inspect.getsource(arrays._construct.py_func)
+    for name in arrays.NAMES:
+        assert f"b.{name} = {name}\n" in source, name
+
+
+def test_the_kernels_write_the_engines_own_arrays() -> None:
+    """The arrays object holds references, not copies: what the kernels write is what the
+    engine's attributes (records, stack, top_states) show."""
+    library = load_library(LIBRARY / "forage")
+    engine = BatchedEngine(library, ForageWorld(FORAGE_SMALL, seed=3), hfa="Forage", seeds=[4])
+    before = engine.node.copy()
+    engine.run(50)
+    from numba import njit
+
+    @njit
+    def seen(view):  # what the kernels see, as numba gives it back
+        return view.node, view.state, view.features, view.behavior, view.flags, view.last_flags
+
+    for name, array in zip(("node", "state", "features", "behavior", "flags", "last_flags"),
+                           seen(engine._arrays)):
+        assert array is getattr(engine, name), name
+    assert engine.tick == 50 and (engine.behavior >= 0).all()
+    assert not np.array_equal(engine.state, np.zeros_like(engine.state)) or \
+        not np.array_equal(engine.node, before)
+
+
+def test_an_array_of_the_wrong_kind_is_refused_by_name() -> None:
+    from hitab_dsl.engine import arrays
+
+    library = load_library(LIBRARY / "forage")
+    engine = BatchedEngine(library, ForageWorld(FORAGE_SMALL, seed=3), hfa="Forage", seeds=[4])
+    values = engine._array_fields()
+    values["features"] = values["features"].astype(np.float32)
+    with pytest.raises(TypeError, match="features"):
+        arrays.make_arrays(**values)
+    del values["features"]
+    with pytest.raises(TypeError, match="missing.*features"):
+        arrays.make_arrays(**values)

@@ -34,7 +34,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from hitab_dsl.engine import bundle, kernels
+from hitab_dsl.engine import arrays, kernels
 from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
@@ -176,14 +176,17 @@ class BatchedEngine:
         self.draws = np.zeros((R, self._chunk * self._block if self._needs_draws else 1))
         self._chunk_start = -self._chunk  # the tick the buffered numbers start at
         self._allocate_records()
-        self._bundle = self._make_bundle()
+        self._arrays = self._make_arrays()
         self._start()
 
-    def _make_bundle(self):
-        """The arrays as the kernels take them: one argument instead of forty (bundle.py)."""
+    def _make_arrays(self):
+        """The arrays as the kernels take them: one argument instead of forty (arrays.py)."""
+        return arrays.make_arrays(**self._array_fields())
+
+    def _array_fields(self) -> dict:
         plan, c = self.plan, self.plan.controller
-        tables = dict(zip(bundle.NAMES[:12], (np.ascontiguousarray(t) for t in plan.tables)))
-        return bundle.make_bundle(
+        tables = dict(zip(arrays.NAMES[:12], (np.ascontiguousarray(t) for t in plan.tables)))
+        return dict(
             **tables, levels=self.levels, c_features=c.features,
             c_feature_offsets=c.feature_offsets, c_refs=c.refs, c_derived=c.derived,
             c_chains=c.chains, c_directives=c.directives, c_directive_args=c.directive_args,
@@ -267,7 +270,7 @@ class BatchedEngine:
 
     def step(self) -> list[HierarchyStep] | list[StepRecord] | None:
         """One tick of every run (S1, H5). Returns each run's records when recording."""
-        plan, world, bundle = self.plan, self.world, self._bundle
+        plan, world, view = self.plan, self.world, self._arrays
         R = self.runs
         tick = self.tick
         offset = self._draw_offset()
@@ -285,17 +288,17 @@ class BatchedEngine:
             positions = self._positions
             if plan.uses_positions:
                 positions = np.ascontiguousarray(world.positions_all(), dtype=np.float64)
-            kernels.tick_controllers(bundle, positions, tick, offset)
-        count = kernels.begin_agents(bundle, tick)
+            kernels.tick_controllers(view, positions, tick, offset)
+        count = kernels.begin_agents(view, tick)
         pair_rows, pair_slots = self._pair_rows, self._pair_slots
         for d in range(plan.agent_depth):
             if count > 0:
                 world.feature_pairs(plan.slots, pair_rows[:count], pair_slots[:count],
                                     self.params, self.features)
-            count = kernels.agents_at_level(bundle, d, tick, offset)
+            count = kernels.agents_at_level(view, d, tick, offset)
             if count < 0:
                 break
-        kernels.end_agents(bundle)
+        kernels.end_agents(view)
         world.act_all(self.behavior, self.behavior_args)
         world.advance()
         records = self._records() if self.record else None

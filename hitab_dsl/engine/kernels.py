@@ -745,7 +745,7 @@ def _direct(tables, levels, derived_rows, chain, refs, directives, directive_arg
                              c_state, c_entered)
 
 
-# ---- one call per phase, over the engine's bundle (bundle.py) -------------------------------
+# ---- one call per phase, over the engine's arrays as one object (arrays.py) -------------------------------
 
 
 @njit(cache=True)

@@ -2,13 +2,13 @@
 
 numba checks and unboxes every array argument of every call: a call shaped like
 ``decide_agents`` (43 arguments, twelve of them in the plan's table tuple) costs about 7 µs
-before any work, and an exp3 tick made sixteen such calls. A :class:`Bundle` is a numba
+before any work, and an exp3 tick made sixteen such calls. An :class:`EngineArrays` is a numba
 structure (``numba.experimental.structref``) holding references to the same arrays: the kernels
 read and write them in place, and the engine's own attributes stay the arrays the records and
 tools look at. Its type is fixed (every field's dtype and dimensions), so the constructor and the
 kernels that take it are compiled once per machine and cached like the rest.
 
-With ``NUMBA_DISABLE_JIT=1`` the bundle is a plain namespace with the same fields, and the
+With ``NUMBA_DISABLE_JIT=1`` it is a plain namespace with the same fields, and the
 kernels run as Python over it.
 """
 
@@ -51,17 +51,17 @@ NAMES = tuple(name for name, _ in FIELDS)
 
 
 @structref.register
-class BundleType(types.StructRef):
+class EngineArraysType(types.StructRef):
     def preprocess_fields(self, fields):
         return tuple((name, types.unliteral(kind)) for name, kind in fields)
 
 
-class Bundle(structref.StructRefProxy):
+class EngineArrays(structref.StructRefProxy):
     """The engine's arrays, as the kernels take them (fields: :data:`FIELDS`)."""
 
 
-structref.define_boxing(BundleType, Bundle)
-bundle_type = BundleType(FIELDS)
+structref.define_boxing(EngineArraysType, EngineArrays)
+engine_arrays_type = EngineArraysType(FIELDS)
 
 # numba sets a structure's fields one statement at a time: the constructor names them all
 # (tests/test_engine.py checks it against FIELDS).
@@ -76,7 +76,7 @@ def _construct(nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thr
         rec_x, crec_depth, crec_node, crec_state, crec_x, x, stack, values, window,
         scratch, runs, agents_per_run, n_targets, leaves, record, agent_draw_depth,
         unit_draw_depth, unit_block):
-    b = structref.new(bundle_type)
+    b = structref.new(engine_arrays_type)
     b.nodes = nodes
     b.states = states
     b.args = args
@@ -151,12 +151,12 @@ def _construct(nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thr
     return b
 
 
-def make_bundle(**values) -> Bundle | SimpleNamespace:
-    """A bundle of ``values`` (every name of :data:`FIELDS`; arrays are kept, not copied)."""
+def make_arrays(**values) -> EngineArrays | SimpleNamespace:
+    """The kernels' view of ``values`` (every name of :data:`FIELDS`; arrays are kept, not copied)."""
     missing = [name for name in NAMES if name not in values]
     if missing or len(values) != len(NAMES):
         extra = sorted(set(values) - set(NAMES))
-        raise TypeError(f"bundle fields missing {missing}, unknown {extra}")
+        raise TypeError(f"engine array fields missing {missing}, unknown {extra}")
     ordered = [values[name] for name in NAMES]
     if config.DISABLE_JIT:
         return SimpleNamespace(**values)
@@ -164,10 +164,10 @@ def make_bundle(**values) -> Bundle | SimpleNamespace:
         if isinstance(kind, types.Array):
             if not (isinstance(value, np.ndarray) and value.ndim == kind.ndim
                     and value.dtype == np.dtype(str(kind.dtype)) and value.flags.c_contiguous):
-                raise TypeError(f"bundle field {name}: expected a C-contiguous {kind}, got "
+                raise TypeError(f"engine array field {name}: expected a C-contiguous {kind}, got "
                                 f"{getattr(value, 'dtype', type(value))} "
                                 f"{getattr(value, 'shape', '')}")
     return _construct(*ordered)
 
 
-__all__ = ["Bundle", "FIELDS", "NAMES", "make_bundle"]
+__all__ = ["EngineArrays", "FIELDS", "NAMES", "make_arrays"]
