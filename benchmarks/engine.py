@@ -72,17 +72,25 @@ def median_per_tick(make, ticks: int, repeats: int) -> float:
 
 
 def exp3(library, args) -> dict[str, float]:
+    """The three treatments measured in turn, round after round, so that a slow moment of
+    the machine (it is a shared VM) falls on all of them rather than on one."""
     config = load_config(WORLDS / "exp3.toml")
     trained = trained_stand_ins(library)
+    cases = (("FourLevel625 hand-coded", "FourLevel625", {}),
+             ("FourLevel625 trained", "FourLevel625", trained),
+             ("Swarm625 hand-coded", "Swarm625", {}))
+    times: dict[str, list[float]] = {label: [] for label, _, _ in cases}
+    for _ in range(args.repeats):
+        for label, layout, substitute in cases:
+            sim = Simulation(library, config, layout=layout, seed=1, substitute=substitute,
+                             engine="batched")
+            times[label].append(per_tick(sim, args.ticks))
     out = {}
-    for label, layout, substitute in (("FourLevel625 hand-coded", "FourLevel625", {}),
-                                      ("FourLevel625 trained", "FourLevel625", trained),
-                                      ("Swarm625 hand-coded", "Swarm625", {})):
-        t = median_per_tick(lambda: Simulation(library, config, layout=layout, seed=1,
-                                               substitute=substitute, engine="batched"),
-                            args.ticks, args.repeats)
-        out[label] = t
-        print(f"exp3 {label:24s} {t * 1e3:7.3f} ms per tick (target 0.3)", flush=True)
+    for label, values in times.items():
+        t = out[label] = statistics.median(values)
+        print(f"exp3 {label:24s} {t * 1e3:7.3f} ms per tick (target 0.3); fastest "
+              f"{min(values) * 1e3:.3f}, slowest {max(values) * 1e3:.3f} of {len(values)}",
+              flush=True)
     return out
 
 

@@ -360,3 +360,28 @@ def test_resume_after_the_whole_command_is_killed(tmp_path) -> None:
     assert resumed.returncode == 0, resumed.stderr
     assert f"{before} run(s) already stored" in resumed.stderr
     _each_run_once(out, load_experiment(path))
+
+
+# ---- the committed reproduction still comes out ----------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, treatment", [("exp1", "groups-hand"), ("exp1", "swarm-trained"),
+                                             ("exp2", "two-level-trained")])
+def test_a_committed_run_comes_out_again_to_the_box(name, treatment) -> None:
+    """Run 0 of a treatment, rerun at full length (100,000 steps) with today's code, gives the
+    boxes its committed row records at every sampled tick: whatever is made faster (the
+    engine, the world's physics loop), the paper's reproduction does not move."""
+    from hitab_dsl.experiments.run import run_task, tasks
+
+    experiment = load_experiment(EXPERIMENTS / f"{name}.toml")
+    stored = {(r["treatment"], r["run"]): r
+              for r in Store(EXPERIMENTS / "results" / name).rows(include_failed=False)}
+    task = next(t for t in tasks(experiment, set()) if t["treatment"] == treatment)
+    task["runs"] = [0]
+    row, = run_task(task)
+    assert row["status"] == "ok", row["error"]
+    committed = stored[(treatment, 0)]
+    assert committed["config_hash"] == row["config_hash"]  # the same treatment as committed
+    assert [int(v) for v in committed["values"]] == row["values"]
+    assert row["final"] == committed["final"] > 0

@@ -159,6 +159,13 @@ class ForageRuns:
         self._pending = np.zeros(R * B, dtype=bool)  # moved by hand: read after the next step
         self._write = np.zeros(R * B, dtype=bool)
         self._read = np.zeros(R * B, dtype=bool)
+        # What the physics loop touches, as lists by run (forage_kernels.touch_lists).
+        self._step_runs = np.zeros(R, dtype=np.int64)
+        self._write_at = np.zeros(R + 1, dtype=np.int64)
+        self._read_at = np.zeros(R + 1, dtype=np.int64)
+        self._writes = np.zeros(max(R * B, 1), dtype=np.int64)
+        self._reads = np.zeros(max(R * B, 1), dtype=np.int64)
+        self._write_velocity = np.zeros((max(R * B, 1), 2))
         self._idle = np.zeros(R, dtype=np.int64)  # physics steps taken since anything moved
         self._values: list[dict[tuple, np.ndarray]] = [{} for _ in range(R)]  # protocol cache
         self._values_tick = -1
@@ -218,36 +225,53 @@ class ForageRuns:
         rows = np.array([row_of[body.id] for body in bodies], dtype=np.int64)
         self._space_rows.append((len(ids), rows, np.zeros((len(ids), 2)), batch.Buffer()))
 
-    def _physics(self, run: int, new_position: np.ndarray) -> None:
-        """One pymunk step of run ``run``: the velocities box_velocities says to write, the
-        step, the positions it says can have changed. Body by body when they are few, in bulk
-        (pymunk.batch, every body) when they are many or on the idle steps that let pymunk
-        forget old contacts (then nothing moves, but nothing is assumed)."""
+    def _physics(self, stepping: int, new_position: np.ndarray) -> None:
+        """One pymunk step of each of the ``stepping`` runs that step: the velocities
+        box_velocities says to write, the step, the positions it says can have changed. Body by
+        body when they are few, in bulk (pymunk.batch, every body) when they are many or on the
+        idle steps that let pymunk forget old contacts (then nothing moves, but nothing is
+        assumed).
+
+        What to touch comes from prepare_step as lists for all runs (touch_lists), read here as
+        Python numbers: this loop is the world's only per-run Python, and with numpy calls on
+        each run's slice it was half of a tick in a batch of 100 runs."""
         B = self.boxes
-        first = run * B
-        rows = slice(first, first + B)
-        idle = not self._active[run]
-        count, order, velocity_rows, buffer = self._space_rows[run]
-        bodies = self.bodies[run]
-        space = self.spaces[run]
-        if idle or np.count_nonzero(self._write[rows]) > BODY_BY_BODY:
-            velocity_rows[order] = self._velocity[rows]
-            update = batch.Buffer()
-            update.set_float_buf(velocity_rows.tobytes())
-            batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
-        else:
-            for box in np.flatnonzero(self._write[rows]):
-                vx, vy = self._velocity[first + box]
-                bodies[box].velocity = (float(vx), float(vy))
-        space.step(self.config.dt)
-        if idle or np.count_nonzero(self._read[rows]) > BODY_BY_BODY:
-            buffer.clear()
-            batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
-            read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
-            new_position[rows] = read[order]
-        else:
-            for box in np.flatnonzero(self._read[rows]):
-                new_position[first + box] = bodies[box].position
+        write_at, read_at = self._write_at.tolist(), self._read_at.tolist()
+        writes = self._writes[:write_at[-1]].tolist()
+        velocities = self._write_velocity[:write_at[-1]].tolist()
+        reads = self._reads[:read_at[-1]].tolist()
+        active = self._active.tolist()
+        read_rows: list[int] = []
+        read_values: list = []
+        dt = self.config.dt
+        for run in self._step_runs[:stepping].tolist():
+            first = run * B
+            idle = not active[run]
+            count, order, velocity_rows, buffer = self._space_rows[run]
+            bodies = self.bodies[run]
+            space = self.spaces[run]
+            w0, w1 = write_at[run], write_at[run + 1]
+            if idle or w1 - w0 > BODY_BY_BODY:
+                velocity_rows[order] = self._velocity[first:first + B]
+                update = batch.Buffer()
+                update.set_float_buf(velocity_rows.tobytes())
+                batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
+            else:
+                for q in range(w0, w1):
+                    bodies[writes[q] - first].velocity = velocities[q]
+            space.step(dt)
+            r0, r1 = read_at[run], read_at[run + 1]
+            if idle or r1 - r0 > BODY_BY_BODY:
+                buffer.clear()
+                batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
+                read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
+                new_position[first:first + B] = read[order]
+            else:
+                for q in range(r0, r1):
+                    read_rows.append(reads[q])
+                    read_values.append(bodies[reads[q] - first].position)
+        if read_rows:
+            new_position[read_rows] = read_values
 
     def set_box(self, run: int, box: int, position) -> None:
         """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""
@@ -430,12 +454,12 @@ class ForageRuns:
                                   self.deposit, c.dt, self._velocity, self._pulling,
                                   CONTACT_MARGIN, self._dirty, self._pending, self._write,
                                   self._read, self._active, self._idle, self._idle_steps,
-                                  self._stepping)
+                                  self._stepping, self._step_runs, self._write_at, self._writes,
+                                  self._write_velocity, self._read_at, self._reads)
         new_position = self.box_position
         if stepping:
             new_position = self.box_position.copy()
-            for run in np.flatnonzero(self._stepping):
-                self._physics(int(run), new_position)
+            self._physics(stepping, new_position)
         if self.tick >= self._history.shape[1]:
             grown = np.zeros((R, 2 * self._history.shape[1]), dtype=np.int64)
             grown[:, :self._history.shape[1]] = self._history

@@ -431,14 +431,42 @@ def unit_values(features, spans, units, firsts, columns, runs, agents, boxes, at
 
 
 @njit(cache=True)
+def touch_lists(runs, boxes, stepping, write, read, velocity, step_runs, write_at, writes,
+                write_velocity, read_at, reads):
+    """What the physics loop touches, as lists (CSR by run): the runs that step; the boxes
+    each run writes (``writes[write_at[r]:write_at[r + 1]]``, global indices, with their
+    velocities) and reads."""
+    n_step = n_write = n_read = 0
+    for run in range(runs):
+        write_at[run] = n_write
+        read_at[run] = n_read
+        if stepping[run]:
+            step_runs[n_step] = run
+            n_step += 1
+        for b in range(run * boxes, (run + 1) * boxes):
+            if write[b]:
+                writes[n_write] = b
+                write_velocity[n_write, 0] = velocity[b, 0]
+                write_velocity[n_write, 1] = velocity[b, 1]
+                n_write += 1
+            if read[b]:
+                reads[n_read] = b
+                n_read += 1
+    write_at[runs] = n_write
+    read_at[runs] = n_read
+    return n_step
+
+
+@njit(cache=True)
 def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
-                 stepping):
+                 stepping, step_runs, write_at, writes, write_velocity, read_at, reads):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
     its pymunk step can change anything (something to write or read, or pymunk not yet clear of
-    old contacts: ``idle`` counts the idle steps taken). Returns how many runs step."""
+    old contacts: ``idle`` counts the idle steps taken); and the lists the physics loop reads
+    (touch_lists). Returns how many runs step."""
     move_agents(heading, turn, forward, attached, position, speed, arena)
     if boxes == 0:
         return 0
@@ -457,6 +485,9 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
             stepping[run] = True
         if stepping[run]:
             count += 1
+    if count:
+        touch_lists(runs, boxes, stepping, write, read, velocity, step_runs, write_at, writes,
+                    write_velocity, read_at, reads)
     return count
 
 
