@@ -282,7 +282,6 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
     for a in range(node_of.shape[0]):
         if not active[a]:
             continue
-        run = a // agents_per_run
         n = node_of[a, d]
         c0 = nodes[n, N_COLS]
         nc = nodes[n, N_NCOLS]
@@ -332,6 +331,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
                         if leaf_values[lf + q] > leaf_values[lf + target]:
                             target = q
                 else:
+                    run = a // agents_per_run  # here only: a division per agent costs
                     u = draws[run, draw_base + (a - run * agents_per_run) * draw_depth + d]
                     target = k
                     for q in range(k):  # np.searchsorted(cumulative, u, side="right")

@@ -128,7 +128,6 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
     for k in range(rows.shape[0]):
         a = rows[k]
         j = slot_ids[k]
-        run = a // agents
         feature = slot_feature[j]
         value = 0.0
         if feature == F_ATTACHED:
@@ -146,6 +145,7 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
             is_known = True
             distance = 0.0
             px = py = 0.0
+            run = a // agents  # not for the features above: a division per pair costs
             if code >= named:  # another agent of the run
                 other = run * agents + (code - named)
                 px, py = position[other, 0], position[other, 1]
