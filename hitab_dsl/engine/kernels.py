@@ -454,6 +454,7 @@ def controller_features(tables, levels, feature_rows, feature_offsets, refs, run
                     start, length = feature_rows[row, 2], feature_rows[row, 3]
                     r0, nr = feature_rows[row, 4], feature_rows[row, 5]
                     condition = feature_rows[row, 8] != 0
+                    n = group
                     for j in range(group):
                         sub = sub0 + j
                         _subordinate_x(refs, r0, nr, sub, agents_below, features, last_flags,
@@ -464,7 +465,13 @@ def controller_features(tables, levels, feature_rows, feature_offsets, refs, run
                                                      sub_flags, stack) else 0.0
                         else:  # mean/min/max of a feature: the value itself
                             values[j] = x[code_i[start, 1]]
-                    value = _aggregate(aggregate, values, group)
+                        # any / all are decided by the first true / false one: the rest
+                        # cannot change them (conditions only read)
+                        if (aggregate == 0 and values[j] != 0.0) or \
+                                (aggregate == 1 and values[j] == 0.0):
+                            n = j + 1
+                            break
+                    value = _aggregate(aggregate, values, n)
                     slot = feature_rows[row, 6]
                     if slot >= 0:  # within N
                         size = feature_rows[row, 7]

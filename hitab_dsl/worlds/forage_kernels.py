@@ -400,33 +400,48 @@ def unit_values(features, spans, units, firsts, columns, runs, agents, boxes, at
     ``out[firsts[q] + r * units[q] + i, columns[q]]``. The same numbers as
     :func:`controller_values`, from the boxes each agent sees (geometry's lists) instead of every
     member against every held box."""
+    # Only the boxes a unit's agents hold or see are touched, and put back after it: a unit
+    # of five agents at level 1 would otherwise clear and scan every box of the world.
+    held_list = np.empty(max(boxes, 1), np.int64)
+    seen_list = np.empty(max(boxes, 1), np.int64)
+    for b in range(boxes):
+        held[b] = False
+        counts[b] = 0
     for q in range(features.shape[0]):
         feature, span, count = features[q], spans[q], units[q]
         for run in range(runs):
             for u in range(count):
-                for b in range(boxes):
-                    held[b] = False
-                    counts[b] = 0
                 first = run * agents + u * span
-                any_held = False
+                n_held = 0
                 for a in range(first, first + span):
-                    if attached[a] >= 0:
-                        held[attached[a]] = True
-                        any_held = True
+                    h = attached[a]
+                    if h >= 0 and not held[h]:
+                        held[h] = True
+                        held_list[n_held] = h
+                        n_held += 1
                 value = 0.0
                 if feature == 0:  # NeedsHelp
-                    for b in range(boxes):
-                        if held[b] and box_size[b] > span:
+                    for k in range(n_held):
+                        if box_size[held_list[k]] > span:
                             value = 1.0
-                elif any_held:  # ShareAtHeldBox
+                elif n_held > 0:  # ShareAtHeldBox
+                    n_seen = 0
                     for a in range(first, first + span):
                         for j in range(seen_start[a], seen_start[a + 1]):
-                            counts[seen_box[j]] += 1
+                            b = seen_box[j]
+                            if counts[b] == 0:
+                                seen_list[n_seen] = b
+                                n_seen += 1
+                            counts[b] += 1
                     best = 0
-                    for b in range(boxes):
-                        if held[b] and counts[b] > best:
-                            best = counts[b]
+                    for k in range(n_held):
+                        if counts[held_list[k]] > best:
+                            best = counts[held_list[k]]
                     value = best / span
+                    for k in range(n_seen):
+                        counts[seen_list[k]] = 0
+                for k in range(n_held):
+                    held[held_list[k]] = False
                 out[firsts[q] + run * count + u, columns[q]] = value
 
 
