@@ -404,3 +404,21 @@ def test_an_array_of_the_wrong_kind_is_refused_by_name() -> None:
     del values["features"]
     with pytest.raises(TypeError, match="missing.*features"):
         arrays.make_arrays(**values)
+
+
+def test_the_kernels_name_the_plan_constants_they_were_compiled_for() -> None:
+    """numba's cache keeps machine code with plan.py's constants baked in and watches only
+    kernels.py: every constant kernels.py imports is listed there with the value it was
+    compiled for, so changing one in plan.py means editing kernels.py too (a new compile)."""
+    import ast
+
+    from hitab_dsl.engine import kernels, plan
+
+    tree = ast.parse((ROOT / "hitab_dsl" / "engine" / "kernels.py").read_text(encoding="utf-8"))
+    imported = {alias.name for node in tree.body
+                if isinstance(node, ast.ImportFrom) and node.module == "hitab_dsl.engine.plan"
+                for alias in node.names}
+    assert imported == set(kernels.COMPILED_FOR)
+    stale = {name: (value, getattr(plan, name)) for name, value in kernels.COMPILED_FOR.items()
+             if getattr(plan, name) != value}
+    assert not stale, f"update kernels.COMPILED_FOR (compiled for, now): {stale}"

@@ -62,6 +62,20 @@ from hitab_dsl.engine.plan import (
     SOURCE_WORLD,
 )
 
+#: The values of plan.py's constants these kernels were last compiled against. numba bakes
+#: imported constants into the cached machine code and checks only this file's timestamp, so a
+#: constant changed in plan.py alone would leave stale kernels: tests/test_engine.py compares
+#: these with plan.py's, and updating them here is what makes numba compile again.
+COMPILED_FOR = {
+    "ARG_DERIVED": 3, "ARG_PARAM": 2, "ARGMAX": 1, "DERIVE_ARGMAX": 1, "DERIVE_CLOSEST": 0,
+    "KIND_BASIC": 0, "KIND_CHILD": 1, "KIND_DIRECT": 2, "N_ANY": 5, "N_COLS": 3, "N_NANY": 6,
+    "N_NCOLS": 4, "N_NSTATES": 1, "N_START": 2, "N_STATES": 0, "OP_AND": 6, "OP_CMP": 4,
+    "OP_CONST": 0, "OP_MEMBER": 3, "OP_NOT": 5, "OP_OR": 7, "OP_RAISED": 1, "OP_TEST": 2,
+    "REF_CFEAT": 3, "REF_FLAG": 1, "REF_LASTFLAG": 2, "REF_SLOT": 0, "S_ARGS": 10,
+    "S_BEHAVIOR": 1, "S_BRAISES": 4, "S_CHILD": 2, "S_FLAG": 6, "S_KIND": 0, "S_NARGS": 11,
+    "S_NRULES": 8, "S_ONCE": 3, "S_RAISES": 5, "S_RULES": 7, "S_TREE": 9, "SOURCE_WORLD": 1,
+}
+
 # ---- numbers as numpy computes them -----------------------------------------------------------
 
 
