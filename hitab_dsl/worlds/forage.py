@@ -136,6 +136,10 @@ class ForageRuns:
         self._history = np.zeros((R, 1024), dtype=np.int64)
         self.forward = np.zeros(R * N, dtype=bool)
         self.turn = np.zeros(R * N)
+        # cos and sin of each agent's heading, and the heading they are of (move_agents)
+        self._trig_heading = np.full(R * N, np.nan)
+        self._cos_heading = np.zeros(R * N)
+        self._sin_heading = np.zeros(R * N)
         # Nearest box of every agent (-1: none within sight or grab), computed once a tick.
         self.nearest = np.full(R * N, -1, dtype=np.int64)
         self.nearest_edge = np.full(R * N, np.inf)
@@ -455,7 +459,8 @@ class ForageRuns:
                                   CONTACT_MARGIN, self._dirty, self._pending, self._write,
                                   self._read, self._active, self._idle, self._idle_steps,
                                   self._stepping, self._step_runs, self._write_at, self._writes,
-                                  self._write_velocity, self._read_at, self._reads)
+                                  self._write_velocity, self._read_at, self._reads,
+                                  self._trig_heading, self._cos_heading, self._sin_heading)
         new_position = self.box_position
         if stepping:
             new_position = self.box_position.copy()

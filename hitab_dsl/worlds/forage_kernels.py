@@ -216,13 +216,23 @@ def act(rows, behavior, codes, boxes, turn_rate, grab, forward, turn, attached, 
 
 
 @njit(cache=True)
-def move_agents(heading, turn, forward, attached, position, speed, arena):
-    """Turn, then walk the free agents that go forward (clipped to the arena)."""
+def move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
+                sin_h):
+    """Turn, then walk the free agents that go forward (clipped to the arena). An agent's
+    cosine and sine are kept with the heading they are of (``trig_heading``) and computed
+    again only when the heading is another number: most agents walk straight."""
     for a in range(heading.shape[0]):
         heading[a] = wrap(heading[a] + turn[a])
         if forward[a] and attached[a] < 0:
-            x = position[a, 0] + speed * math.cos(heading[a])
-            y = position[a, 1] + speed * math.sin(heading[a])
+            h = heading[a]
+            last = trig_heading[a]
+            # NaN (never computed) equals nothing; 0.0 equals -0.0, but their sines differ
+            if h != last or math.copysign(1.0, h) != math.copysign(1.0, last):
+                cos_h[a] = math.cos(h)
+                sin_h[a] = math.sin(h)
+                trig_heading[a] = h
+            x = position[a, 0] + speed * cos_h[a]
+            y = position[a, 1] + speed * sin_h[a]
             position[a, 0] = min(max(x, 0.0), arena)
             position[a, 1] = min(max(y, 0.0), arena)
 
@@ -476,13 +486,15 @@ def touch_lists(runs, boxes, stepping, write, read, velocity, step_runs, write_a
 def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
-                 stepping, step_runs, write_at, writes, write_velocity, read_at, reads):
+                 stepping, step_runs, write_at, writes, write_velocity, read_at, reads,
+                 trig_heading, cos_h, sin_h):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
     its pymunk step can change anything (something to write or read, or pymunk not yet clear of
     old contacts: ``idle`` counts the idle steps taken); and the lists the physics loop reads
     (touch_lists). Returns how many runs step."""
-    move_agents(heading, turn, forward, attached, position, speed, arena)
+    move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
+                sin_h)
     if boxes == 0:
         return 0
     box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
