@@ -24,12 +24,14 @@ I1, I2 = types.int64[::1], types.int64[:, ::1]
 F1, F2, F3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
 B1, B2 = types.boolean[::1], types.boolean[:, ::1]
 
-#: (field, type), in the constructor's order. The plan's tables (plan.TABLES order), the
-#: controllers' tables, the agents' and controllers' state, records, scratch and the sizes.
+#: Plan.tables, the tuple the kernels unpack: nodes, states, args, cols, rules, code_i, code_f,
+#: tree_nodes, thresholds, trees, leaf_values, leaf_cumulative.
+TABLES = types.Tuple((I2, I2, F2, I2, I2, I2, F1, I2, F1, I2, F1, F1))
+
+#: (field, type), in the constructor's order. The plan's tables, the controllers' tables, the
+#: agents' and controllers' state, records, scratch and the sizes.
 FIELDS = (
-    ("nodes", I2), ("states", I2), ("args", F2), ("cols", I2), ("rules", I2), ("code_i", I2),
-    ("code_f", F1), ("tree_nodes", I2), ("thresholds", F1), ("trees", I2),
-    ("leaf_values", F1), ("leaf_cumulative", F1),
+    ("tables", TABLES),
     ("levels", I2), ("c_features", I2), ("c_feature_offsets", I1), ("c_refs", I2),
     ("c_derived", I2), ("c_chains", I2), ("c_directives", I2), ("c_directive_args", F2),
     ("node", I2), ("state", I2), ("child_flags", I2), ("pulsed", B2), ("entered", B2),
@@ -66,29 +68,17 @@ engine_arrays_type = EngineArraysType(FIELDS)
 # numba sets a structure's fields one statement at a time: the constructor names them all
 # (tests/test_engine.py checks it against FIELDS).
 @njit(cache=True)
-def _construct(nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees,
-        leaf_values, leaf_cumulative, levels, c_features, c_feature_offsets, c_refs,
-        c_derived, c_chains, c_directives, c_directive_args, node, state, child_flags,
-        pulsed, entered, raised_now, params, last_flags, features, stamp, pair_rows,
-        pair_slots, active, leaf, top_node, top_state, behavior, behavior_args, flags,
-        controller_slots, c_node, c_state, c_entered, c_params, unit_raised, cfeat,
-        history, history_count, history_next, draws, rec_node, rec_state, rec_entered,
-        rec_x, crec_depth, crec_node, crec_state, crec_x, x, stack, values, window,
-        scratch, runs, agents_per_run, n_targets, leaves, record, agent_draw_depth,
-        unit_draw_depth, unit_block):
+def _construct(tables, levels, c_features, c_feature_offsets, c_refs, c_derived, c_chains,
+               c_directives, c_directive_args, node, state, child_flags, pulsed, entered,
+               raised_now, params, last_flags, features, stamp, pair_rows, pair_slots, active,
+               leaf, top_node, top_state, behavior, behavior_args, flags, controller_slots,
+               c_node, c_state, c_entered, c_params, unit_raised, cfeat, history, history_count,
+               history_next, draws, rec_node, rec_state, rec_entered, rec_x, crec_depth,
+               crec_node, crec_state, crec_x, x, stack, values, window, scratch, runs,
+               agents_per_run, n_targets, leaves, record, agent_draw_depth, unit_draw_depth,
+               unit_block):
     b = structref.new(engine_arrays_type)
-    b.nodes = nodes
-    b.states = states
-    b.args = args
-    b.cols = cols
-    b.rules = rules
-    b.code_i = code_i
-    b.code_f = code_f
-    b.tree_nodes = tree_nodes
-    b.thresholds = thresholds
-    b.trees = trees
-    b.leaf_values = leaf_values
-    b.leaf_cumulative = leaf_cumulative
+    b.tables = tables
     b.levels = levels
     b.c_features = c_features
     b.c_feature_offsets = c_feature_offsets
@@ -152,22 +142,31 @@ def _construct(nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thr
 
 
 def make_arrays(**values) -> EngineArrays | SimpleNamespace:
-    """The kernels' view of ``values`` (every name of :data:`FIELDS`; arrays are kept, not copied)."""
+    """The kernels' view of ``values`` (every name of :data:`FIELDS`; arrays are kept, not
+    copied)."""
     missing = [name for name in NAMES if name not in values]
     if missing or len(values) != len(NAMES):
         extra = sorted(set(values) - set(NAMES))
         raise TypeError(f"engine array fields missing {missing}, unknown {extra}")
-    ordered = [values[name] for name in NAMES]
     if config.DISABLE_JIT:
         return SimpleNamespace(**values)
-    for (name, kind), value in zip(FIELDS, ordered):
+    for name, kind in FIELDS:
         if isinstance(kind, types.Array):
-            if not (isinstance(value, np.ndarray) and value.ndim == kind.ndim
-                    and value.dtype == np.dtype(str(kind.dtype)) and value.flags.c_contiguous):
-                raise TypeError(f"engine array field {name}: expected a C-contiguous {kind}, got "
-                                f"{getattr(value, 'dtype', type(value))} "
-                                f"{getattr(value, 'shape', '')}")
-    return _construct(*ordered)
+            _check(name, kind, values[name])
+        elif isinstance(kind, types.BaseTuple):
+            if len(values[name]) != len(kind.types):
+                raise TypeError(f"engine array field {name}: expected {len(kind.types)} "
+                                f"arrays, got {len(values[name])}")
+            for k, (inner, value) in enumerate(zip(kind.types, values[name])):
+                _check(f"{name}[{k}]", inner, value)
+    return _construct(*(values[name] for name in NAMES))
+
+
+def _check(name: str, kind: types.Array, value) -> None:
+    if not (isinstance(value, np.ndarray) and value.ndim == kind.ndim
+            and value.dtype == np.dtype(str(kind.dtype)) and value.flags.c_contiguous):
+        raise TypeError(f"engine array field {name}: expected a C-contiguous {kind}, got "
+                        f"{getattr(value, 'dtype', type(value))} {getattr(value, 'shape', '')}")
 
 
 __all__ = ["EngineArrays", "FIELDS", "NAMES", "make_arrays"]

@@ -766,13 +766,7 @@ def _direct(tables, levels, derived_rows, chain, refs, directives, directive_arg
                              c_state, c_entered)
 
 
-# ---- one call per phase, over the engine's arrays as one object (arrays.py) -------------------------------
-
-
-@njit(cache=True)
-def _tables(b):
-    return (b.nodes, b.states, b.args, b.cols, b.rules, b.code_i, b.code_f, b.tree_nodes,
-            b.thresholds, b.trees, b.leaf_values, b.leaf_cumulative)
+# ---- one call per phase, over the engine's arrays as one object (arrays.py) ----------------
 
 
 @njit(cache=True)
@@ -783,7 +777,7 @@ def tick_controllers(b, positions, tick, draw_base):
     for a in range(b.stamp.shape[0]):
         for slot in b.controller_slots:
             b.stamp[a, slot] = tick
-    tables = _tables(b)
+    tables = b.tables
     controller_features(tables, b.levels, b.c_features, b.c_feature_offsets, b.c_refs, b.runs,
                         b.agents_per_run, b.features, b.last_flags, b.unit_raised, b.cfeat,
                         b.history, b.history_count, b.history_next, b.x, b.stack, b.values,
@@ -801,7 +795,7 @@ def tick_controllers(b, positions, tick, draw_base):
 def begin_agents(b, tick):
     """Every agent active at the top of its stack; the (row, slot) pairs level 0 reads."""
     b.active[:] = True
-    return agent_demand(b.nodes, b.cols, b.node, b.active, 0, b.stamp, tick, b.pair_rows,
+    return agent_demand(b.tables[0], b.tables[3], b.node, b.active, 0, b.stamp, tick, b.pair_rows,
                         b.pair_slots)
 
 
@@ -809,7 +803,7 @@ def begin_agents(b, tick):
 def agents_at_level(b, d, tick, draw_base):
     """:func:`decide_agents` at stack level ``d``: how many (row, slot) pairs the next level
     needs, or -1 when no agent's stack goes deeper."""
-    count = decide_agents(_tables(b), d, b.node, b.state, b.child_flags, b.pulsed, b.entered,
+    count = decide_agents(b.tables, d, b.node, b.state, b.child_flags, b.pulsed, b.entered,
                           b.raised_now, b.params, b.features, b.active, b.leaf, b.leaves,
                           b.draws, draw_base + b.unit_block, b.agent_draw_depth,
                           b.agents_per_run, b.behavior, b.behavior_args, b.record, b.rec_node,
@@ -826,7 +820,7 @@ def agents_at_level(b, d, tick, draw_base):
 @njit(cache=True)
 def end_agents(b):
     """:func:`finish_agents`, and the flags become what controllers read next tick."""
-    finish_agents(b.nodes, b.states, b.node, b.state, b.child_flags, b.pulsed, b.entered,
+    finish_agents(b.tables[0], b.tables[1], b.node, b.state, b.child_flags, b.pulsed, b.entered,
                   b.raised_now, b.leaf, b.flags)
     b.last_flags[:] = b.flags
 

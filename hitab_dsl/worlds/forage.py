@@ -176,7 +176,6 @@ class ForageRuns:
         self._rows = np.arange(R * N, dtype=np.int64)
         self._spec: tuple | None = None  # the engine's slots as feature codes
         self._controller_codes: dict[tuple, tuple[np.ndarray, ...]] = {}
-        self._last_request: tuple | None = None
         self._target_kind = np.zeros(0, dtype=np.int64)
         self._named = 0
         self._behavior_codes = np.zeros(0, dtype=np.int64)
@@ -367,17 +366,8 @@ class ForageRuns:
                                          for b in vocabulary.behaviors], dtype=np.int64)
 
     def feature_pairs(self, slots, rows, slot_ids, params, out) -> None:
-        # Called several times a tick: the same as compute(), without its indirections.
-        if self._geometry_tick != self.tick:
-            self.geometry()
-        spec = self._spec[1] if self._spec is not None and self._spec[0] is slots \
-            else self._slot_spec(slots)
-        c = self.config
-        unknown = k.feature_pairs(spec[0], spec[1], spec[2], rows, slot_ids,
-                                  self.agents_per_run, self._named, self._target_kind, params,
-                                  self.position, self.heading, self.attached, self.box_position,
-                                  self.box_size, self.nearest, self.nearest_edge, self.draw,
-                                  self.deposit, c.sight, MISSING_DISTANCE, self.boxes, True, out)
+        unknown = self.compute(*self._slot_spec(slots), rows, slot_ids, self._named,
+                               self._target_kind, params, out, True)
         if unknown >= 0:
             raise UnknownPrimitive("target", self._target_names[unknown], self.TARGETS)
 
@@ -407,22 +397,8 @@ class ForageRuns:
         of the ``units[q]`` units per run heading ``spans[q]`` agents each, into
         ``out[firsts[q] + run * units[q] + unit, columns[q]]`` (the batch interface's
         ``controller_values``, in one pass)."""
-        asked = (names, spans, units, firsts, columns)
-        last = self._last_request  # an engine asks with the same tuples every tick
-        if last is not None and all(a is b and type(a) is tuple for a, b in zip(last[0], asked)):
-            request = last[1]
-        else:
-            request = self._unit_request(asked)
-            self._last_request = (asked, request)
-        self.geometry()
-        k.unit_values(*request, self.runs, self.agents_per_run, self.boxes, self.attached,
-                      self.box_size, self._seen_start, self._seen_box, self._unit_counts,
-                      self._unit_held, out)
-
-    def _unit_request(self, asked) -> tuple[np.ndarray, ...]:
-        """A controller_table request as the kernel's arrays (checked once per request)."""
-        names = asked[0]
-        key = tuple(tuple(v) for v in asked)
+        # The same request every tick: its arrays once (tuple() of a tuple is the tuple itself).
+        key = tuple(map(tuple, (names, spans, units, firsts, columns)))
         request = self._controller_codes.get(key)
         if request is None:
             for name in names:
@@ -431,7 +407,10 @@ class ForageRuns:
             request = self._controller_codes[key] = (
                 np.array([CONTROLLER_CODES[n] for n in names], dtype=np.int64),
                 *(np.asarray(v, dtype=np.int64) for v in key[1:]))
-        return request
+        self.geometry()
+        k.unit_values(*request, self.runs, self.agents_per_run, self.boxes, self.attached,
+                      self.box_size, self._seen_start, self._seen_box, self._unit_counts,
+                      self._unit_held, out)
 
     def positions_all(self) -> np.ndarray:
         return self.position
