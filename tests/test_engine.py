@@ -422,3 +422,73 @@ def test_the_kernels_name_the_plan_constants_they_were_compiled_for() -> None:
     stale = {name: (value, getattr(plan, name)) for name, value in kernels.COMPILED_FOR.items()
              if getattr(plan, name) != value}
     assert not stale, f"update kernels.COMPILED_FOR (compiled for, now): {stale}"
+
+
+# ---- the fused agent pass (fused.py) ------------------------------------------------------------
+
+
+def _fused_and_level_by_level(library, config, runs: int, **kwargs):
+    seeds = run_seeds(5, runs)
+    engines = [BatchedEngine(library, ForageRuns(config, [w for w, _ in seeds]),
+                             seeds=[d for _, d in seeds], record=True, fuse=fuse, **kwargs)
+               for fuse in (True, False)]
+    assert engines[0]._fused is not None and engines[1]._fused is None
+    return engines
+
+
+@pytest.mark.parametrize("kind", ["hfa", "layout", "trained-layout"])
+def test_the_fused_pass_gives_what_the_level_by_level_pass_gives(kind) -> None:
+    """The forage world's features computed inside the agents' loop, each agent's whole stack
+    at once, against the general pass (a level of every agent, then the world, then the next):
+    the same records every tick, in a batch of runs, and the same worlds after."""
+    library = load_library(LIBRARY / "forage")
+    if kind == "hfa":
+        config, kwargs = FORAGE_SMALL, {"hfa": "Forage"}
+    else:
+        config, kwargs = world_config("forage", 50), {"layout": "Groups10x5"}
+    program = Program(library, substitute=trained_stand_ins(library)
+                      if kind == "trained-layout" else {})
+    fused, levels = _fused_and_level_by_level(program, config, 3, **kwargs)
+    for tick in range(300):
+        assert fused.step() == levels.step(), f"tick {tick}"
+    for run in range(3):
+        assert fused.world.world(run).state_digest() == levels.world.world(run).state_digest()
+    assert (fused.features == levels.features).all() and (fused.stamp == levels.stamp).all()
+
+
+@pytest.mark.parametrize("fuse", [True, False])
+def test_a_target_the_world_lacks_is_named_by_both_passes(fuse) -> None:
+    from hitab_dsl.runtime.protocol import UnknownPrimitive
+    from hitab_dsl.worlds import forage_kernels
+
+    library = load_library(LIBRARY / "forage")
+    engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage", seeds=[4],
+                           fuse=fuse)
+    engine.world._target_kind[:] = forage_kernels.T_UNKNOWN  # as if bound to another world
+    with pytest.raises(UnknownPrimitive,
+                       match="world has no target `(NearestVisibleBox|Deposit)`"):
+        engine.run(5)
+
+
+def test_fused_py_is_what_generate_fused_writes_now() -> None:
+    """fused.py holds copies of kernels.py's and forage_kernels.py's marked blocks and the digest
+    of the files its compiled code comes from: regenerate it after editing them."""
+    from hitab_dsl.engine import fused, generate_fused
+
+    assert generate_fused.TARGET.read_text(encoding="utf-8") == generate_fused.render(), \
+        "run: python -m hitab_dsl.engine.generate_fused"
+    assert fused.CACHED
+
+
+def test_generate_fused_names_a_missing_or_doubled_marker() -> None:
+    from hitab_dsl.engine import generate_fused
+
+    source = (ROOT / "hitab_dsl" / "engine" / "kernels.py").read_text(encoding="utf-8")
+    with pytest.raises(SystemExit, match="kernels.py: expected one '# fused: begin level'.*"
+                                         "found 0 and 1"):
+        generate_fused.block(source.replace("# fused: begin level", "#"), "level",
+                             "hitab_dsl/engine/kernels.py")
+    doubled = source.replace("        # fused: end level\n",
+                             "            continue\n        # fused: end level\n")
+    with pytest.raises(SystemExit, match="exactly one 'continue'; found 2"):
+        generate_fused.level_block(doubled)

@@ -34,7 +34,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from hitab_dsl.engine import arrays, kernels
+from hitab_dsl.engine import arrays, fused, kernels
 from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
@@ -64,13 +64,15 @@ class BatchedEngine:
     """Run one agent HFA (``hfa``, with ``arguments``) or a hierarchy ``layout`` on every run of
     ``worlds``; ``seeds`` gives each run its generator (S9, S10), ``leaves`` is ``"sample"`` or
     ``"argmax"``. With ``record=True`` :meth:`step` returns each run's records, the same
-    objects the reference interpreter returns (slow: for tests and tools)."""
+    objects the reference interpreter returns (slow: for tests and tools). ``fuse=False`` keeps
+    the level-by-level agent pass even where the world's features can be inlined (fused.py):
+    the same numbers, for tests that compare the two."""
 
     def __init__(self, library: m.Library | Program, worlds: WorldBatch | World | Sequence[World],
                  *, hfa: str | None = None, arguments: Mapping[str, str | float | bool] | None = None,
                  layout: str | None = None, runs: Mapping[int, str] | None = None,
                  seeds: Sequence[Seed] | Seed = 0, leaves: str = "sample",
-                 draws: str = "block", record: bool = False):
+                 draws: str = "block", record: bool = False, fuse: bool = True):
         if leaves not in ("sample", "argmax"):
             raise ValueError(f"The 'leaves' parameter of BatchedEngine must be 'sample' or "
                              f"'argmax'. Got {leaves!r} instead.")
@@ -177,6 +179,9 @@ class BatchedEngine:
         self._chunk_start = -self._chunk  # the tick the buffered numbers start at
         self._allocate_records()
         self._arrays = self._make_arrays()
+        # The agents' tick in one call, where the world's features are compiled (fused.py).
+        self._fused = fused.AGENT_PASSES.get(getattr(world, "FEATURE_KERNEL", None)) \
+            if fuse else None
         self._start()
 
     def _make_arrays(self):
@@ -288,16 +293,21 @@ class BatchedEngine:
             if plan.uses_positions:
                 positions = np.ascontiguousarray(world.positions_all(), dtype=np.float64)
             kernels.tick_controllers(view, positions, tick, offset)
-        count = kernels.begin_agents(view, tick)
-        pair_rows, pair_slots = self._pair_rows, self._pair_slots
-        for d in range(plan.agent_depth):
-            if count > 0:
-                world.feature_pairs(plan.slots, pair_rows[:count], pair_slots[:count],
-                                    self.params, self.features)
-            count = kernels.agents_at_level(view, d, tick, offset)
-            if count < 0:
-                break
-        kernels.end_agents(view)
+        if self._fused is not None:
+            unknown = self._fused(view, tick, offset, *world.feature_inputs(plan.slots))
+            if unknown >= 0:
+                raise world.unknown_target(unknown)
+        else:
+            count = kernels.begin_agents(view, tick)
+            pair_rows, pair_slots = self._pair_rows, self._pair_slots
+            for d in range(plan.agent_depth):
+                if count > 0:
+                    world.feature_pairs(plan.slots, pair_rows[:count], pair_slots[:count],
+                                        self.params, self.features)
+                count = kernels.agents_at_level(view, d, tick, offset)
+                if count < 0:
+                    break
+            kernels.end_agents(view)
         world.act_all(self.behavior, self.behavior_args)
         world.advance()
         records = self._records() if self.record else None

@@ -296,6 +296,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
     for a in range(node_of.shape[0]):
         if not active[a]:
             continue
+        # fused: begin level (generate_fused.py copies this block into fused.py)
         n = node_of[a, d]
         c0 = nodes[n, N_COLS]
         nc = nodes[n, N_NCOLS]
@@ -384,6 +385,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
             leaf[a] = d
             active[a] = False
             continue
+        # fused: end level
         # A sub-HFA steps in its turn (S6): what it reads, next.
         child = node_of[a, d + 1]
         c0 = nodes[child, N_COLS]

@@ -67,6 +67,12 @@ class WorldBatch(Protocol):
     def advance(self) -> None:
         ...
 
+    # Optional: a world whose feature arithmetic is a compiled function the engine can inline
+    # (hitab_dsl.engine.fused) says which (``FEATURE_KERNEL``, a key of fused.AGENT_PASSES) and
+    # offers ``feature_inputs(slots)``, that function's inputs, and ``unknown_target(code)``,
+    # the error for a target it lacks. The engine then calls neither feature_pairs for the
+    # agents nor any per-level method.
+
 
 def decode(code: float, kind: str, targets: Sequence[str]) -> ArgumentValue:
     """An argument value as the protocol passes it: a target's name (``agent:<i>`` beyond the

@@ -91,6 +91,8 @@ class ForageRuns:
     BEHAVIORS = tuple(FORAGE.behaviors)
     TARGETS = FORAGE.targets
     CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
+    #: The compiled feature function an engine may inline (forage_kernels.feature_value).
+    FEATURE_KERNEL = "forage"
 
     def __init__(self, config: ForageConfig | None = None,
                  seeds: Sequence[int | np.random.SeedSequence] | None = None):
@@ -181,9 +183,13 @@ class ForageRuns:
         self._behavior_codes = np.zeros(0, dtype=np.int64)
         self.spaces: list[pymunk.Space] = []
         self.bodies: list[list[pymunk.Body]] = []
-        self._space_rows: list[tuple[int, np.ndarray, np.ndarray, batch.Buffer]] = []
+        # Per run: bodies in pymunk's walk, each box's row in it, velocity rows, write/read Buffers.
+        self._space_rows: list[tuple[int, np.ndarray, np.ndarray, batch.Buffer, batch.Buffer]] = []
         for run in range(R):
             self._build_space(run)
+        # pymunk orders the bodies of every space built the same way alike: one scatter for all.
+        self._same_order = all(np.array_equal(rows[1], self._space_rows[0][1])
+                               for rows in self._space_rows)
         # pymunk forgets a contact after this many steps without it (collision_persistence).
         self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
         self._refill()  # RandomDraw's numbers for the first ticks
@@ -226,7 +232,12 @@ class ForageRuns:
         ids = np.frombuffer(buffer.int_buf(), dtype=np.uintp).copy()
         row_of = {int(i): r for r, i in enumerate(ids)}
         rows = np.array([row_of[body.id] for body in bodies], dtype=np.int64)
-        self._space_rows.append((len(ids), rows, np.zeros((len(ids), 2)), batch.Buffer()))
+        # The rows pymunk reads velocities from, in its order; a Buffer bound to them once, so a
+        # bulk write is one call (set_float_buf reads the array's current contents each time).
+        velocity_rows = np.zeros((len(ids), 2))
+        write = batch.Buffer()
+        write.set_float_buf(velocity_rows)
+        self._space_rows.append((len(ids), rows, velocity_rows, write, batch.Buffer()))
 
     def _physics(self, stepping: int, new_position: np.ndarray) -> None:
         """One pymunk step of each of the ``stepping`` runs that step: the velocities
@@ -240,39 +251,47 @@ class ForageRuns:
         each run's slice it was half of a tick in a batch of 100 runs."""
         B = self.boxes
         write_at, read_at = self._write_at.tolist(), self._read_at.tolist()
-        writes = self._writes[:write_at[-1]].tolist()
-        velocities = self._write_velocity[:write_at[-1]].tolist()
-        reads = self._reads[:read_at[-1]].tolist()
         active = self._active.tolist()
         read_rows: list[int] = []
         read_values: list = []
+        bulk_runs: list[int] = []  # runs read in bulk: their boxes' rows, in pymunk's order
+        bulk_reads: list = []
         dt = self.config.dt
+        velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
         for run in self._step_runs[:stepping].tolist():
             first = run * B
             idle = not active[run]
-            count, order, velocity_rows, buffer = self._space_rows[run]
+            count, order, velocity_rows, write, read = self._space_rows[run]
             bodies = self.bodies[run]
             space = self.spaces[run]
             w0, w1 = write_at[run], write_at[run + 1]
             if idle or w1 - w0 > BODY_BY_BODY:
                 velocity_rows[order] = self._velocity[first:first + B]
-                update = batch.Buffer()
-                update.set_float_buf(velocity_rows.tobytes())
-                batch.set_space_bodies(space, batch.BodyFields.VELOCITY, update)
-            else:
-                for q in range(w0, w1):
-                    bodies[writes[q] - first].velocity = velocities[q]
+                batch.set_space_bodies(space, velocity_field, write)
+            elif w1 > w0:
+                writes = self._writes[w0:w1].tolist()
+                for body, velocity in zip(writes, self._write_velocity[w0:w1].tolist()):
+                    bodies[body - first].velocity = velocity
             space.step(dt)
             r0, r1 = read_at[run], read_at[run + 1]
             if idle or r1 - r0 > BODY_BY_BODY:
-                buffer.clear()
-                batch.get_space_bodies(space, batch.BodyFields.POSITION, buffer)
-                read = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(count, 2)
-                new_position[first:first + B] = read[order]
+                read.clear()
+                batch.get_space_bodies(space, position_field, read)
+                bulk_runs.append(run)
+                bulk_reads.append(read.float_buf())  # valid until this Buffer's next use
             else:
-                for q in range(r0, r1):
-                    read_rows.append(reads[q])
-                    read_values.append(bodies[reads[q] - first].position)
+                for row in self._reads[r0:r1].tolist():
+                    read_rows.append(row)
+                    read_values.append(bodies[row - first].position)
+        if bulk_runs:  # every bulk read at once: one copy, one scatter
+            count, order = self._space_rows[bulk_runs[0]][:2]
+            rows = np.frombuffer(b"".join(bulk_reads), dtype=np.float64)
+            rows = rows.reshape(len(bulk_runs), count, 2)
+            if self._same_order:
+                new_position.reshape(self.runs, B, 2)[bulk_runs] = rows[:, order]
+            else:
+                for i, run in enumerate(bulk_runs):
+                    new_position[run * B:(run + 1) * B] = rows[i, self._space_rows[run][1]]
         if read_rows:
             new_position[read_rows] = read_values
 
@@ -369,7 +388,22 @@ class ForageRuns:
         unknown = self.compute(*self._slot_spec(slots), rows, slot_ids, self._named,
                                self._target_kind, params, out, True)
         if unknown >= 0:
-            raise UnknownPrimitive("target", self._target_names[unknown], self.TARGETS)
+            raise self.unknown_target(unknown)
+
+    def feature_inputs(self, slots) -> tuple:
+        """What forage_kernels.feature_value reads besides the slot, the row and the engine's
+        parameters, in its order: for an engine that computes features in its own compiled loop
+        (hitab_dsl.engine.fused). Brings the nearest boxes up to date first."""
+        self.geometry()
+        c = self.config
+        return (*self._slot_spec(slots), self.agents_per_run, self._named, self._target_kind,
+                self.position, self.heading, self.attached, self.box_position, self.box_size,
+                self.nearest, self.nearest_edge, self.draw, self.deposit, c.sight,
+                MISSING_DISTANCE, self.boxes)
+
+    def unknown_target(self, code: int) -> UnknownPrimitive:
+        """The error for target code ``code``, which a feature named and this world lacks."""
+        return UnknownPrimitive("target", self._target_names[code], self.TARGETS)
 
     def _slot_spec(self, slots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The engine's slots as this world's codes, once: feature, how its target is given

@@ -128,6 +128,7 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
     for k in range(rows.shape[0]):
         a = rows[k]
         j = slot_ids[k]
+        # fused: begin feature (hitab_dsl/engine/generate_fused.py copies this block)
         feature = slot_feature[j]
         value = 0.0
         if feature == F_ATTACHED:
@@ -179,6 +180,7 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
                                  - heading[a])
                 else:
                     value = 0.0
+        # fused: end feature
         if table:
             out[a, j] = value
         else:
