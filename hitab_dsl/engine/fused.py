@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from hitab_dsl.engine.generate_fused import sources_digest
+from hitab_dsl.engine.fused_sources import sources_digest
 from hitab_dsl.engine.kernels import enter_agent, finish_agents, holds
 from hitab_dsl.engine.plan import (
     ARG_PARAM,
@@ -58,7 +58,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "3a5e26c96f0bc8eb"
+COMPILED_AGAINST = "23ffc9747ce16ccf"
 CACHED = sources_digest() == COMPILED_AGAINST
 
 

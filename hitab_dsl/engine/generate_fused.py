@@ -14,27 +14,13 @@ what this script writes now. After editing kernels.py, plan.py or forage_kernels
 
 from __future__ import annotations
 
-import hashlib
 import sys
 import textwrap
-from pathlib import Path
 
 from hitab_dsl.atomic import atomic_write
+from hitab_dsl.engine.fused_sources import FORAGE_KERNELS, HERE, KERNELS, sources_digest
 
-HERE = Path(__file__).resolve().parent
-KERNELS = HERE / "kernels.py"
-PLAN = HERE / "plan.py"
-FORAGE_KERNELS = HERE.parent / "worlds" / "forage_kernels.py"
 TARGET = HERE / "fused.py"
-
-
-def sources_digest(paths=(KERNELS, PLAN, FORAGE_KERNELS)) -> str:
-    """The digest of the files fused.py's compiled code is made of (its cache holds their code,
-    inlined, but numba watches only fused.py's own timestamp)."""
-    digest = hashlib.sha256()
-    for path in paths:
-        digest.update(Path(path).read_bytes())
-    return digest.hexdigest()[:16]
 
 
 def block(source: str, name: str, where: str) -> str:
@@ -98,7 +84,7 @@ import math
 import numpy as np
 from numba import njit
 
-from hitab_dsl.engine.generate_fused import sources_digest
+from hitab_dsl.engine.fused_sources import sources_digest
 from hitab_dsl.engine.kernels import enter_agent, finish_agents, holds
 from hitab_dsl.engine.plan import (
     ARG_PARAM,

@@ -98,7 +98,13 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
                 b = cell_boxes[run, j]
                 dx = x - box_position[b0 + b, 0]
                 dy = y - box_position[b0 + b, 1]
-                edge = np.sqrt(dx * dx + dy * dy) - box_radius[b]
+                squared = dx * dx + dy * dy
+                # Surely farther than reach (the margin dwarfs sqrt's rounding): it can be
+                # neither seen nor the answer, so the square root is not needed.
+                far = reach + box_radius[b] + 1e-9
+                if squared > far * far:
+                    continue
+                edge = np.sqrt(squared) - box_radius[b]
                 if edge <= sight:
                     if seen >= seen_box.shape[0]:
                         return 2 * seen_box.shape[0] + 16

@@ -1,0 +1,22 @@
+"""The files fused.py is made of, and their digest: numba's cache for fused.py watches only
+fused.py, so fused.py caches only while these are the files it was generated from."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+KERNELS = HERE / "kernels.py"
+PLAN = HERE / "plan.py"
+FORAGE_KERNELS = HERE.parent / "worlds" / "forage_kernels.py"
+SOURCES = (KERNELS, PLAN, FORAGE_KERNELS)
+
+
+def sources_digest(paths=SOURCES) -> str:
+    """The digest of the files fused.py's compiled code is made of (its cache holds their code,
+    inlined or linked in)."""
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(Path(path).read_bytes())
+    return digest.hexdigest()[:16]
