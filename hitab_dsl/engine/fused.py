@@ -58,7 +58,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "23ffc9747ce16ccf"
+COMPILED_AGAINST = "d0cf299906dcd46a"
 CACHED = sources_digest() == COMPILED_AGAINST
 
 

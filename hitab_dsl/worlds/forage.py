@@ -62,8 +62,12 @@ PLACEMENT_ATTEMPTS = 10_000
 #: step is not skipped. Any margin is exact (an unneeded step is the identity); this one is
 #: far above rounding.
 CONTACT_MARGIN = 1e-6
-#: A physics step writes and reads at most this many bodies one by one, more in bulk.
-BODY_BY_BODY = 6
+#: A physics step writes a body's velocity by itself when it is the only one to write (a bulk
+#: write of every body costs about two single ones), and reads bodies one by one up to this
+#: many, more in bulk. Either way the numbers are the same: a body not written already holds
+#: the velocity it would be given (zero), and a body not read has not moved.
+WRITE_BODY_BY_BODY = 1
+READ_BODY_BY_BODY = 3
 #: RandomDraw reads each run's generator this many ticks ahead.
 DRAW_CHUNK = 64
 
@@ -183,13 +187,24 @@ class ForageRuns:
         self._behavior_codes = np.zeros(0, dtype=np.int64)
         self.spaces: list[pymunk.Space] = []
         self.bodies: list[list[pymunk.Body]] = []
-        # Per run: bodies in pymunk's walk, each box's row in it, velocity rows, write/read Buffers.
-        self._space_rows: list[tuple[int, np.ndarray, np.ndarray, batch.Buffer, batch.Buffer]] = []
+        # Per run: bodies in pymunk's walk, each box's row in it, the write and read Buffers.
+        self._space_rows: list[tuple[int, np.ndarray, batch.Buffer, batch.Buffer]] = []
         for run in range(R):
             self._build_space(run)
         # pymunk orders the bodies of every space built the same way alike: one scatter for all.
-        self._same_order = all(np.array_equal(rows[1], self._space_rows[0][1])
+        self._same_order = all(rows[0] == self._space_rows[0][0] and
+                               np.array_equal(rows[1], self._space_rows[0][1])
                                for rows in self._space_rows)
+        # The velocity rows pymunk reads, in its order, each run's Buffer bound to its run's
+        # once (set_float_buf reads the array's current contents each time).
+        if self._same_order and R:
+            self._space_velocity = np.zeros((R, self._space_rows[0][0], 2))
+            rows_of = list(self._space_velocity)
+        else:
+            rows_of = [np.zeros((count, 2)) for count, *_ in self._space_rows]
+        for (_, _, write, _), velocity_rows in zip(self._space_rows, rows_of):
+            write.set_float_buf(velocity_rows)
+        self._velocity_rows = rows_of
         # pymunk forgets a contact after this many steps without it (collision_persistence).
         self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
         self._refill()  # RandomDraw's numbers for the first ticks
@@ -232,12 +247,7 @@ class ForageRuns:
         ids = np.frombuffer(buffer.int_buf(), dtype=np.uintp).copy()
         row_of = {int(i): r for r, i in enumerate(ids)}
         rows = np.array([row_of[body.id] for body in bodies], dtype=np.int64)
-        # The rows pymunk reads velocities from, in its order; a Buffer bound to them once, so a
-        # bulk write is one call (set_float_buf reads the array's current contents each time).
-        velocity_rows = np.zeros((len(ids), 2))
-        write = batch.Buffer()
-        write.set_float_buf(velocity_rows)
-        self._space_rows.append((len(ids), rows, velocity_rows, write, batch.Buffer()))
+        self._space_rows.append((len(ids), rows, batch.Buffer(), batch.Buffer()))
 
     def _physics(self, stepping: int, new_position: np.ndarray) -> None:
         """One pymunk step of each of the ``stepping`` runs that step: the velocities
@@ -253,20 +263,24 @@ class ForageRuns:
         write_at, read_at = self._write_at.tolist(), self._read_at.tolist()
         active = self._active.tolist()
         read_rows: list[int] = []
-        read_values: list = []
+        read_values: list[float] = []
         bulk_runs: list[int] = []  # runs read in bulk: their boxes' rows, in pymunk's order
         bulk_reads: list = []
         dt = self.config.dt
         velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
+        if self._same_order:  # every run's velocity rows at once, for the bulk writes
+            order = self._space_rows[0][1]
+            self._space_velocity[:, order] = self._velocity.reshape(self.runs, B, 2)
         for run in self._step_runs[:stepping].tolist():
             first = run * B
             idle = not active[run]
-            count, order, velocity_rows, write, read = self._space_rows[run]
+            count, order, write, read = self._space_rows[run]
             bodies = self.bodies[run]
             space = self.spaces[run]
             w0, w1 = write_at[run], write_at[run + 1]
-            if idle or w1 - w0 > BODY_BY_BODY:
-                velocity_rows[order] = self._velocity[first:first + B]
+            if idle or w1 - w0 > WRITE_BODY_BY_BODY:
+                if not self._same_order:
+                    self._velocity_rows[run][order] = self._velocity[first:first + B]
                 batch.set_space_bodies(space, velocity_field, write)
             elif w1 > w0:
                 writes = self._writes[w0:w1].tolist()
@@ -274,15 +288,15 @@ class ForageRuns:
                     bodies[body - first].velocity = velocity
             space.step(dt)
             r0, r1 = read_at[run], read_at[run + 1]
-            if idle or r1 - r0 > BODY_BY_BODY:
+            if idle or r1 - r0 > READ_BODY_BY_BODY:
                 read.clear()
                 batch.get_space_bodies(space, position_field, read)
                 bulk_runs.append(run)
                 bulk_reads.append(read.float_buf())  # valid until this Buffer's next use
-            else:
+            else:  # x, y flat: numpy converts a list of floats 5x faster than one of Vec2d
                 for row in self._reads[r0:r1].tolist():
                     read_rows.append(row)
-                    read_values.append(bodies[row - first].position)
+                    read_values.extend(bodies[row - first].position)
         if bulk_runs:  # every bulk read at once: one copy, one scatter
             count, order = self._space_rows[bulk_runs[0]][:2]
             rows = np.frombuffer(b"".join(bulk_reads), dtype=np.float64)
@@ -293,7 +307,7 @@ class ForageRuns:
                 for i, run in enumerate(bulk_runs):
                     new_position[run * B:(run + 1) * B] = rows[i, self._space_rows[run][1]]
         if read_rows:
-            new_position[read_rows] = read_values
+            new_position[read_rows] = np.array(read_values).reshape(-1, 2)
 
     def set_box(self, run: int, box: int, position) -> None:
         """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""

@@ -306,7 +306,12 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
                 if c != b:
                     dx = box_position[b0 + c, 0] - x
                     dy = box_position[b0 + c, 1] - y
-                    touches = np.sqrt(dx * dx + dy * dy) < r + box_radius[c] + contact_margin
+                    squared = dx * dx + dy * dy
+                    limit = r + box_radius[c] + contact_margin
+                    far = limit + 1e-9  # surely apart (the margin dwarfs sqrt's rounding):
+                    if squared > far * far:  # no square root needed
+                        continue
+                    touches = np.sqrt(squared) < limit
             read[b0 + b] = moves or touches or pending[b0 + b]
             pending[b0 + b] = False
             write[b0 + b] = moves or touches or dirty[b0 + b]
