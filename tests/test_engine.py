@@ -477,7 +477,34 @@ def test_fused_py_is_what_generate_fused_writes_now() -> None:
 
     assert generate_fused.TARGET.read_text(encoding="utf-8") == generate_fused.render(), \
         "run: python -m hitab_dsl.engine.generate_fused"
-    assert fused.CACHED
+    assert fused.CURRENT and fused.AGENT_PASSES
+
+
+STALE_FUSED = """
+import sys, types, warnings
+fake = types.ModuleType("hitab_dsl.engine.fused_sources")
+fake.sources_digest = lambda: "edited since"  # as if kernels.py changed after generating
+import hitab_dsl
+sys.modules["hitab_dsl.engine.fused_sources"] = fake
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    from hitab_dsl.engine import BatchedEngine, fused
+from hitab_dsl.model import load_library
+from hitab_dsl.engine.check import world_config
+from hitab_dsl.worlds.forage import ForageRuns
+engine = BatchedEngine(load_library("library/forage"), ForageRuns(world_config("forage", 0), [1]),
+                       hfa="Forage", seeds=[2])
+engine.run(3)
+print(fused.CURRENT, fused.AGENT_PASSES, engine._fused, [str(w.message)[:40] for w in caught])
+"""
+
+
+def test_a_stale_fused_py_is_not_used_and_says_so() -> None:
+    """Copies older than their source would run old code: the engine takes the level-by-level
+    pass instead, which runs the sources as they are, and a warning names the fix."""
+    out = subprocess.run([sys.executable, "-c", STALE_FUSED], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    assert out.strip() == "False {} None ['hitab_dsl/engine/fused.py is older than ']", out
 
 
 def test_generate_fused_names_a_missing_or_doubled_marker() -> None:

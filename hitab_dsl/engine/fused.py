@@ -11,15 +11,16 @@ is computed where it is first read: one call a tick, no lists. The numbers are t
 features read the world as the tick found it (computing one changes nothing), each random
 number is placed by index (S9's block rule), and the blocks are the same code.
 
-numba's cache for this module watches this file only, and its compiled code holds kernels.py's,
-plan.py's and forage_kernels.py's too. So it caches only while those files are the ones it was
-generated from (COMPILED_AGAINST, their digest); otherwise it compiles in memory every time:
-correct, slower to start.
+Its blocks are copies, and numba's cache for it watches only this file, while its compiled code
+holds kernels.py's, plan.py's and forage_kernels.py's too. So it is used only while those files
+are the ones it was generated from (COMPILED_AGAINST, their digest). Otherwise the engine takes
+the level-by-level pass, which runs those files as they are, and a warning says so.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from numba import njit
@@ -59,10 +60,15 @@ from hitab_dsl.worlds.forage_kernels import (
 )
 
 COMPILED_AGAINST = "d0cf299906dcd46a"
-CACHED = sources_digest() == COMPILED_AGAINST
+#: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
+CURRENT = sources_digest() == COMPILED_AGAINST
+if not CURRENT:
+    warnings.warn("hitab_dsl/engine/fused.py is older than the kernels it copies: the batched "
+                  "engine runs the level-by-level agent pass (correct, slower). Regenerate it: "
+                  "python -m hitab_dsl.engine.generate_fused", RuntimeWarning, stacklevel=2)
 
 
-@njit(cache=CACHED)
+@njit(cache=CURRENT)
 def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised_now, params,
                  features, stamp, active, leaf, leaves, draws, draw_base, draw_depth,
                  agents_per_run, behavior, behavior_args, record, rec_node, rec_state,
@@ -230,7 +236,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
     return -1
 
 
-@njit(cache=CACHED)
+@njit(cache=CURRENT)
 def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents, named,
                   target_kind, position, heading, attached, box_position, box_size, nearest,
                   nearest_edge, draw, deposit, sight, missing, boxes):
@@ -247,5 +253,5 @@ def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents
                         nearest, nearest_edge, draw, deposit, sight, missing, boxes)
 
 
-#: A world's ``FEATURE_KERNEL`` -> the agent pass that inlines its features.
-AGENT_PASSES = {"forage": forage_agents}
+#: A world's ``FEATURE_KERNEL`` -> the agent pass that inlines its features (none while stale).
+AGENT_PASSES = {"forage": forage_agents} if CURRENT else {}
