@@ -20,6 +20,8 @@ which is what one core spends):
 - ``scaling``: cost per agent-step at 625, 2,500 and 10,000 agents (arena and boxes scaled
   with the agents; FourLevel layouts with 1, 4 and 16 roots, and Forage alone). Target: the
   10,000-agent figure within 1.5x of the 625-agent one.
+- ``fused``: the fused agent pass (engine/fused.py) against the level-by-level one, same code
+  otherwise, in turn: exp3 FourLevel625, one run of Forage and a batch of 20.
 - ``memory``: the engine's and the world's arrays per agent.
 - ``compile``: the first call's compile time (a fresh kernel cache, in a subprocess), and
   loading the cached kernels.
@@ -55,7 +57,8 @@ from hitab_dsl.worlds.forage import ForageRuns, ForageWorld  # noqa: E402
 
 LIBRARY = ROOT / "library" / "forage"
 WORLDS = LIBRARY / "worlds"
-SECTIONS = ("exp3", "exp1", "steady", "reference", "mesa", "scaling", "memory", "compile")
+SECTIONS = ("exp3", "exp1", "steady", "reference", "mesa", "scaling", "fused", "memory",
+            "compile")
 
 
 def per_tick(sim: Simulation, ticks: int, warm: int = 50) -> float:
@@ -92,6 +95,29 @@ def exp3(library, args) -> dict[str, float]:
               f"{min(values) * 1e3:.3f}, slowest {max(values) * 1e3:.3f} of {len(values)}",
               flush=True)
     return out
+
+
+def fused(library, args) -> None:
+    """Both agent passes on the same work, in turn round after round (see exp3)."""
+    config = load_config(WORLDS / "exp3.toml")
+    for label, runs, kwargs in (("exp3 FourLevel625", 1, {"layout": "FourLevel625"}),
+                                ("Forage, 1 run", 1, {"hfa": "Forage"}),
+                                ("Forage, 20 runs", 20, {"hfa": "Forage"})):
+        times: dict[bool, list[float]] = {True: [], False: []}
+        ticks = args.ticks if runs == 1 else max(args.ticks // 10, 50)
+        for _ in range(args.repeats):
+            for fuse in (True, False):
+                seeds = run_seeds(1, runs)
+                world = ForageRuns(config, [w for w, _ in seeds])
+                engine = BatchedEngine(library, world, seeds=[d for _, d in seeds], fuse=fuse,
+                                       **kwargs)
+                engine.run(50)
+                start = time.process_time()
+                engine.run(ticks)
+                times[fuse].append((time.process_time() - start) / ticks)
+        on, off = statistics.median(times[True]), statistics.median(times[False])
+        print(f"fused {label:18s}: fused {on * 1e3:7.3f} ms per tick, level by level "
+              f"{off * 1e3:7.3f} ms: x{on / off:.2f}", flush=True)
 
 
 def exp1(library, args) -> dict[str, float]:
@@ -288,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
         mesa(library, args)
     if "scaling" in args.only:
         scaling(args)
+    if "fused" in args.only:
+        fused(library, args)
     if "memory" in args.only:
         memory(library, args)
     if "compile" in args.only:
