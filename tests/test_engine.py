@@ -464,6 +464,7 @@ def test_a_target_the_world_lacks_is_named_by_both_passes(fuse) -> None:
     library = load_library(LIBRARY / "forage")
     engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage", seeds=[4],
                            fuse=fuse)
+    assert (engine._fused is not None) == fuse
     engine.world._target_kind[:] = forage_kernels.T_UNKNOWN  # as if bound to another world
     with pytest.raises(UnknownPrimitive,
                        match="world has no target `(NearestVisibleBox|Deposit)`"):
@@ -499,6 +500,31 @@ print(fused.CURRENT, fused.AGENT_PASSES, engine._fused, [str(w.message)[:40] for
 """
 
 
+UNIMPORTABLE_FUSED = """
+import sys, warnings
+import hitab_dsl
+sys.modules["hitab_dsl.engine.fused"] = None  # importing it fails, as when it names a kernel
+with warnings.catch_warnings(record=True) as caught:  # that kernels.py no longer has
+    warnings.simplefilter("always")
+    from hitab_dsl.engine import BatchedEngine
+from hitab_dsl.model import load_library
+from hitab_dsl.engine.check import world_config
+from hitab_dsl.worlds.forage import ForageRuns
+engine = BatchedEngine(load_library("library/forage"), ForageRuns(world_config("forage", 0), [1]),
+                       hfa="Forage", seeds=[2])
+engine.run(3)
+print(engine._fused, [str(w.message)[:44] for w in caught])
+"""
+
+
+def test_an_unimportable_fused_py_leaves_the_engine_working() -> None:
+    """A stale copy may fail to import at all; the engine must still import and run (and the
+    generator, which imports the package, still regenerate it)."""
+    out = subprocess.run([sys.executable, "-c", UNIMPORTABLE_FUSED], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "None ['hitab_dsl/engine/fused.py cannot be imported']", out
+
+
 def test_a_stale_fused_py_is_not_used_and_says_so() -> None:
     """Copies older than their source would run old code: the engine takes the level-by-level
     pass instead, which runs the sources as they are, and a warning names the fix."""
@@ -517,5 +543,10 @@ def test_generate_fused_names_a_missing_or_doubled_marker() -> None:
                              "hitab_dsl/engine/kernels.py")
     doubled = source.replace("        # fused: end level\n",
                              "            continue\n        # fused: end level\n")
-    with pytest.raises(SystemExit, match="exactly one 'continue'; found 2"):
+    with pytest.raises(SystemExit, match="exactly one 'continue', one level in.*found 2"):
         generate_fused.level_block(doubled)
+    begin = source.index("# fused: begin level")  # an inner loop's break made a continue
+    inner = source[:begin] + source[begin:].replace("                    break\n",
+                                                    "                    continue\n", 1)
+    with pytest.raises(SystemExit, match="and have no other; found 2"):
+        generate_fused.level_block(inner)

@@ -1,5 +1,6 @@
 """The batched engine: all agents of all runs of one treatment as rows of arrays, one compiled
-pass per stack level per tick, exactly the reference interpreter's meaning (docs/engine.md).
+pass per stack level per tick (in the foraging world, one for every level: fused.py), exactly
+the reference interpreter's meaning (docs/engine.md).
 
 ``Simulation`` is the one way to run a library in a world on either engine."""
 

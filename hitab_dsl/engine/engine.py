@@ -30,11 +30,12 @@ agent per stack level. The engine reads the generator for many ticks at a time i
 from __future__ import annotations
 
 import gc
+import warnings
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from hitab_dsl.engine import arrays, fused, kernels
+from hitab_dsl.engine import arrays, kernels
 from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
@@ -47,6 +48,14 @@ from hitab_dsl.runtime.interpreter import (
 )
 from hitab_dsl.runtime.protocol import World
 from hitab_dsl.worlds.batch import ProtocolRuns, WorldBatch, decode
+
+try:  # generated from kernels.py: an old copy may name what kernels.py no longer has
+    from hitab_dsl.engine.fused import AGENT_PASSES
+except ImportError as error:  # then the level-by-level pass, which runs kernels.py as it is
+    warnings.warn(f"hitab_dsl/engine/fused.py cannot be imported ({error}): the batched engine "
+                  "runs the level-by-level agent pass (correct, slower). Regenerate it: python "
+                  "-m hitab_dsl.engine.generate_fused", RuntimeWarning, stacklevel=2)
+    AGENT_PASSES = {}
 
 Seed = int | np.random.SeedSequence
 
@@ -180,7 +189,7 @@ class BatchedEngine:
         self._allocate_records()
         self._arrays = self._make_arrays()
         # The agents' tick in one call, where the world's features are compiled (fused.py).
-        self._fused = fused.AGENT_PASSES.get(getattr(world, "FEATURE_KERNEL", None)) \
+        self._fused = AGENT_PASSES.get(getattr(world, "FEATURE_KERNEL", None)) \
             if fuse else None
         self._start()
 

@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "d0cf299906dcd46a"
+COMPILED_AGAINST = "c450228c8f910562"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:
@@ -81,7 +81,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
     for a in range(node_of.shape[0]):
         active[a] = True
         d = 0
-        while True:
+        while d < node_of.shape[1] - 1:  # the plan's depth (node_of has one spare level)
             here = node_of[a, d]
             first_column = nodes[here, N_COLS]
             for column in range(first_column, first_column + nodes[here, N_NCOLS]):

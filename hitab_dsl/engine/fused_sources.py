@@ -17,6 +17,9 @@ def sources_digest(paths=SOURCES) -> str:
     """The digest of the files fused.py's compiled code is made of (its cache holds their code,
     inlined or linked in)."""
     digest = hashlib.sha256()
-    for path in paths:
-        digest.update(Path(path).read_bytes())
+    try:
+        for path in paths:
+            digest.update(Path(path).read_bytes())
+    except OSError:  # no sources to compare (an install without them): never current
+        return "unreadable"
     return digest.hexdigest()[:16]

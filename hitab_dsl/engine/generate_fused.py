@@ -40,10 +40,13 @@ def level_block(source: str) -> str:
     walk) becomes ``break`` out of the fused loop's walk down the stack."""
     text = block(source, "level", "hitab_dsl/engine/kernels.py")
     ends = [line for line in text.splitlines() if line.strip() == "continue"]
-    if len(ends) != 1:
+    # One level in: under the basic-behavior test. A continue of an inner loop would become a
+    # wrong break, so there must be no other.
+    if ends != ["    continue"]:
         raise SystemExit("hitab_dsl/engine/kernels.py: the fused level block must end an "
-                         f"agent's walk with exactly one 'continue'; found {len(ends)}")
-    return "".join(line.replace("continue", "break") if line.strip() == "continue" else line
+                         "agent's walk with exactly one 'continue', one level in, and have no "
+                         f"other; found {len(ends)}")
+    return "".join("    break\n" if line == "    continue\n" else line
                    for line in text.splitlines(keepends=True))
 
 
@@ -141,7 +144,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
     for a in range(node_of.shape[0]):
         active[a] = True
         d = 0
-        while True:
+        while d < node_of.shape[1] - 1:  # the plan's depth (node_of has one spare level)
             here = node_of[a, d]
             first_column = nodes[here, N_COLS]
             for column in range(first_column, first_column + nodes[here, N_NCOLS]):

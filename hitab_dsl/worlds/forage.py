@@ -95,7 +95,8 @@ class ForageRuns:
     BEHAVIORS = tuple(FORAGE.behaviors)
     TARGETS = FORAGE.targets
     CONTROLLER_FEATURES = tuple(FORAGE.controller_features)
-    #: The compiled feature function an engine may inline (forage_kernels.feature_value).
+    #: The compiled features an engine may inline: the block of forage_kernels.feature_pairs
+    #: marked ``# fused: feature``, copied into hitab_dsl.engine.fused.
     FEATURE_KERNEL = "forage"
 
     def __init__(self, config: ForageConfig | None = None,
@@ -191,20 +192,19 @@ class ForageRuns:
         self._space_rows: list[tuple[int, np.ndarray, batch.Buffer, batch.Buffer]] = []
         for run in range(R):
             self._build_space(run)
-        # pymunk orders the bodies of every space built the same way alike: one scatter for all.
-        self._same_order = all(rows[0] == self._space_rows[0][0] and
-                               np.array_equal(rows[1], self._space_rows[0][1])
-                               for rows in self._space_rows)
-        # The velocity rows pymunk reads, in its order, each run's Buffer bound to its run's
-        # once (set_float_buf reads the array's current contents each time).
-        if self._same_order and R:
-            self._space_velocity = np.zeros((R, self._space_rows[0][0], 2))
-            rows_of = list(self._space_velocity)
-        else:
-            rows_of = [np.zeros((count, 2)) for count, *_ in self._space_rows]
-        for (_, _, write, _), velocity_rows in zip(self._space_rows, rows_of):
+        # Every space is built the same way, so pymunk walks their bodies in the same order:
+        # one velocity array for every run's rows (each run's Buffer bound to its row once;
+        # set_float_buf reads the array's current contents each time) and one scatter for
+        # every bulk read.
+        count, self._space_order = (self._space_rows[0][:2] if R
+                                    else (1, np.zeros(B, dtype=np.int64)))
+        for run, (other_count, other_order, _, _) in enumerate(self._space_rows):
+            if other_count != count or not np.array_equal(other_order, self._space_order):
+                raise RuntimeError(f"pymunk walks run {run}'s bodies in another order than "
+                                   "run 0's, though both spaces were built alike")
+        self._space_velocity = np.zeros((R, count, 2))
+        for (_, _, write, _), velocity_rows in zip(self._space_rows, self._space_velocity):
             write.set_float_buf(velocity_rows)
-        self._velocity_rows = rows_of
         # pymunk forgets a contact after this many steps without it (collision_persistence).
         self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
         self._refill()  # RandomDraw's numbers for the first ticks
@@ -268,19 +268,16 @@ class ForageRuns:
         bulk_reads: list = []
         dt = self.config.dt
         velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
-        if self._same_order:  # every run's velocity rows at once, for the bulk writes
-            order = self._space_rows[0][1]
-            self._space_velocity[:, order] = self._velocity.reshape(self.runs, B, 2)
+        # Every run's velocity rows at once, for the bulk writes.
+        self._space_velocity[:, self._space_order] = self._velocity.reshape(self.runs, B, 2)
         for run in self._step_runs[:stepping].tolist():
             first = run * B
             idle = not active[run]
-            count, order, write, read = self._space_rows[run]
+            write, read = self._space_rows[run][2:]
             bodies = self.bodies[run]
             space = self.spaces[run]
             w0, w1 = write_at[run], write_at[run + 1]
             if idle or w1 - w0 > WRITE_BODY_BY_BODY:
-                if not self._same_order:
-                    self._velocity_rows[run][order] = self._velocity[first:first + B]
                 batch.set_space_bodies(space, velocity_field, write)
             elif w1 > w0:
                 writes = self._writes[w0:w1].tolist()
@@ -298,14 +295,9 @@ class ForageRuns:
                     read_rows.append(row)
                     read_values.extend(bodies[row - first].position)
         if bulk_runs:  # every bulk read at once: one copy, one scatter
-            count, order = self._space_rows[bulk_runs[0]][:2]
             rows = np.frombuffer(b"".join(bulk_reads), dtype=np.float64)
-            rows = rows.reshape(len(bulk_runs), count, 2)
-            if self._same_order:
-                new_position.reshape(self.runs, B, 2)[bulk_runs] = rows[:, order]
-            else:
-                for i, run in enumerate(bulk_runs):
-                    new_position[run * B:(run + 1) * B] = rows[i, self._space_rows[run][1]]
+            rows = rows.reshape(len(bulk_runs), self._space_velocity.shape[1], 2)
+            new_position.reshape(self.runs, B, 2)[bulk_runs] = rows[:, self._space_order]
         if read_rows:
             new_position[read_rows] = np.array(read_values).reshape(-1, 2)
 
@@ -405,9 +397,10 @@ class ForageRuns:
             raise self.unknown_target(unknown)
 
     def feature_inputs(self, slots) -> tuple:
-        """What forage_kernels.feature_value reads besides the slot, the row and the engine's
-        parameters, in its order: for an engine that computes features in its own compiled loop
-        (hitab_dsl.engine.fused). Brings the nearest boxes up to date first."""
+        """What forage_kernels.feature_pairs reads besides the pairs, the engine's parameters and
+        its output, in its order: for an engine that computes the features in its own compiled
+        loop (hitab_dsl.engine.fused.forage_agents). Brings the nearest boxes up to date
+        first."""
         self.geometry()
         c = self.config
         return (*self._slot_spec(slots), self.agents_per_run, self._named, self._target_kind,

@@ -99,9 +99,10 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
                 dx = x - box_position[b0 + b, 0]
                 dy = y - box_position[b0 + b, 1]
                 squared = dx * dx + dy * dy
-                # Surely farther than reach (the margin dwarfs sqrt's rounding): it can be
-                # neither seen nor the answer, so the square root is not needed.
-                far = reach + box_radius[b] + 1e-9
+                # Surely farther than reach (the margin, relative, dwarfs the rounding of the
+                # squares and of sqrt at any scale): it can be neither seen nor the answer, so
+                # the square root is not needed.
+                far = (reach + box_radius[b]) * (1.0 + 1e-12) + 1e-9
                 if squared > far * far:
                     continue
                 edge = np.sqrt(squared) - box_radius[b]
@@ -308,7 +309,8 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
                     dy = box_position[b0 + c, 1] - y
                     squared = dx * dx + dy * dy
                     limit = r + box_radius[c] + contact_margin
-                    far = limit + 1e-9  # surely apart (the margin dwarfs sqrt's rounding):
+                    # Surely apart (the margin, relative, dwarfs the rounding at any scale):
+                    far = limit * (1.0 + 1e-12) + 1e-9
                     if squared > far * far:  # no square root needed
                         continue
                     touches = np.sqrt(squared) < limit
