@@ -201,8 +201,9 @@ class BatchedEngine:
         plan, c = self.plan, self.plan.controller
         return dict(
             tables=tuple(np.ascontiguousarray(t) for t in plan.tables), levels=self.levels,
-            c_features=c.features, c_feature_offsets=c.feature_offsets, c_refs=c.refs, c_derived=c.derived,
-            c_chains=c.chains, c_directives=c.directives, c_directive_args=c.directive_args,
+            c_features=c.features, c_feature_offsets=c.feature_offsets, c_refs=c.refs,
+            c_derived=c.derived, c_chains=c.chains, c_directives=c.directives,
+            c_directive_args=c.directive_args,
             node=self.node, state=self.state, child_flags=self.child_flags, pulsed=self.pulsed,
             entered=self.entered, raised_now=self.raised_now, params=self.params,
             last_flags=self.last_flags, features=self.features, stamp=self.stamp,

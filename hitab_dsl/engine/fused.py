@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "c450228c8f910562"
+COMPILED_AGAINST = "9d35b85ac5202f12"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:

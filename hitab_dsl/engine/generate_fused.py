@@ -26,7 +26,8 @@ TARGET = HERE / "fused.py"
 def block(source: str, name: str, where: str) -> str:
     """The lines between ``# fused: begin <name>`` and ``# fused: end <name>``, dedented."""
     lines = source.splitlines(keepends=True)
-    begin = [i for i, line in enumerate(lines) if line.strip().startswith(f"# fused: begin {name}")]
+    begin = [i for i, line in enumerate(lines)
+             if line.strip().startswith(f"# fused: begin {name}")]
     end = [i for i, line in enumerate(lines) if line.strip() == f"# fused: end {name}"]
     if len(begin) != 1 or len(end) != 1 or end[0] <= begin[0]:
         raise SystemExit(f"{where}: expected one '# fused: begin {name}' line and one "

@@ -797,8 +797,8 @@ def tick_controllers(b, positions, tick, draw_base):
 def begin_agents(b, tick):
     """Every agent active at the top of its stack; the (row, slot) pairs level 0 reads."""
     b.active[:] = True
-    return agent_demand(b.tables[0], b.tables[3], b.node, b.active, 0, b.stamp, tick, b.pair_rows,
-                        b.pair_slots)
+    return agent_demand(b.tables[0], b.tables[3], b.node, b.active, 0, b.stamp, tick,
+                        b.pair_rows, b.pair_slots)
 
 
 @njit(cache=True)
@@ -822,8 +822,8 @@ def agents_at_level(b, d, tick, draw_base):
 @njit(cache=True)
 def end_agents(b):
     """:func:`finish_agents`, and the flags become what controllers read next tick."""
-    finish_agents(b.tables[0], b.tables[1], b.node, b.state, b.child_flags, b.pulsed, b.entered,
-                  b.raised_now, b.leaf, b.flags)
+    finish_agents(b.tables[0], b.tables[1], b.node, b.state, b.child_flags, b.pulsed,
+                  b.entered, b.raised_now, b.leaf, b.flags)
     b.last_flags[:] = b.flags
 
 

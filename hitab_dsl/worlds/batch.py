@@ -67,9 +67,9 @@ class WorldBatch(Protocol):
     def advance(self) -> None:
         ...
 
-    # Optional: a world whose feature arithmetic is a compiled function the engine can inline
+    # Optional: a world whose compiled feature arithmetic the engine holds a copy of
     # (hitab_dsl.engine.fused) says which (``FEATURE_KERNEL``, a key of fused.AGENT_PASSES) and
-    # offers ``feature_inputs(slots)``, that function's inputs, and ``unknown_target(code)``,
+    # offers ``feature_inputs(slots)``, the arrays that copy reads, and ``unknown_target(code)``,
     # the error for a target it lacks. The engine then calls neither feature_pairs for the
     # agents nor any per-level method.
 

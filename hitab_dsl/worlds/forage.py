@@ -188,22 +188,19 @@ class ForageRuns:
         self._behavior_codes = np.zeros(0, dtype=np.int64)
         self.spaces: list[pymunk.Space] = []
         self.bodies: list[list[pymunk.Body]] = []
-        # Per run: bodies in pymunk's walk, each box's row in it, the write and read Buffers.
-        self._space_rows: list[tuple[int, np.ndarray, batch.Buffer, batch.Buffer]] = []
-        for run in range(R):
-            self._build_space(run)
+        self._space_buffers: list[tuple[batch.Buffer, batch.Buffer]] = []  # write, read
+        walks = [self._build_space(run) for run in range(R)]
         # Every space is built the same way, so pymunk walks their bodies in the same order:
         # one velocity array for every run's rows (each run's Buffer bound to its row once;
         # set_float_buf reads the array's current contents each time) and one scatter for
         # every bulk read.
-        count, self._space_order = (self._space_rows[0][:2] if R
-                                    else (1, np.zeros(B, dtype=np.int64)))
-        for run, (other_count, other_order, _, _) in enumerate(self._space_rows):
+        count, self._space_order = walks[0] if R else (1, np.zeros(B, dtype=np.int64))
+        for run, (other_count, other_order) in enumerate(walks):
             if other_count != count or not np.array_equal(other_order, self._space_order):
                 raise RuntimeError(f"pymunk walks run {run}'s bodies in another order than "
                                    "run 0's, though both spaces were built alike")
         self._space_velocity = np.zeros((R, count, 2))
-        for (_, _, write, _), velocity_rows in zip(self._space_rows, self._space_velocity):
+        for (write, _), velocity_rows in zip(self._space_buffers, self._space_velocity):
             write.set_float_buf(velocity_rows)
         # pymunk forgets a contact after this many steps without it (collision_persistence).
         self._idle_steps = int(self.spaces[0].collision_persistence) + 1 if R else 4
@@ -219,7 +216,9 @@ class ForageRuns:
 
     # ---- pymunk ------------------------------------------------------------------------------
 
-    def _build_space(self, run: int) -> None:
+    def _build_space(self, run: int) -> tuple[int, np.ndarray]:
+        """Run ``run``'s pymunk space, and how pymunk walks it: its body count and each box's
+        row in that walk."""
         c = self.config
         space = pymunk.Space()
         space.threads = 1
@@ -247,7 +246,8 @@ class ForageRuns:
         ids = np.frombuffer(buffer.int_buf(), dtype=np.uintp).copy()
         row_of = {int(i): r for r, i in enumerate(ids)}
         rows = np.array([row_of[body.id] for body in bodies], dtype=np.int64)
-        self._space_rows.append((len(ids), rows, batch.Buffer(), batch.Buffer()))
+        self._space_buffers.append((batch.Buffer(), batch.Buffer()))
+        return len(ids), rows
 
     def _physics(self, stepping: int, new_position: np.ndarray) -> None:
         """One pymunk step of each of the ``stepping`` runs that step: the velocities
@@ -273,7 +273,7 @@ class ForageRuns:
         for run in self._step_runs[:stepping].tolist():
             first = run * B
             idle = not active[run]
-            write, read = self._space_rows[run][2:]
+            write, read = self._space_buffers[run]
             bodies = self.bodies[run]
             space = self.spaces[run]
             w0, w1 = write_at[run], write_at[run + 1]
