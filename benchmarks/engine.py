@@ -16,7 +16,10 @@ which is what one core spends):
   and gathering than at the start (``--warm`` sets it).
 - ``reference``: the reference interpreter on the same work, and the ratio.
 - ``mesa``: agent-steps per second of benchmarks/mesa_forage.py (the same world and hand-coded
-  Forage in Mesa 3) against the engine's, alone and in a batch. Target: at least 150x.
+  Forage in Mesa 3) against the engine's, alone and in a batch of 20, measured in turn round
+  after round. Target: at least 150x. Then the budget that leaves an agent-step (Mesa's time
+  / 150) against the part of ours the world's own work takes (the nearest-box grid, the step,
+  pymunk's calls), before any agent decides.
 - ``scaling``: cost per agent-step at 625, 2,500 and 10,000 agents (arena and boxes scaled
   with the agents; FourLevel layouts with 1, 4 and 16 roots, and Forage alone). Target: the
   10,000-agent figure within 1.5x of the 625-agent one.
@@ -166,26 +169,85 @@ def reference(library, args, fast: dict[str, float]) -> None:
                   f"{t_ref / fast['Groups10x5']:,.0f}x", flush=True)
 
 
+class WorldClock:
+    """CPU time a ForageRuns spends in its own work: the nearest-box grid (``geometry``), the
+    step (``advance``) and, inside the step, pymunk (``_physics``). Wraps the instance's
+    methods, which the engine and the world itself call through the instance."""
+
+    PARTS = ("geometry", "advance", "_physics")
+
+    def __init__(self, world: ForageRuns):
+        self.seconds = dict.fromkeys(self.PARTS, 0.0)
+        for part in self.PARTS:
+            setattr(world, part, self._timed(part, getattr(world, part)))
+
+    def _timed(self, part, method):
+        def timed(*args):
+            start = time.process_time()
+            method(*args)
+            self.seconds[part] += time.process_time() - start
+        return timed
+
+
+def forage_batch(library, config, runs: int, ticks: int) -> tuple[float, dict[str, float]]:
+    """CPU seconds per agent-step of ``runs`` runs of Forage in one engine, and the world's
+    parts of it (WorldClock's, per agent-step)."""
+    seeds = run_seeds(1, runs)
+    world = ForageRuns(config, [w for w, _ in seeds])
+    engine = BatchedEngine(library, world, seeds=[d for _, d in seeds], hfa="Forage")
+    engine.run(50)
+    clock = WorldClock(world)
+    start = time.process_time()
+    engine.run(ticks)
+    steps = ticks * runs * config.agents
+    return ((time.process_time() - start) / steps,
+            {part: t / steps for part, t in clock.seconds.items()})
+
+
 def mesa(library, args) -> None:
+    """Mesa's model and the engine (one run, and a batch of 20) measured in turn, round after
+    round, so that the machine's phase falls on both sides of each ratio. Then what 150x
+    leaves an agent-step, against what the world's own work takes of ours."""
     try:
         import mesa_forage
     except SystemExit as missing:
         print(f"mesa: {missing}")
         return
     config = load_config(WORLDS / "exp3.toml")
-    rates = [mesa_forage.agent_steps_per_second(config, max(args.ticks // 5, 100))[0]
-             for _ in range(args.repeats)]
-    theirs = statistics.median(rates)
-    print(f"mesa {mesa_forage.mesa.__version__} exp3 Forage, 625 agents: {theirs:12,.0f} "
-          f"agent-steps/s", flush=True)
-    for runs in (1, 20):
-        t = median_per_tick(lambda: Simulation(library, config, hfa="Forage", seed=1, runs=runs,
-                                               engine="batched"),
-                            max(args.ticks // max(runs // 4, 1), 50), args.repeats)
-        ours = config.agents * runs / t
+    batches = (1, 20)
+    theirs: list[float] = []  # seconds per agent-step
+    ours: dict[int, list[float]] = {runs: [] for runs in batches}
+    world: dict[str, list[float]] = {part: [] for part in WorldClock.PARTS}
+    ratios: dict[int, list[float]] = {runs: [] for runs in batches}
+    for _ in range(args.repeats):
+        theirs.append(1 / mesa_forage.agent_steps_per_second(config,
+                                                             max(args.ticks // 5, 100))[0])
+        for runs in batches:
+            t, parts = forage_batch(library, config, runs,
+                                    max(args.ticks // max(runs // 4, 1), 50))
+            ours[runs].append(t)
+            ratios[runs].append(theirs[-1] / t)
+            if runs == batches[-1]:
+                for part, value in parts.items():
+                    world[part].append(value)
+    mesa_step = statistics.median(theirs)
+    print(f"mesa {mesa_forage.mesa.__version__} exp3 Forage, 625 agents: {1 / mesa_step:12,.0f} "
+          f"agent-steps/s ({mesa_step * 1e6:.1f} us an agent-step)", flush=True)
+    for runs in batches:
+        t = statistics.median(ours[runs])
         print(f"batched exp3 Forage, {runs:3d} run(s) ({config.agents * runs} agents): "
-              f"{ours:12,.0f} agent-steps/s: {ours / theirs:5.0f}x Mesa (target 150)",
-              flush=True)
+              f"{1 / t:12,.0f} agent-steps/s, {t * 1e9:4.0f} ns an agent-step: "
+              f"{statistics.median(ratios[runs]):5.0f}x Mesa (target 150; median of the "
+              f"rounds' ratios, {min(ratios[runs]):.0f}-{max(ratios[runs]):.0f})", flush=True)
+    grid, advance, pymunk = (statistics.median(world[part]) for part in WorldClock.PARTS)
+    t = statistics.median(ours[batches[-1]])
+    budget = mesa_step / 150
+    print(f"mesa budget: 150x Mesa leaves {budget * 1e9:.0f} ns an agent-step. In the batch of "
+          f"{batches[-1]}, the world's own work takes {(grid + advance) * 1e9:.0f} ns of our "
+          f"{t * 1e9:.0f} (the nearest-box grid {grid * 1e9:.0f}, the step {advance * 1e9:.0f}, "
+          f"pymunk's calls {pymunk * 1e9:.0f} of it), {(grid + advance) / budget:.0%} of the "
+          f"budget before any agent decides; the agents' pass and the engine "
+          f"{(t - grid - advance) * 1e9:.0f}", flush=True)
 
 
 FOUR_LEVELS = """
