@@ -1,5 +1,5 @@
 """`hitab run CONFIG --library LIB (--hfa NAME | --layout NAME) [--steps N] [--seed S]
-[--render OUT] [--every K] [--engine batched|reference]`.
+[--render OUT] [--every K] [--engine batched|reference] [--specialize auto|yes|no]`.
 
 The config's ``world`` key picks the world: the foraging world (the default) or the patrol
 world (``world = "patrol"``). Runs one agent HFA on every agent (``--hfa``: each agent on its
@@ -7,7 +7,9 @@ own, no controllers), or a hierarchy layout of the library (``--layout``: contro
 groups of agents; the world's agent count must be the layout's), through
 :class:`~hitab_dsl.engine.simulation.Simulation`: on the batched engine by default, or on the
 reference interpreter with ``--engine reference`` (or when the batched engine cannot run the
-library: said once on standard error, with the reason). Both give the same run. It prints a
+library: said once on standard error, with the reason). Both give the same run.
+``--specialize`` (auto by default) runs the batched engine's pass written out for this library
+(hitab_dsl.engine.specialize): the same run, faster, after a compile the first time. It prints a
 progress line every 10% (standard error) and the metric (standard output):
 for the foraging world the boxes collected at the end and the collected-over-time at 10 evenly
 spaced ticks; for the patrol world the intruders captured, each one's time to capture, the
@@ -36,6 +38,16 @@ from hitab_dsl.cli.common import (InputPath, library_around, load_usable_library
 
 RENDER_FORMATS = (".png", ".gif", ".mp4")
 DEFAULT_STEPS = 1000
+
+
+def _specialize(choice: str, agent_steps: int, is_patrol: bool) -> bool | str:
+    """--specialize as Simulation's ``specialize``: auto writes out a pass only where the world
+    has one to write (the foraging world) and the run repays the compile."""
+    from hitab_dsl.engine.specialize import worth_specializing
+
+    if choice == "auto":
+        return True if not is_patrol and worth_specializing(agent_steps) else "cached"
+    return choice == "yes"
 
 
 def metric_ticks(steps: int, points: int = 10) -> list[int]:
@@ -67,9 +79,15 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.option("--engine", type=click.Choice(["batched", "reference"]), default=None,
               help="The batched engine (the default, where it can run the library) or the "
                    "reference interpreter; both give the same run.")
+@click.option("--specialize", type=click.Choice(["auto", "yes", "no"]), default="auto",
+              show_default=True,
+              help="Run the batched engine's pass written out for this library (the same run, "
+                   "about a fifth faster, after a 10-30 s compile the first time a machine "
+                   "sees it). auto: for runs long enough to repay the compile, or when it is "
+                   "compiled already.")
 def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: str | None,
         steps: int, seed: int | None, render_path: str | None, every: int, rays: bool,
-        engine: str | None) -> int:
+        engine: str | None, specialize: str) -> int:
     """Run an agent HFA or a hierarchy layout in a world; report its metric.
 
     With --hfa every agent runs its own copy of the HFA, independently. With --layout the
@@ -156,7 +174,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     try:
         is_patrol = isinstance(config, PatrolConfig)
         sim = Simulation(lib, config, hfa=hfa_name, layout=layout_name, seed=shown_seed,
-                         engine=engine or "auto")
+                         engine=engine or "auto",
+                         specialize=_specialize(specialize, steps * config.agents, is_patrol))
     except (PlacementError, patrol.PlacementError) as error:
         click.echo(f"error: {error}", err=True)
         return 1

@@ -35,7 +35,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from hitab_dsl.engine import arrays, kernels
+from hitab_dsl.engine import arrays, kernels, specialize
 from hitab_dsl.engine.plan import ARGMAX, SAMPLE, Plan, build_plan
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import ControllerRecord, HierarchyStep
@@ -46,7 +46,7 @@ from hitab_dsl.runtime.interpreter import (
     RuntimeFault,
     StepRecord,
 )
-from hitab_dsl.runtime.protocol import World
+from hitab_dsl.runtime.protocol import UnknownPrimitive, World
 from hitab_dsl.worlds.batch import ProtocolRuns, WorldBatch, decode
 
 try:  # generated from kernels.py: an old copy may name what kernels.py no longer has
@@ -75,13 +75,18 @@ class BatchedEngine:
     ``"argmax"``. With ``record=True`` :meth:`step` returns each run's records, the same
     objects the reference interpreter returns (slow: for tests and tools). ``fuse=False`` keeps
     the level-by-level agent pass even where the world's features can be inlined (fused.py):
-    the same numbers, for tests that compare the two."""
+    the same numbers, for tests that compare the two. ``specialize=True`` runs the fused pass
+    written out for this plan (specialize.py: the same numbers, faster, after a compile of
+    10-30 s the first time a machine sees the plan); where it cannot, a warning says why and
+    the fused pass runs. ``specialize="cached"`` does so only if this machine has the plan's
+    pass already (no compile, no warning). ``specialized`` says which ran."""
 
     def __init__(self, library: m.Library | Program, worlds: WorldBatch | World | Sequence[World],
                  *, hfa: str | None = None, arguments: Mapping[str, str | float | bool] | None = None,
                  layout: str | None = None, runs: Mapping[int, str] | None = None,
                  seeds: Sequence[Seed] | Seed = 0, leaves: str = "sample",
-                 draws: str = "block", record: bool = False, fuse: bool = True):
+                 draws: str = "block", record: bool = False, fuse: bool = True,
+                 specialize: bool | str = False):
         if leaves not in ("sample", "argmax"):
             raise ValueError(f"The 'leaves' parameter of BatchedEngine must be 'sample' or "
                              f"'argmax'. Got {leaves!r} instead.")
@@ -191,7 +196,37 @@ class BatchedEngine:
         # The agents' tick in one call, where the world's features are compiled (fused.py).
         self._fused = AGENT_PASSES.get(getattr(world, "FEATURE_KERNEL", None)) \
             if fuse else None
+        self.specialized = False
+        if specialize not in (True, False, "cached"):
+            raise ValueError(f"The 'specialize' parameter of BatchedEngine must be True, False "
+                             f"or 'cached'. Got {specialize!r} instead.")
+        if specialize:
+            self._specialize(only_cached=specialize == "cached")
         self._start()
+
+    def _specialize(self, only_cached: bool) -> None:
+        """The fused pass written out for this plan, where there is a fused pass."""
+        why = None
+        if self._fused is None:
+            if only_cached:
+                return
+            why = ("only the fused agent pass is specialized, and this world has none"
+                   if getattr(self.world, "FEATURE_KERNEL", None) is None
+                   else "the fused agent pass is off (fuse=False, or fused.py is stale)")
+        else:
+            try:
+                codes = self.world.feature_codes(self.plan.slots)  # type: ignore[attr-defined]
+                if only_cached and not specialize.is_cached(self.plan.tables, codes):
+                    return
+                self._fused = specialize.specialized_pass(self.plan.tables, codes)
+                self.specialized = True
+            except UnknownPrimitive:
+                return  # the first tick names the missing feature, as without specializing
+            except specialize.NotSpecialized as error:
+                why = str(error)
+        if why is not None:
+            warnings.warn(f"not specialized: {why}; the batched engine runs its general pass "
+                          "(the same numbers)", RuntimeWarning, stacklevel=3)
 
     def _make_arrays(self):
         """The arrays as the kernels take them: one argument instead of forty (arrays.py)."""

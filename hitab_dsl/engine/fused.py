@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "9d35b85ac5202f12"
+COMPILED_AGAINST = "aeeb7b509fd9d34d"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:
@@ -83,6 +83,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
         d = 0
         while d < node_of.shape[1] - 1:  # the plan's depth (node_of has one spare level)
             here = node_of[a, d]
+            # specialize: begin columns (specialize.py writes this part per plan)
             first_column = nodes[here, N_COLS]
             for column in range(first_column, first_column + nodes[here, N_NCOLS]):
                 if cols[column, 0] == REF_SLOT:  # a world feature: computed once a tick
@@ -150,6 +151,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                     x[j] = features[a, ref]
                 else:  # REF_FLAG: raised by the current state's behavior last tick
                     x[j] = 1.0 if ((child_flags[a, d] >> ref) & 1) != 0 else 0.0
+            # specialize: end columns (specialize.py replaces fused.py's copy up to here)
             if record:
                 for j in range(nc):
                     rec_x[a, d, j] = x[j]
@@ -159,6 +161,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
             # both (not a helper) because a call with this many arrays costs more than the
             # decision itself (numba's reference counts).
             g = nodes[n, N_STATES] + s
+            # specialize: begin rules (specialize.py writes fused.py's copy as comparisons)
             target = -1
             rule0 = nodes[n, N_ANY]
             for r in range(rule0, rule0 + nodes[n, N_NANY]):
@@ -171,6 +174,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                     if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
                         target = rules[r, 2]
                         break
+            # specialize: end rules
             if target < 0:
                 t = states[g, S_TREE]
                 if t < 0:

@@ -147,6 +147,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
         d = 0
         while d < node_of.shape[1] - 1:  # the plan's depth (node_of has one spare level)
             here = node_of[a, d]
+            # specialize: begin columns (specialize.py writes this part per plan)
             first_column = nodes[here, N_COLS]
             for column in range(first_column, first_column + nodes[here, N_NCOLS]):
                 if cols[column, 0] == REF_SLOT:  # a world feature: computed once a tick

@@ -306,6 +306,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
                 x[j] = features[a, ref]
             else:  # REF_FLAG: raised by the current state's behavior last tick
                 x[j] = 1.0 if ((child_flags[a, d] >> ref) & 1) != 0 else 0.0
+        # specialize: end columns (specialize.py replaces fused.py's copy up to here)
         if record:
             for j in range(nc):
                 rec_x[a, d, j] = x[j]
@@ -315,6 +316,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
         # both (not a helper) because a call with this many arrays costs more than the
         # decision itself (numba's reference counts).
         g = nodes[n, N_STATES] + s
+        # specialize: begin rules (specialize.py writes fused.py's copy as comparisons)
         target = -1
         rule0 = nodes[n, N_ANY]
         for r in range(rule0, rule0 + nodes[n, N_NANY]):
@@ -327,6 +329,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
                 if holds(code_i, code_f, rules[r, 0], rules[r, 1], x, flags, stack):
                     target = rules[r, 2]
                     break
+        # specialize: end rules
         if target < 0:
             t = states[g, S_TREE]
             if t < 0:

@@ -63,7 +63,8 @@ class Simulation:
                  layout: str | None = None, seed: int | np.random.SeedSequence = 0,
                  runs: int | Sequence[int] = 1,
                  engine: str = "auto", leaves: str = "sample",
-                 substitute: Mapping[str, str] | None = None):
+                 substitute: Mapping[str, str] | None = None,
+                 specialize: bool | str = False):
         if engine not in ENGINES:
             raise ValueError(f"The 'engine' parameter of Simulation must be one of "
                              f"{', '.join(ENGINES)}. Got {engine!r} instead.")
@@ -78,6 +79,7 @@ class Simulation:
         self.indices = list(range(runs)) if isinstance(runs, int) else list(runs)
         self.hfa, self.layout, self.arguments = hfa, layout, dict(arguments or {})
         self.leaves = leaves
+        self.specialize = specialize  # BatchedEngine's: the pass written out for the plan
         self.fallback: str | None = None  # why ``auto`` chose the reference engine
         self.engine = "reference"
         self._batched: BatchedEngine | None = None
@@ -104,7 +106,7 @@ class Simulation:
             batch = ForageRuns(self.config, world_seeds)
         return BatchedEngine(self.program, batch, hfa=self.hfa, arguments=self.arguments,
                              layout=self.layout, seeds=[d for _, d in self.seeds],
-                             leaves=self.leaves)
+                             leaves=self.leaves, specialize=self.specialize)
 
     def _make_reference(self, world_seed, decisions):
         world = (PatrolWorld(self.config, seed=world_seed) if isinstance(self.config, PatrolConfig)

@@ -87,8 +87,19 @@ def tasks(experiment: Experiment, done: set[tuple[str, int]]) -> list[dict[str, 
                         "layout": treatment.layout, "hfa": treatment.hfa,
                         "arguments": treatment.arguments, "behaviors": treatment.behaviors,
                         "config_hash": treatment.digest(),
+                        "specialize": _worth_specializing(experiment, treatment),
                         "key": f"{experiment.name}/{treatment.name}/{runs[0]}-{runs[-1]}"})
     return out
+
+
+def _worth_specializing(experiment: Experiment, treatment) -> bool:
+    """Whether a treatment's runs repay writing out and compiling its pass (every task of the
+    treatment shares the compiled code, on every worker of the machine)."""
+    from hitab_dsl.engine.specialize import worth_specializing
+    from hitab_dsl.worlds.config import ForageConfig
+
+    return isinstance(treatment.world, ForageConfig) and worth_specializing(
+        experiment.runs * experiment.steps * treatment.agents)
 
 
 def task_name(task: dict[str, Any]) -> str:
@@ -147,6 +158,7 @@ def _simulation(task: dict[str, Any]):
     seed = np.random.SeedSequence(task["seed"], spawn_key=tuple(task["spawn"]))
     return Simulation(library, config, layout=task["layout"], hfa=task["hfa"],
                       arguments=task["arguments"] or None, seed=seed, runs=task["runs"],
+                      specialize=True if task.get("specialize") else "cached",
                       substitute=substitute)
 
 

@@ -69,9 +69,11 @@ class WorldBatch(Protocol):
 
     # Optional: a world whose compiled feature arithmetic the engine holds a copy of
     # (hitab_dsl.engine.fused) says which (``FEATURE_KERNEL``, a key of fused.AGENT_PASSES) and
-    # offers ``feature_inputs(slots)``, the arrays that copy reads, and ``unknown_target(code)``,
-    # the error for a target it lacks. The engine then calls neither feature_pairs for the
-    # agents nor any per-level method.
+    # offers ``feature_inputs(slots)``, the arrays that copy reads, ``feature_codes(slots)``,
+    # each slot's feature code (the first of those arrays, without bringing anything up to
+    # date: a specialized pass writes them in as constants, hitab_dsl.engine.specialize), and
+    # ``unknown_target(code)``, the error for a target it lacks. The engine then calls neither
+    # feature_pairs for the agents nor any per-level method.
 
 
 def decode(code: float, kind: str, targets: Sequence[str]) -> ArgumentValue:

@@ -68,6 +68,9 @@ CONTACT_MARGIN = 1e-6
 #: the velocity it would be given (zero), and a body not read has not moved.
 WRITE_BODY_BY_BODY = 1
 READ_BODY_BY_BODY = 3
+#: Up to this many bodies read one by one go into the new positions item by item, more
+#: through one array (the same floats either way).
+SCATTER_BY_ROW = 8
 #: RandomDraw reads each run's generator this many ticks ahead.
 DRAW_CHUNK = 64
 
@@ -170,10 +173,8 @@ class ForageRuns:
         self._pending = np.zeros(R * B, dtype=bool)  # moved by hand: read after the next step
         self._write = np.zeros(R * B, dtype=bool)
         self._read = np.zeros(R * B, dtype=bool)
-        # What the physics loop touches, as lists by run (forage_kernels.touch_lists).
-        self._step_runs = np.zeros(R, dtype=np.int64)
-        self._write_at = np.zeros(R + 1, dtype=np.int64)
-        self._read_at = np.zeros(R + 1, dtype=np.int64)
+        # What the physics loop does, a row per stepping run (forage_kernels.touch_lists).
+        self._step_plan = np.zeros((R + 1, 7), dtype=np.int64)
         self._writes = np.zeros(max(R * B, 1), dtype=np.int64)
         self._reads = np.zeros(max(R * B, 1), dtype=np.int64)
         self._write_velocity = np.zeros((max(R * B, 1), 2))
@@ -256,50 +257,52 @@ class ForageRuns:
         idle steps that let pymunk forget old contacts (then nothing moves, but nothing is
         assumed).
 
-        What to touch comes from prepare_step as lists for all runs (touch_lists), read here as
-        Python numbers: this loop is the world's only per-run Python, and with numpy calls on
-        each run's slice it was half of a tick in a batch of 100 runs."""
+        What to do comes from prepare_step as one table for all runs (touch_lists), read here
+        as Python numbers with one ``tolist``: this loop is the world's only per-run Python,
+        and each numpy call in it cost several microseconds a tick (an exp3 tick spent a tenth
+        of itself here when it made ten)."""
         B = self.boxes
-        write_at, read_at = self._write_at.tolist(), self._read_at.tolist()
-        active = self._active.tolist()
+        *plan, (n_writes, n_reads, *_) = self._step_plan[:stepping + 1].tolist()
+        writes = self._writes[:n_writes].tolist()
+        write_velocity = self._write_velocity[:n_writes].tolist()
+        reads = self._reads[:n_reads].tolist()
         read_rows: list[int] = []
         read_values: list[float] = []
         bulk_runs: list[int] = []  # runs read in bulk: their boxes' rows, in pymunk's order
         bulk_reads: list = []
         dt = self.config.dt
         velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
-        # Every run's velocity rows at once, for the bulk writes.
-        self._space_velocity[:, self._space_order] = self._velocity.reshape(self.runs, B, 2)
-        for run in self._step_runs[:stepping].tolist():
-            first = run * B
-            idle = not active[run]
+        for run, how_write, w0, w1, how_read, r0, r1 in plan:
             write, read = self._space_buffers[run]
-            bodies = self.bodies[run]
             space = self.spaces[run]
-            w0, w1 = write_at[run], write_at[run + 1]
-            if idle or w1 - w0 > WRITE_BODY_BY_BODY:
+            if how_write == 2:  # touch_lists filled the run's row of _space_velocity
                 batch.set_space_bodies(space, velocity_field, write)
-            elif w1 > w0:
-                writes = self._writes[w0:w1].tolist()
-                for body, velocity in zip(writes, self._write_velocity[w0:w1].tolist()):
-                    bodies[body - first].velocity = velocity
+            elif how_write:
+                bodies = self.bodies[run]
+                for j in range(w0, w1):
+                    bodies[writes[j]].velocity = write_velocity[j]
             space.step(dt)
-            r0, r1 = read_at[run], read_at[run + 1]
-            if idle or r1 - r0 > READ_BODY_BY_BODY:
+            if how_read == 2:
                 read.clear()
                 batch.get_space_bodies(space, position_field, read)
                 bulk_runs.append(run)
                 bulk_reads.append(read.float_buf())  # valid until this Buffer's next use
-            else:  # x, y flat: numpy converts a list of floats 5x faster than one of Vec2d
-                for row in self._reads[r0:r1].tolist():
+            elif how_read:  # x, y flat: numpy converts a list of floats 5x faster than Vec2d
+                bodies = self.bodies[run]
+                first = run * B
+                for row in reads[r0:r1]:
                     read_rows.append(row)
                     read_values.extend(bodies[row - first].position)
         if bulk_runs:  # every bulk read at once: one copy, one scatter
             rows = np.frombuffer(b"".join(bulk_reads), dtype=np.float64)
             rows = rows.reshape(len(bulk_runs), self._space_velocity.shape[1], 2)
             new_position.reshape(self.runs, B, 2)[bulk_runs] = rows[:, self._space_order]
-        if read_rows:
+        if len(read_rows) > SCATTER_BY_ROW:
             new_position[read_rows] = np.array(read_values).reshape(-1, 2)
+        else:  # a few: numpy's item assignment costs less than building an array
+            for i, row in enumerate(read_rows):
+                new_position[row, 0] = read_values[2 * i]
+                new_position[row, 1] = read_values[2 * i + 1]
 
     def set_box(self, run: int, box: int, position) -> None:
         """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""
@@ -408,6 +411,11 @@ class ForageRuns:
                 self.nearest, self.nearest_edge, self.draw, self.deposit, c.sight,
                 MISSING_DISTANCE, self.boxes)
 
+    def feature_codes(self, slots) -> np.ndarray:
+        """Each slot's feature code, as feature_inputs gives it (a library naming a feature
+        this world lacks: UnknownPrimitive)."""
+        return self._slot_spec(slots)[0]
+
     def unknown_target(self, code: int) -> UnknownPrimitive:
         """The error for target code ``code``, which a feature named and this world lacks."""
         return UnknownPrimitive("target", self._target_names[code], self.TARGETS)
@@ -478,8 +486,9 @@ class ForageRuns:
                                   self.deposit, c.dt, self._velocity, self._pulling,
                                   CONTACT_MARGIN, self._dirty, self._pending, self._write,
                                   self._read, self._active, self._idle, self._idle_steps,
-                                  self._stepping, self._step_runs, self._write_at, self._writes,
-                                  self._write_velocity, self._read_at, self._reads,
+                                  self._stepping, WRITE_BODY_BY_BODY, READ_BODY_BY_BODY,
+                                  self._space_order, self._space_velocity, self._step_plan,
+                                  self._writes, self._write_velocity, self._reads,
                                   self._trig_heading, self._cos_heading, self._sin_heading)
         new_position = self.box_position
         if stepping:

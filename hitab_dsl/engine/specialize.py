@@ -1,0 +1,257 @@
+"""The fused agent pass written out for one plan: its rules as comparisons, its features as
+straight-line code.
+
+fused.py's pass reads the plan as data on every decision: which columns a node has, which
+feature each column is, and each rule as postfix code that ``kernels.holds`` interprets. For
+one plan all of that is fixed, so this module writes the pass again with it as code: per node,
+its columns (each world feature's code a constant, so the compiler drops the branches of the
+other features), and per (node, state), its ``any`` rules and its own rules as Python
+comparisons (``x[2] < 4.0``) instead of bytecode. Trees, flags, entering, behaviors and records
+stay as fused.py has them. The arithmetic is the same: the same comparisons of the same
+float64 numbers, in the same order, the same feature code. Measured (benchmarks/engine.py
+``--only specialize``): a batch of Forage runs about 20% faster a tick, exp3 about 13%.
+
+The source holds only numbers from the plan (codes, counts, thresholds written with ``repr``,
+which reads back as the same float), never a name from a library, so loading a library still
+runs no code of its own. It is written to a cache folder (``HITAB_CACHE_DIR``, else
+``$XDG_CACHE_HOME/hitab_dsl`` or ``~/.cache/hitab_dsl``) as ``pass_<digest>.py``, the digest
+being its own text's; numba caches its machine code next to it, so a plan compiles once per
+machine (about 10-15 s) and loads in under a second after. Any change to fused.py, and so to
+the kernels it copies, or to the plan gives another text and another file.
+
+Compiling costs more than short runs save, so the engine specializes only when asked
+(``BatchedEngine(..., specialize=True)``); :func:`worth_specializing` is the rule the CLI and
+the experiment runner use.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import textwrap
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from hitab_dsl.atomic import atomic_write
+from hitab_dsl.engine import plan as p
+
+FUSED = Path(__file__).resolve().parent / "fused.py"
+#: Specialize a run (or a treatment's runs, which share the compiled pass) from this many
+#: agent-steps: the compile (10-15 s) costs about what 20% of 3e8 agent-steps saves.
+SPECIALIZE_FROM = 300_000_000
+COMPARISONS = ("<", "<=", ">", ">=", "==", "!=")
+
+
+class NotSpecialized(RuntimeError):
+    """Why a pass could not be written for a plan (the engine then runs fused.py's)."""
+
+
+def cache_dir() -> Path:
+    """Where the written passes and their compiled code live."""
+    if os.environ.get("HITAB_CACHE_DIR"):
+        return Path(os.environ["HITAB_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "hitab_dsl"
+
+
+def worth_specializing(agent_steps: int, *, cached: bool = False) -> bool:
+    """Whether a run of ``agent_steps`` (agents x ticks x runs sharing the pass) should be
+    specialized: when the compile is already cached, or when the run is long enough to repay
+    it."""
+    return cached or agent_steps >= SPECIALIZE_FROM
+
+
+# ---- the source --------------------------------------------------------------------------------
+
+
+def _number(value: float) -> str:
+    """A float64 as source that reads back as exactly that float."""
+    value = float(value)
+    if math.isnan(value):
+        return "np.nan"
+    if math.isinf(value):
+        return "np.inf" if value > 0 else "-np.inf"
+    return repr(value)
+
+
+def rule_expression(code_i: np.ndarray, code_f: np.ndarray, start: int, length: int) -> str:
+    """The postfix condition ``code[start:start+length]`` (kernels.holds) as one Python
+    expression over ``x`` and ``flags``, with holds' results for every input."""
+    stack: list[str] = []
+    for q in range(start, start + length):
+        op, a, b = (int(v) for v in code_i[q])
+        if op == p.OP_CONST:
+            stack.append("True" if a != 0 else "False")
+        elif op == p.OP_RAISED:
+            stack.append(f"(((flags >> {a}) & 1) != 0)")
+        elif op == p.OP_TEST:
+            stack.append(f"(x[{a}] != 0.0)")
+        elif op == p.OP_MEMBER:
+            stack.append(f"(0 <= int(x[{a}]) < 63 and (({b} >> int(x[{a}])) & 1) != 0)")
+        elif op == p.OP_CMP:
+            if not 0 <= b < len(COMPARISONS):
+                raise NotSpecialized(f"comparison code {b} at {q}")
+            stack.append(f"(x[{a}] {COMPARISONS[b]} {_number(code_f[q])})")
+        elif op == p.OP_NOT:
+            stack[-1] = f"(not {stack[-1]})"
+        elif op in (p.OP_AND, p.OP_OR):
+            operands = stack[len(stack) - a:] if a else []
+            del stack[len(stack) - a:]
+            word, empty = (" and ", "True") if op == p.OP_AND else (" or ", "False")
+            stack.append(f"({word.join(operands)})" if operands else empty)
+        else:
+            raise NotSpecialized(f"operation code {op} at {q}")
+    if len(stack) != 1:
+        raise NotSpecialized(f"a condition at {start} leaves {len(stack)} values")
+    return stack[0]
+
+
+def _rules(tables) -> list[str]:
+    """Per (node, state) group with rules: the first that holds names the target (S3)."""
+    nodes, states, _, _, rules, code_i, code_f = tables[:7]
+    lines = ["target = -1"]
+    first = True
+    for n in range(nodes.shape[0]):
+        any_rules = range(int(nodes[n, p.N_ANY]), int(nodes[n, p.N_ANY] + nodes[n, p.N_NANY]))
+        for s in range(int(nodes[n, p.N_NSTATES])):
+            g = int(nodes[n, p.N_STATES]) + s
+            own = range(int(states[g, p.S_RULES]), int(states[g, p.S_RULES] +
+                                                        states[g, p.S_NRULES]))
+            conditions = [(rule_expression(code_i, code_f, int(rules[r, 0]), int(rules[r, 1])),
+                           int(rules[r, 2])) for r in (*any_rules, *own)]
+            if not conditions:
+                continue
+            lines.append(f"{'if' if first else 'elif'} g == {g}:")
+            first = False
+            for k, (condition, target) in enumerate(conditions):
+                lines.append(f"    {'if' if k == 0 else 'elif'} {condition}:")
+                lines.append(f"        target = {target}")
+    return lines
+
+
+def _columns(tables, slot_codes: np.ndarray, feature: str) -> list[str]:
+    """Per node, its feature columns into ``x`` (S2), each world feature computed where first
+    read this tick with its code a constant; then ``n`` and ``nc`` as fused.py has them."""
+    nodes, _, _, cols = tables[:4]
+    body = [line for line in feature.splitlines() if line.strip() != "feature = slot_feature[j]"]
+    if len(body) != len(feature.splitlines()) - 1:
+        raise NotSpecialized("forage_kernels.py's feature block does not begin with "
+                             "'feature = slot_feature[j]'")
+    lines = []
+    for n in range(nodes.shape[0]):
+        c0, nc = int(nodes[n, p.N_COLS]), int(nodes[n, p.N_NCOLS])
+        lines.append(f"{'if' if n == 0 else 'elif'} here == {n}:")
+        lines.append(f"    nc = {nc}")
+        for k in range(nc):
+            kind, ref = int(cols[c0 + k, 0]), int(cols[c0 + k, 1])
+            if kind == p.REF_SLOT:
+                lines += [f"    if stamp[a, {ref}] != tick:",
+                          f"        stamp[a, {ref}] = tick",
+                          f"        j = {ref}",
+                          f"        feature = {int(slot_codes[ref])}",
+                          *("        " + line for line in body),
+                          f"        features[a, {ref}] = value",
+                          f"    x[{k}] = features[a, {ref}]"]
+            else:  # REF_FLAG: raised by the current state's behavior last tick
+                lines.append(f"    x[{k}] = 1.0 if ((child_flags[a, d] >> {ref}) & 1) != 0 "
+                             "else 0.0")
+    lines += ["else:", "    nc = 0", "n = here"]
+    return lines
+
+
+def _between(text: str, begin: str, end: str) -> tuple[int, int, str]:
+    """The span of the lines from the one holding ``begin`` to the one before ``end``, and the
+    first one's indent."""
+    if text.count(begin) != 1 or text.count(end) != 1:
+        raise NotSpecialized(f"fused.py has not one '{begin}' and one '{end}'")
+    start = text.rindex("\n", 0, text.index(begin)) + 1
+    stop = text.rindex("\n", 0, text.index(end)) + 1
+    indent = text[start:text.index(begin)]
+    if stop <= start:
+        raise NotSpecialized(f"fused.py has '{end}' before '{begin}'")
+    return start, stop, indent
+
+
+def render(tables, slot_codes: np.ndarray, fused_text: str | None = None,
+           feature_text: str | None = None) -> str:
+    """The specialized pass's module source, for a plan's tables and its world's slot codes."""
+    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS
+    from hitab_dsl.engine.generate_fused import block
+
+    try:
+        text = FUSED.read_text(encoding="utf-8") if fused_text is None else fused_text
+    except OSError as error:
+        raise NotSpecialized(f"cannot read {FUSED}: {error.strerror or error}") from None
+    if feature_text is None:
+        try:
+            feature_text = block(FORAGE_KERNELS.read_text(encoding="utf-8"), "feature",
+                                 "hitab_dsl/worlds/forage_kernels.py")
+        except (OSError, SystemExit) as error:  # the generator's way to name a marker
+            raise NotSpecialized(str(error)) from None
+    start, stop, indent = _between(text, "# specialize: begin rules", "# specialize: end rules")
+    text = text[:start] + textwrap.indent("\n".join(_rules(tables)) + "\n", indent) + \
+        text[stop:]
+    start, stop, indent = _between(text, "# specialize: begin columns",
+                                   "# specialize: end columns")
+    text = text[:start] + textwrap.indent("\n".join(_columns(tables, slot_codes,
+                                                             feature_text)) + "\n", indent) + \
+        text[stop:]
+    if "@njit(cache=CURRENT)" not in text or not text.startswith('"""'):
+        raise NotSpecialized("fused.py is not what generate_fused.py writes")
+    text = text.replace("@njit(cache=CURRENT)", "@njit(cache=True)")
+    header = ('"""The fused agent pass for one plan (written by hitab_dsl/engine/specialize.py '
+              'from fused.py; a cache file: deleting it costs a compile)."""\n')
+    return header + text[text.index('"""', 3) + 3:]
+
+
+# ---- the cache -----------------------------------------------------------------------------------
+
+
+_LOADED: dict[str, Callable] = {}
+
+
+def cached_path(source: str, folder: Path | None = None) -> Path:
+    digest = hashlib.sha256(source.encode("utf-8")).hexdigest()[:20]
+    return (folder or cache_dir()) / f"pass_{digest}.py"
+
+
+def is_cached(tables, slot_codes: np.ndarray, folder: Path | None = None) -> bool:
+    """Whether this plan's pass is already written (and so, once run, compiled) here."""
+    try:
+        return cached_path(render(tables, slot_codes), folder).exists()
+    except NotSpecialized:
+        return False
+
+
+def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None) -> Callable:
+    """The ``forage_agents`` of this plan's pass, written to the cache if it is not there (or
+    not byte for byte), then imported; numba compiles it at its first call, or loads it."""
+    source = render(tables, slot_codes)
+    path = cached_path(source, folder)
+    try:  # a file of that name with other bytes (damaged, edited) is written again
+        if not path.is_file() or path.read_text(encoding="utf-8") != source:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, source)
+    except (OSError, UnicodeDecodeError) as error:
+        raise NotSpecialized(f"cannot write {path}: "
+                             f"{getattr(error, 'strerror', None) or error}") from error
+    if path.name in _LOADED:  # this process has it imported (the same source)
+        return _LOADED[path.name]
+    name = f"hitab_dsl_specialized_{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise NotSpecialized(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[path.name] = module.forage_agents
+    return module.forage_agents
+
+
+__all__ = ["NotSpecialized", "SPECIALIZE_FROM", "cache_dir", "is_cached", "render",
+           "rule_expression", "specialized_pass", "worth_specializing"]

@@ -1,0 +1,247 @@
+"""The fused agent pass written out for one plan (hitab_dsl/engine/specialize.py): the same
+numbers as the pass it is written from, a cache that never serves other code, and source made
+only of the plan's numbers.
+
+The engine runs compile once per plan into a cache folder shared by this module's tests (about
+15-30 s each on a fresh machine)."""
+
+from __future__ import annotations
+
+import random
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numba import njit
+
+from hitab_dsl.engine import BatchedEngine, kernels, specialize
+from hitab_dsl.engine import plan as p
+from hitab_dsl.engine.check import trained_stand_ins, world_config
+from hitab_dsl.engine.simulation import run_seeds
+from hitab_dsl.model import load_library
+from hitab_dsl.runtime.interpreter import Program
+from hitab_dsl.worlds.forage import ForageRuns, ForageWorld
+
+LIBRARY = Path(__file__).resolve().parents[1] / "library"
+FORAGE_SMALL = world_config("forage", 0)  # agent HFAs' world: 6 agents
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("passes")
+
+
+@pytest.fixture
+def in_cache(cache, monkeypatch):
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(cache))
+    return cache
+
+
+# ---- rules as expressions ---------------------------------------------------------------------
+
+#: Features 0-3 take any float (the comparisons and tests); 4-5 only small integers, as a
+#: categorical feature does (int() of a NaN or an infinity is undefined, for holds too).
+ANY_VALUES = (0.0, -0.0, 1.0, -1.0, 0.5, 4.5, 3.0, 1e300, -1e-300, np.inf, -np.inf, np.nan)
+CATEGORIES = (0.0, 1.0, 2.0, 5.0, 62.0, 63.0, 64.0, -1.0, 7.9, -0.5)
+
+
+def _condition(rng: random.Random, depth: int, code_i: list, code_f: list) -> None:
+    """A random condition appended in postfix (kernels.holds' code)."""
+    leaf = depth >= 3 or rng.random() < 0.35
+    if leaf:
+        kind = rng.choice(("const", "raised", "test", "member", "cmp", "cmp", "cmp"))
+        if kind == "const":
+            code_i.append((p.OP_CONST, rng.randint(0, 1), 0)), code_f.append(0.0)
+        elif kind == "raised":
+            code_i.append((p.OP_RAISED, rng.choice((0, 1, 5, 62)), 0)), code_f.append(0.0)
+        elif kind == "test":
+            code_i.append((p.OP_TEST, rng.randint(0, 3), 0)), code_f.append(0.0)
+        elif kind == "member":
+            code_i.append((p.OP_MEMBER, rng.randint(4, 5), rng.getrandbits(63))), \
+                code_f.append(0.0)
+        else:
+            code_i.append((p.OP_CMP, rng.randint(0, 3), rng.randint(0, 5)))
+            code_f.append(rng.choice(ANY_VALUES + (rng.uniform(-2, 5),)))
+        return
+    kind = rng.choice(("not", "and", "or"))
+    if kind == "not":
+        _condition(rng, depth + 1, code_i, code_f)
+        code_i.append((p.OP_NOT, 0, 0)), code_f.append(0.0)
+        return
+    operands = rng.randint(0, 3)
+    for _ in range(operands):
+        _condition(rng, depth + 1, code_i, code_f)
+    code_i.append((p.OP_AND if kind == "and" else p.OP_OR, operands, 0)), code_f.append(0.0)
+
+
+def test_rule_expressions_give_what_holds_gives() -> None:
+    """Random conditions of every operation (constants, flag bits, tests, set membership, the
+    six comparisons against finite, infinite and NaN thresholds, not, and/or of 0-3 operands)
+    compiled as the specialized pass writes them, against kernels.holds on the same inputs."""
+    rng = random.Random(8)
+    code_i: list = []
+    code_f: list = []
+    spans = []
+    for _ in range(120):
+        start = len(code_i)
+        _condition(rng, 0, code_i, code_f)
+        spans.append((start, len(code_i) - start))
+    ci, cf = np.array(code_i, dtype=np.int64), np.array(code_f, dtype=np.float64)
+    ops = {int(op) for op in ci[:, 0]}
+    assert ops == {p.OP_CONST, p.OP_RAISED, p.OP_TEST, p.OP_MEMBER, p.OP_CMP, p.OP_NOT,
+                   p.OP_AND, p.OP_OR}
+    assert {int(c) for op, _, c in ci if op == p.OP_CMP} == set(range(6))
+    lines = ["def evaluate(r, x, flags):"]
+    for r, (start, length) in enumerate(spans):
+        lines.append(f"    if r == {r}:")
+        lines.append(f"        return {specialize.rule_expression(ci, cf, start, length)}")
+    lines.append("    return False")
+    namespace = {"np": np}
+    exec("\n".join(lines), namespace)
+    evaluate = njit(namespace["evaluate"])
+    stack = np.zeros(64, dtype=np.bool_)
+    checked = 0
+    for sample in range(40):
+        x = np.array([rng.choice(ANY_VALUES) for _ in range(4)] +
+                     [rng.choice(CATEGORIES) for _ in range(2)])
+        flags = rng.getrandbits(63)
+        for r, (start, length) in enumerate(spans):
+            expected = kernels.holds(ci, cf, start, length, x, flags, stack)
+            assert evaluate(r, x, flags) == expected, (r, x, flags)
+            checked += expected
+    assert 0 < checked < 40 * len(spans)  # both outcomes occur
+
+
+def test_a_condition_the_writer_does_not_know_is_refused() -> None:
+    with pytest.raises(specialize.NotSpecialized, match="operation code 99"):
+        specialize.rule_expression(np.array([[99, 0, 0]]), np.zeros(1), 0, 1)
+    with pytest.raises(specialize.NotSpecialized, match="leaves 2 values"):
+        specialize.rule_expression(np.array([[p.OP_CONST, 1, 0]] * 2), np.zeros(2), 0, 2)
+
+
+# ---- the pass, end to end ---------------------------------------------------------------------
+
+
+def _engines(program, config, runs: int, **kwargs):
+    seeds = run_seeds(5, runs)
+    return [BatchedEngine(program, ForageRuns(config, [w for w, _ in seeds]),
+                          seeds=[d for _, d in seeds], record=True, specialize=choice, **kwargs)
+            for choice in (True, False)]
+
+
+@pytest.mark.parametrize("kind", ["hfa", "layout", "trained-layout"])
+def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind, in_cache) -> None:
+    """Hand-coded Forage on every agent, the Groups10x5 hierarchy hand-coded and with trained
+    stand-ins (trees): the same records every tick in a batch of three runs, the same worlds
+    and features after."""
+    library = load_library(LIBRARY / "forage")
+    if kind == "hfa":
+        config, kwargs = FORAGE_SMALL, {"hfa": "Forage"}
+    else:
+        config, kwargs = world_config("forage", 50), {"layout": "Groups10x5"}
+    program = Program(library, substitute=trained_stand_ins(library)
+                      if kind == "trained-layout" else {})
+    special, fused = _engines(program, config, 3, **kwargs)
+    assert special.specialized and not fused.specialized
+    assert special._fused is not fused._fused
+    for tick in range(300):
+        assert special.step() == fused.step(), f"tick {tick}"
+    for run in range(3):
+        assert special.world.world(run).state_digest() == fused.world.world(run).state_digest()
+    assert (special.features == fused.features).all() and (special.stamp == fused.stamp).all()
+    assert len(list(in_cache.glob("pass_*.py"))) >= 1
+
+
+def test_the_cache_serves_only_the_plans_own_source(in_cache) -> None:
+    library = load_library(LIBRARY / "forage")
+    make = lambda choice: BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]),  # noqa: E731
+                                        hfa="Forage", seeds=[4], specialize=choice)
+    first = make(True)
+    assert first.specialized
+    codes = first.world.feature_codes(first.plan.slots)
+    path = specialize.cached_path(specialize.render(first.plan.tables, codes), in_cache)
+    assert path.is_file() and specialize.is_cached(first.plan.tables, codes)
+    written = path.stat().st_mtime_ns
+    assert make(True).specialized and path.stat().st_mtime_ns == written  # not rewritten
+    assert make("cached").specialized
+    source = path.read_text()
+    path.write_text(source.replace("target = -1", "target = 0", 1))  # damaged or edited
+    assert make(True).specialized
+    assert path.read_text() == source  # written again
+    first.run(20)  # and it runs
+
+
+def test_cached_only_compiles_nothing_and_says_nothing(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path / "empty"))
+    library = load_library(LIBRARY / "forage")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage",
+                               seeds=[4], specialize="cached")
+    assert not engine.specialized and not (tmp_path / "empty").exists()
+
+
+def test_where_it_cannot_specialize_it_says_why_and_runs_the_general_pass(tmp_path,
+                                                                          monkeypatch) -> None:
+    library = load_library(LIBRARY / "forage")
+    (tmp_path / "file").write_text("not a folder")
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path / "file" / "passes"))
+    with pytest.warns(RuntimeWarning, match="not specialized: cannot write .*passes"):
+        engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage",
+                               seeds=[4], specialize=True)
+    assert not engine.specialized and engine._fused is not None
+    engine.run(10)
+    with pytest.warns(RuntimeWarning, match="not specialized: only the fused agent pass"):
+        engine = BatchedEngine(library, ForageWorld(FORAGE_SMALL, seed=3), hfa="Forage",
+                               seeds=[4], specialize=True)  # a protocol world: no fused pass
+    assert not engine.specialized
+    with pytest.warns(RuntimeWarning, match="fused agent pass is off"):
+        BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage", seeds=[4],
+                      specialize=True, fuse=False)
+    with pytest.raises(ValueError, match="'specialize' parameter"):
+        BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage", seeds=[4],
+                      specialize="always")
+
+
+#: What a written-out line may name besides numbers: the pass's own variables, Python's words
+#: and numpy's constants. A library's names (HFAs, states, features, targets) never.
+ALLOWED = {"if", "elif", "else", "and", "or", "not", "True", "False", "int", "np", "nan", "inf",
+           "g", "here", "target", "x", "flags", "nc", "n", "stamp", "a", "tick", "j", "feature",
+           "features", "value", "child_flags", "d"}
+
+
+def test_the_written_source_holds_only_numbers_from_the_plan() -> None:
+    from hitab_dsl.engine.generate_fused import block
+    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS
+
+    library = load_library(LIBRARY / "forage")
+    program = Program(library, substitute=trained_stand_ins(library))
+    engine = BatchedEngine(program, ForageRuns(world_config("forage", 50), [3]),
+                           layout="Groups10x5", seeds=[4])
+    source = specialize.render(engine.plan.tables, engine.world.feature_codes(engine.plan.slots))
+    known = set(specialize.FUSED.read_text().replace("cache=CURRENT", "cache=True").splitlines())
+    known |= {"        " + line for line in block(FORAGE_KERNELS.read_text(), "feature",
+                                                    "").splitlines()}
+    written = [line for line in source.splitlines()
+               if line not in known and line.strip() and not line.startswith('"""')]
+    assert len(written) > 50
+    names = {name for line in written for name in re.findall(r"[A-Za-z_]\w*", line)}
+    feature_block_names = set(re.findall(r"[A-Za-z_]\w*", block(FORAGE_KERNELS.read_text(),
+                                                                "feature", "")))
+    assert names <= ALLOWED | feature_block_names, names - ALLOWED - feature_block_names
+    for name in ("Forage", "Wander", "Goto", "ReturnWithBox", "ICanSeeABox", "Deposit"):
+        assert name not in "\n".join(written)
+
+
+def test_when_specializing_pays() -> None:
+    from hitab_dsl.cli.run_cmd import _specialize
+
+    assert not specialize.worth_specializing(625 * 100_000)  # one exp3 run: not alone
+    assert specialize.worth_specializing(100 * 625 * 100_000)  # a treatment of them
+    assert specialize.worth_specializing(10, cached=True)
+    assert _specialize("auto", 10, False) == "cached"
+    assert _specialize("auto", 10**9, False) is True
+    assert _specialize("auto", 10**9, True) == "cached"  # the patrol world has no fused pass
+    assert _specialize("yes", 10, True) is True and _specialize("no", 10**9, False) is False
