@@ -25,6 +25,9 @@ which is what one core spends):
   10,000-agent figure within 1.5x of the 625-agent one.
 - ``fused``: the fused agent pass (engine/fused.py) against the level-by-level one, same code
   otherwise, in turn: exp3 FourLevel625, one run of Forage and a batch of 20.
+- ``specialize``: the pass written out per plan (engine/specialize.py, what long runs use)
+  against the fused pass, in turn: exp3 under FourLevel625 hand-coded and trained and under
+  Swarm625, one run and a batch of 20 of Forage, a batch of 100 of exp1 Groups10x5.
 - ``memory``: the engine's and the world's arrays per agent.
 - ``compile``: the first call's compile time (a fresh kernel cache, in a subprocess), and
   loading the cached kernels.
@@ -60,8 +63,8 @@ from hitab_dsl.worlds.forage import ForageRuns, ForageWorld  # noqa: E402
 
 LIBRARY = ROOT / "library" / "forage"
 WORLDS = LIBRARY / "worlds"
-SECTIONS = ("exp3", "exp1", "steady", "reference", "mesa", "scaling", "fused", "memory",
-            "compile")
+SECTIONS = ("exp3", "exp1", "steady", "reference", "mesa", "scaling", "fused", "specialize",
+            "memory", "compile")
 
 
 def per_tick(sim: Simulation, ticks: int, warm: int = 50) -> float:
@@ -189,12 +192,14 @@ class WorldClock:
         return timed
 
 
-def forage_batch(library, config, runs: int, ticks: int) -> tuple[float, dict[str, float]]:
+def forage_batch(library, config, runs: int, ticks: int,
+                 specialize: bool = False) -> tuple[float, dict[str, float]]:
     """CPU seconds per agent-step of ``runs`` runs of Forage in one engine, and the world's
     parts of it (WorldClock's, per agent-step)."""
     seeds = run_seeds(1, runs)
     world = ForageRuns(config, [w for w, _ in seeds])
-    engine = BatchedEngine(library, world, seeds=[d for _, d in seeds], hfa="Forage")
+    engine = BatchedEngine(library, world, seeds=[d for _, d in seeds], hfa="Forage",
+                           specialize=specialize)
     engine.run(50)
     clock = WorldClock(world)
     start = time.process_time()
@@ -214,36 +219,41 @@ def mesa(library, args) -> None:
         print(f"mesa: {missing}")
         return
     config = load_config(WORLDS / "exp3.toml")
-    batches = (1, 20)
+    # (runs, written out per plan): the general pass alone and in a batch, and the batch as a
+    # long run takes it (specialize.py; compiled before the first round's timing).
+    cases = ((1, False), (20, False), (20, True))
     theirs: list[float] = []  # seconds per agent-step
-    ours: dict[int, list[float]] = {runs: [] for runs in batches}
+    ours: dict[tuple, list[float]] = {case: [] for case in cases}
+    ratios: dict[tuple, list[float]] = {case: [] for case in cases}
     world: dict[str, list[float]] = {part: [] for part in WorldClock.PARTS}
-    ratios: dict[int, list[float]] = {runs: [] for runs in batches}
     for _ in range(args.repeats):
         theirs.append(1 / mesa_forage.agent_steps_per_second(config,
                                                              max(args.ticks // 5, 100))[0])
-        for runs in batches:
+        for case in cases:
+            runs, written_out = case
             t, parts = forage_batch(library, config, runs,
-                                    max(args.ticks // max(runs // 4, 1), 50))
-            ours[runs].append(t)
-            ratios[runs].append(theirs[-1] / t)
-            if runs == batches[-1]:
+                                    max(args.ticks // max(runs // 4, 1), 50), written_out)
+            ours[case].append(t)
+            ratios[case].append(theirs[-1] / t)
+            if case == (20, False):
                 for part, value in parts.items():
                     world[part].append(value)
     mesa_step = statistics.median(theirs)
     print(f"mesa {mesa_forage.mesa.__version__} exp3 Forage, 625 agents: {1 / mesa_step:12,.0f} "
           f"agent-steps/s ({mesa_step * 1e6:.1f} us an agent-step)", flush=True)
-    for runs in batches:
-        t = statistics.median(ours[runs])
-        print(f"batched exp3 Forage, {runs:3d} run(s) ({config.agents * runs} agents): "
-              f"{1 / t:12,.0f} agent-steps/s, {t * 1e9:4.0f} ns an agent-step: "
-              f"{statistics.median(ratios[runs]):5.0f}x Mesa (target 150; median of the "
-              f"rounds' ratios, {min(ratios[runs]):.0f}-{max(ratios[runs]):.0f})", flush=True)
+    for case in cases:
+        runs, written_out = case
+        t = statistics.median(ours[case])
+        how = "written out" if written_out else "general"
+        print(f"batched exp3 Forage, {runs:3d} run(s) ({config.agents * runs} agents), {how:11s}:"
+              f" {1 / t:12,.0f} agent-steps/s, {t * 1e9:4.0f} ns an agent-step: "
+              f"{statistics.median(ratios[case]):5.0f}x Mesa (target 150; median of the "
+              f"rounds' ratios, {min(ratios[case]):.0f}-{max(ratios[case]):.0f})", flush=True)
     grid, advance, pymunk = (statistics.median(world[part]) for part in WorldClock.PARTS)
-    t = statistics.median(ours[batches[-1]])
+    t = statistics.median(ours[(20, False)])
     budget = mesa_step / 150
     print(f"mesa budget: 150x Mesa leaves {budget * 1e9:.0f} ns an agent-step. In the batch of "
-          f"{batches[-1]}, the world's own work takes {(grid + advance) * 1e9:.0f} ns of our "
+          f"20, the world's own work takes {(grid + advance) * 1e9:.0f} ns of our "
           f"{t * 1e9:.0f} (the nearest-box grid {grid * 1e9:.0f}, the step {advance * 1e9:.0f}, "
           f"pymunk's calls {pymunk * 1e9:.0f} of it), {(grid + advance) / budget:.0%} of the "
           f"budget before any agent decides; the agents' pass and the engine "
@@ -319,7 +329,7 @@ def memory(library, args) -> None:
 
 
 COMPILE = """
-import time
+import os, time
 start = time.perf_counter()
 from hitab_dsl.engine.simulation import Simulation
 from hitab_dsl.model import load_library
@@ -327,7 +337,8 @@ from hitab_dsl.worlds.config import load_config
 library = load_library("library/forage")
 imported = time.perf_counter()
 sim = Simulation(library, load_config("library/forage/worlds/exp1.toml"), layout="Groups10x5",
-                 engine="batched")
+                 engine="batched", specialize=bool(os.environ.get("SPECIALIZE")))
+assert sim._batched.specialized == bool(os.environ.get("SPECIALIZE"))
 sim.step()
 first = time.perf_counter()
 sim.run(100)
@@ -336,14 +347,51 @@ print(f"{imported - start:.2f} {first - imported:.2f} {(time.perf_counter() - fi
 
 
 def compile_time() -> None:
+    """exp1 Groups10x5 in a fresh process: every kernel compiled, then loaded from the cache;
+    then the same with its pass written out (specialize.py), which compiles once more."""
     with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for label in ("fresh cache (compiles)", "warm cache (loads)"):
-            out = subprocess.run([sys.executable, "-c", COMPILE], cwd=ROOT, env=env,
-                                 capture_output=True, text=True, check=True).stdout.split()
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, HITAB_CACHE_DIR=cache)
+        for label, specialized in (("fresh cache (compiles)", ""), ("warm cache (loads)", ""),
+                                   ("specialized, compiles", "1"), ("specialized, loads", "1")):
+            out = subprocess.run([sys.executable, "-c", COMPILE], cwd=ROOT,
+                                 env=dict(env, SPECIALIZE=specialized), capture_output=True,
+                                 text=True, check=True).stdout.split()
             print(f"compile, {label:24s}: import and load the library {out[0]} s, build and "
                   f"first tick {out[1]} s, then {float(out[2]) * 1e3:.3f} ms per tick",
                   flush=True)
+
+
+def specialized(library, args) -> None:
+    """The pass written out per plan (specialize.py) against the fused pass it is written
+    from, in turn round after round (see exp3); the compile happens before the timing."""
+    trained = trained_stand_ins(library)
+    cases = (("exp3 FourLevel625", "exp3", 1, {"layout": "FourLevel625"}, {}),
+             ("exp3 FourLevel625 trained", "exp3", 1, {"layout": "FourLevel625"}, trained),
+             ("exp3 Swarm625", "exp3", 1, {"layout": "Swarm625"}, {}),
+             ("Forage, 1 run", "exp3", 1, {"hfa": "Forage"}, {}),
+             ("Forage, 20 runs", "exp3", 20, {"hfa": "Forage"}, {}),
+             ("exp1 Groups10x5, 100 runs", "exp1", 100, {"layout": "Groups10x5"}, {}))
+    for label, experiment, runs, kwargs, substitute in cases:
+        config = load_config(WORLDS / f"{experiment}.toml")
+        program = Program(library, substitute=substitute)
+        times: dict[bool, list[float]] = {True: [], False: []}
+        ticks = args.ticks if runs == 1 else max(args.ticks // (10 if runs <= 20 else 4), 50)
+        for _ in range(args.repeats):
+            for choice in (True, False):
+                seeds = run_seeds(1, runs)
+                engine = BatchedEngine(program, ForageRuns(config, [w for w, _ in seeds]),
+                                       seeds=[d for _, d in seeds], specialize=choice,
+                                       **kwargs)
+                assert engine.specialized == choice
+                engine.run(50)
+                start = time.process_time()
+                engine.run(ticks)
+                times[choice].append((time.process_time() - start) / ticks)
+        ratios = [on / off for on, off in zip(times[True], times[False])]
+        on, off = statistics.median(times[True]), statistics.median(times[False])
+        print(f"specialize {label:26s}: written out {on * 1e3:7.3f} ms per tick, fused "
+              f"{off * 1e3:7.3f} ms: x{statistics.median(ratios):.2f} (median of the rounds' "
+              f"ratios, {min(ratios):.2f}-{max(ratios):.2f})", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -378,6 +426,8 @@ def main(argv: list[str] | None = None) -> int:
         scaling(args)
     if "fused" in args.only:
         fused(library, args)
+    if "specialize" in args.only:
+        specialized(library, args)
     if "memory" in args.only:
         memory(library, args)
     if "compile" in args.only:
