@@ -114,6 +114,69 @@ def test_rule_expressions_give_what_holds_gives() -> None:
     assert 0 < checked < 40 * len(spans)  # both outcomes occur
 
 
+def _random_tree(rng: random.Random, tree_nodes: list, thresholds: list, depth: int,
+                 leaves: list) -> int:
+    """A random tree appended to the plan's node arrays; returns its root's row."""
+    at = len(tree_nodes)
+    tree_nodes.append(None)
+    thresholds.append(0.0)
+    if depth == 0 or rng.random() < 0.2:
+        tree_nodes[at] = (-2, -1, -1, len(leaves))
+        leaves.append(at)
+        return at
+    feature = rng.randint(0, 3)
+    thresholds[at] = rng.choice((0.5, -0.0, 1.5, 2.999999, np.float64(np.float32(0.1)), 1e30))
+    left = _random_tree(rng, tree_nodes, thresholds, depth - 1, leaves)
+    right = _random_tree(rng, tree_nodes, thresholds, depth - 1, leaves)
+    tree_nodes[at] = (feature, left, right, -1)
+    return at
+
+
+def test_tree_tests_give_the_leaf_the_walk_gives() -> None:
+    """Random trees written as nested float32 tests against fused.py's walk over the node
+    arrays (thresholds at and next to float32 roundings, x at the thresholds); a tree deeper
+    than DEEPEST_TREE keeps the walk."""
+    rng = random.Random(3)
+    tree_nodes: list = []
+    thresholds: list = []
+    leaves: list = []
+    roots = [_random_tree(rng, tree_nodes, thresholds, rng.randint(1, 7), leaves)
+             for _ in range(12)]
+    chain = len(tree_nodes)  # node i tests x[0] <= i: left goes on down, right is a leaf
+    for level in range(specialize.DEEPEST_TREE + 2):
+        tree_nodes += [(0, chain + 2 * level + 2, chain + 2 * level + 1, -1),
+                       (-2, -1, -1, len(leaves))]
+        thresholds += [float(level), 0.0]
+        leaves.append(chain + 2 * level + 1)
+    tree_nodes.append((-2, -1, -1, len(leaves)))
+    thresholds.append(0.0)
+    roots.append(chain)
+    nodes = np.array(tree_nodes, dtype=np.int64)
+    limits = np.array(thresholds, dtype=np.float64)
+    trees = np.array([(root, 3) for root in roots], dtype=np.int64)
+    tables = (None,) * 7 + (nodes, limits, trees)
+    walk = ("at = trees[t, 0]\nk = trees[t, 1]\nwhile tree_nodes[at, 1] != -1:\n"
+            "    if np.float32(x[tree_nodes[at, 0]]) <= thresholds[at]:\n"
+            "        at = tree_nodes[at, 1]\n    else:\n        at = tree_nodes[at, 2]\n"
+            "lf = tree_nodes[at, 3]")
+    lines = specialize._trees(tables, walk)
+    assert f"elif t == {len(roots) - 2}:" in lines and f"t == {len(roots) - 1}:" not in \
+        " ".join(lines)  # the deep chain keeps the walk
+    namespace = {"np": np}
+    exec("def written(t, x, tree_nodes, thresholds, trees):\n" +
+         "\n".join("    " + line for line in lines) + "\n    return lf, k\n", namespace)
+    exec("def walked(t, x, tree_nodes, thresholds, trees):\n" +
+         "\n".join("    " + line for line in walk.splitlines()) + "\n    return lf, k\n",
+         namespace)
+    written, walked = njit(namespace["written"]), njit(namespace["walked"])
+    values = [0.5, 0.49999997, 0.50000006, -0.0, 0.0, 1.5, 3.0, 0.1, np.float32(0.1), 1e30,
+              np.inf, np.nan, 30.0, 7.0]
+    for _ in range(300):
+        x = np.array([rng.choice(values) for _ in range(4)], dtype=np.float64)
+        for t in range(len(roots)):
+            assert written(t, x, nodes, limits, trees) == walked(t, x, nodes, limits, trees)
+
+
 def test_a_condition_the_writer_does_not_know_is_refused() -> None:
     with pytest.raises(specialize.NotSpecialized, match="operation code 99"):
         specialize.rule_expression(np.array([[99, 0, 0]]), np.zeros(1), 0, 1)
@@ -209,7 +272,7 @@ def test_where_it_cannot_specialize_it_says_why_and_runs_the_general_pass(tmp_pa
 #: and numpy's constants. A library's names (HFAs, states, features, targets) never.
 ALLOWED = {"if", "elif", "else", "and", "or", "not", "True", "False", "int", "np", "nan", "inf",
            "g", "here", "target", "x", "flags", "nc", "n", "stamp", "a", "tick", "j", "feature",
-           "features", "value", "child_flags", "d"}
+           "features", "value", "child_flags", "d", "t", "k", "lf", "float32"}
 
 
 def test_the_written_source_holds_only_numbers_from_the_plan() -> None:
@@ -221,12 +284,13 @@ def test_the_written_source_holds_only_numbers_from_the_plan() -> None:
     engine = BatchedEngine(program, ForageRuns(world_config("forage", 50), [3]),
                            layout="Groups10x5", seeds=[4])
     source = specialize.render(engine.plan.tables, engine.world.feature_codes(engine.plan.slots))
-    known = set(specialize.FUSED.read_text().replace("cache=CURRENT", "cache=True").splitlines())
-    known |= {"        " + line for line in block(FORAGE_KERNELS.read_text(), "feature",
-                                                    "").splitlines()}
+    fused = specialize.FUSED.read_text().replace("cache=CURRENT", "cache=True")
+    known = {line.strip() for line in fused.splitlines()}
+    known |= {line.strip() for line in block(FORAGE_KERNELS.read_text(), "feature",
+                                             "").splitlines()}
     written = [line for line in source.splitlines()
-               if line not in known and line.strip() and not line.startswith('"""')]
-    assert len(written) > 50
+               if line.strip() not in known and not line.startswith('"""')]
+    assert len(written) > 50 and any("float32" in line for line in written)  # a tree too
     names = {name for line in written for name in re.findall(r"[A-Za-z_]\w*", line)}
     feature_block_names = set(re.findall(r"[A-Za-z_]\w*", block(FORAGE_KERNELS.read_text(),
                                                                 "feature", "")))

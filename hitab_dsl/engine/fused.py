@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "aeeb7b509fd9d34d"
+COMPILED_AGAINST = "f2e14a7943b585a0"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:
@@ -180,6 +180,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                 if t < 0:
                     target = s  # nothing applies: stay
                 else:
+                    # specialize: begin tree (specialize.py writes fused.py's copy as tests)
                     at = trees[t, 0]
                     k = trees[t, 1]
                     while tree_nodes[at, 1] != -1:  # float32 tests, as scikit-learn
@@ -188,6 +189,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                         else:
                             at = tree_nodes[at, 2]
                     lf = tree_nodes[at, 3]
+                    # specialize: end tree
                     if leaves == ARGMAX:  # ties to the state declared first, as np.argmax
                         target = 0
                         for q in range(1, k):

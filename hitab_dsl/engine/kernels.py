@@ -335,6 +335,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
             if t < 0:
                 target = s  # nothing applies: stay
             else:
+                # specialize: begin tree (specialize.py writes fused.py's copy as tests)
                 at = trees[t, 0]
                 k = trees[t, 1]
                 while tree_nodes[at, 1] != -1:  # float32 tests, as scikit-learn
@@ -343,6 +344,7 @@ def decide_agents(tables, d, node_of, state_of, child_flags, pulsed, entered, ra
                     else:
                         at = tree_nodes[at, 2]
                 lf = tree_nodes[at, 3]
+                # specialize: end tree
                 if leaves == ARGMAX:  # ties to the state declared first, as np.argmax
                     target = 0
                     for q in range(1, k):

@@ -134,6 +134,43 @@ def _rules(tables) -> list[str]:
     return lines
 
 
+#: Trees deeper than this keep fused.py's walk (nested tests that deep would strain Python's
+#: parser, and such trees are rare: scikit-learn's for a few demonstrations are shallow).
+DEEPEST_TREE = 24
+
+
+def _tree_tests(tree_nodes, thresholds, at: int, depth: int) -> list[str] | None:
+    """Tree node ``at`` as nested tests setting ``lf`` (its leaf's row), or None when deeper
+    than DEEPEST_TREE."""
+    feature, left, right, leaf = (int(v) for v in tree_nodes[at])
+    if left == -1:
+        return [f"lf = {leaf}"]
+    if depth >= DEEPEST_TREE:
+        return None
+    below = [_tree_tests(tree_nodes, thresholds, child, depth + 1) for child in (left, right)]
+    if below[0] is None or below[1] is None:
+        return None
+    return [f"if np.float32(x[{feature}]) <= {_number(thresholds[at])}:",
+            *("    " + line for line in below[0]), "else:", *("    " + line for line in below[1])]
+
+
+def _trees(tables, walk: str) -> list[str]:
+    """Per tree, its tests (float32 feature against the float64 threshold, as the walk does)
+    and its class count ``k``; a tree too deep keeps ``walk``, fused.py's loop."""
+    tree_nodes, thresholds, trees = tables[7], tables[8], tables[9]
+    lines = []
+    for t in range(trees.shape[0]):
+        tests = _tree_tests(tree_nodes, thresholds, int(trees[t, 0]), 0)
+        if tests is None:
+            continue
+        lines.append(f"{'if' if not lines else 'elif'} t == {t}:")
+        lines.append(f"    k = {int(trees[t, 1])}")
+        lines += ["    " + line for line in tests]
+    if not lines:
+        return walk.splitlines()
+    return lines + ["else:", *("    " + line for line in walk.splitlines())]
+
+
 def _columns(tables, slot_codes: np.ndarray, feature: str) -> list[str]:
     """Per node, its feature columns into ``x`` (S2), each world feature computed where first
     read this tick with its code a constant; then ``n`` and ``nc`` as fused.py has them."""
@@ -193,6 +230,10 @@ def render(tables, slot_codes: np.ndarray, fused_text: str | None = None,
                                  "hitab_dsl/worlds/forage_kernels.py")
         except (OSError, SystemExit) as error:  # the generator's way to name a marker
             raise NotSpecialized(str(error)) from None
+    start, stop, indent = _between(text, "# specialize: begin tree", "# specialize: end tree")
+    walk = textwrap.dedent(text[text.index("\n", start) + 1:stop])
+    text = text[:start] + textwrap.indent("\n".join(_trees(tables, walk)) + "\n", indent) + \
+        text[stop:]
     start, stop, indent = _between(text, "# specialize: begin rules", "# specialize: end rules")
     text = text[:start] + textwrap.indent("\n".join(_rules(tables)) + "\n", indent) + \
         text[stop:]
