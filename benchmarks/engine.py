@@ -8,7 +8,8 @@ Prints, in one process on this machine (medians over repeated runs; CPU time of 
 which is what one core spends):
 
 - ``exp3``: a tick of experiment 3 (625 agents) under FourLevel625, hand-coded and trained,
-  and under Swarm625: world and engine together. Target: at most 0.3 ms.
+  and under Swarm625: world and engine together; and FourLevel625 again with the pass written
+  out for its plan (specialize.py, as a paper-sized experiment runs it). Target: at most 0.3 ms.
 - ``exp1``: 100 runs of experiment 1 in one batch, Groups10x5 and Swarm50: a tick per run.
   Target: at most 0.03 ms.
 - ``steady``: the same after a long warm-up (exp1: 20,000 ticks, exp3: 10,000), where a
@@ -85,19 +86,21 @@ def exp3(library, args) -> dict[str, float]:
     the machine (it is a shared VM) falls on all of them rather than on one."""
     config = load_config(WORLDS / "exp3.toml")
     trained = trained_stand_ins(library)
-    cases = (("FourLevel625 hand-coded", "FourLevel625", {}),
-             ("FourLevel625 trained", "FourLevel625", trained),
-             ("Swarm625 hand-coded", "Swarm625", {}))
-    times: dict[str, list[float]] = {label: [] for label, _, _ in cases}
+    cases = (("FourLevel625 hand-coded", "FourLevel625", {}, False),
+             ("FourLevel625 trained", "FourLevel625", trained, False),
+             ("Swarm625 hand-coded", "Swarm625", {}, False),
+             ("FourLevel625, written out", "FourLevel625", {}, True),
+             ("FourLevel625 trained, w. o.", "FourLevel625", trained, True))
+    times: dict[str, list[float]] = {label: [] for label, *_ in cases}
     for _ in range(args.repeats):
-        for label, layout, substitute in cases:
+        for label, layout, substitute, written_out in cases:
             sim = Simulation(library, config, layout=layout, seed=1, substitute=substitute,
-                             engine="batched")
+                             engine="batched", specialize=written_out)
             times[label].append(per_tick(sim, args.ticks))
     out = {}
     for label, values in times.items():
         t = out[label] = statistics.median(values)
-        print(f"exp3 {label:24s} {t * 1e3:7.3f} ms per tick (target 0.3); fastest "
+        print(f"exp3 {label:28s} {t * 1e3:7.3f} ms per tick (target 0.3); fastest "
               f"{min(values) * 1e3:.3f}, slowest {max(values) * 1e3:.3f} of {len(values)}",
               flush=True)
     return out

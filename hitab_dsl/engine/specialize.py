@@ -1,15 +1,17 @@
-"""The fused agent pass written out for one plan: its rules as comparisons, its features as
-straight-line code.
+"""The fused agent pass written out for one plan: its rules as comparisons, its trees as
+nested tests, its features as straight-line code.
 
 fused.py's pass reads the plan as data on every decision: which columns a node has, which
-feature each column is, and each rule as postfix code that ``kernels.holds`` interprets. For
-one plan all of that is fixed, so this module writes the pass again with it as code: per node,
-its columns (each world feature's code a constant, so the compiler drops the branches of the
-other features), and per (node, state), its ``any`` rules and its own rules as Python
-comparisons (``x[2] < 4.0``) instead of bytecode. Trees, flags, entering, behaviors and records
-stay as fused.py has them. The arithmetic is the same: the same comparisons of the same
-float64 numbers, in the same order, the same feature code. Measured (benchmarks/engine.py
-``--only specialize``): a batch of Forage runs about 20% faster a tick, exp3 about 13%.
+feature each column is, each rule as postfix code that ``kernels.holds`` interprets, each tree
+as node arrays to walk. For one plan all of that is fixed, so this module writes the pass again
+with it as code: per node, its columns (each world feature's code a constant, so the compiler
+drops the branches of the other features); per (node, state), its ``any`` rules and its own
+rules as Python conditions (``x[2] < 4.0``) instead of bytecode; and each learned tree as
+nested tests instead of a walk. Leaves, flags, entering, behaviors and records stay as fused.py
+has them. The arithmetic is the same: the same float64 comparisons in the same order, the same
+float32 cast in a tree test, the same feature code. Measured (benchmarks/engine.py ``--only
+specialize``): ticks 20-26% shorter (exp3 FourLevel625 x0.80, trained x0.81, a batch of 20
+Forage runs x0.74, a batch of 100 exp1 runs x0.78).
 
 The source holds only numbers from the plan (codes, counts, thresholds written with ``repr``,
 which reads back as the same float), never a name from a library, so loading a library still
