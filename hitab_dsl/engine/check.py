@@ -11,6 +11,7 @@ trained HFA standing in for the one it was trained from, each with the world it 
 
     python -m hitab_dsl.engine.check                    # every shipped case, 2,000 ticks
     python -m hitab_dsl.engine.check --ticks 500 --only forage
+    python -m hitab_dsl.engine.check --specialize       # each plan's pass written out
 
 prints one line per case and exits 1 if any differs. CI runs it in full (``.ci/run``); the
 test suite runs the same cases shorter (tests/test_engine.py).
@@ -102,8 +103,10 @@ def _world(config, seed):
 
 def compare(program: Program, config, *, hfa: str | None = None,
             arguments: dict | None = None, layout: str | None = None, seed: int = 11,
-            ticks: int = 2000) -> str | None:
-    """Run both engines ``ticks`` ticks; None when every record agrees, else what differed."""
+            ticks: int = 2000, specialize: bool = False) -> str | None:
+    """Run both engines ``ticks`` ticks; None when every record agrees, else what differed.
+    ``specialize``: the batched engine runs the pass written out for the plan (specialize.py)
+    where the world has a fused pass (the foraging world)."""
     from hitab_dsl.engine.simulation import run_seeds
 
     (world_seed, decisions), = run_seeds(seed, 1)
@@ -117,7 +120,8 @@ def compare(program: Program, config, *, hfa: str | None = None,
         kwargs = {"hfa": hfa, "arguments": arguments or {}}
     batch = (_world(config, world_seed) if isinstance(config, PatrolConfig)
              else ForageRuns(config, [world_seed]))
-    engine = BatchedEngine(program, batch, seeds=[decisions], record=True, **kwargs)
+    engine = BatchedEngine(program, batch, seeds=[decisions], record=True,
+                           specialize=specialize and isinstance(batch, ForageRuns), **kwargs)
     for tick in range(ticks):
         expected = reference.step()
         got = engine.step()[0]  # type: ignore[index]
@@ -129,17 +133,19 @@ def compare(program: Program, config, *, hfa: str | None = None,
     return None
 
 
-def check_case(case: Case, ticks: int, root: Path = ROOT / "library") -> str | None:
+def check_case(case: Case, ticks: int, root: Path = ROOT / "library",
+               specialize: bool = False) -> str | None:
     library = load_library(root / case.library)
     program = Program(library, substitute=trained_stand_ins(library)
                       if case.label == "trained" else {})
     config = world_config(case.library, case.agents, root)
     if case.kind == "layout":
-        return compare(program, config, layout=case.name, ticks=ticks)
+        return compare(program, config, layout=case.name, ticks=ticks, specialize=specialize)
     hfa = library.hfa(case.name)
     arguments = {p.name: TARGET.get(case.library, sorted(library.targets)[0])
                  for p in hfa.params}
-    return compare(program, config, hfa=case.name, arguments=arguments, ticks=ticks)
+    return compare(program, config, hfa=case.name, arguments=arguments, ticks=ticks,
+                   specialize=specialize)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,12 +153,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=2000, help="ticks per case (2000)")
     parser.add_argument("--only", default=None, help="cases whose id contains this")
+    parser.add_argument("--specialize", action="store_true",
+                        help="the batched engine runs each plan's pass written out (the "
+                             "foraging world's cases; a compile per plan the first time)")
     args = parser.parse_args(argv)
     cases = [c for c in shipped_cases() if args.only is None or args.only in c.id]
     failed = 0
     for case in cases:
         start = time.perf_counter()
-        difference = check_case(case, args.ticks)
+        difference = check_case(case, args.ticks, specialize=args.specialize)
         seconds = time.perf_counter() - start
         config = world_config(case.library, case.agents)
         agents = config.robots if isinstance(config, PatrolConfig) else config.agents
