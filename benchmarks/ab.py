@@ -3,6 +3,7 @@
     git worktree add --detach /tmp/before <commit>          # the code to compare against
     .venv/bin/python benchmarks/ab.py --base /tmp/before     # every case
     .venv/bin/python benchmarks/ab.py --base /tmp/before --cases exp3 exp1 --windows 80
+    .venv/bin/python benchmarks/ab.py --base /tmp/before --specialize   # this side written out
 
 This machine is a shared VM whose speed drifts by half over minutes: the same exp3 tick has
 measured 0.24 ms and 0.44 ms an hour apart, so two runs of benchmarks/engine.py, one per
@@ -38,9 +39,10 @@ CASES = {
 }
 
 
-def worker(root: str, case: str, warm: int) -> None:
+def worker(root: str, case: str, warm: int, specialize: bool = False) -> None:
     """Build the case from ``root``'s hitab_dsl, warm it up, then run a window of ticks for
-    every number read from stdin and print its CPU seconds per tick."""
+    every number read from stdin and print its CPU seconds per tick. ``specialize``: with the
+    pass written out for its plan (a checkout that has engine/specialize.py)."""
     sys.path.insert(0, root)
     from hitab_dsl.engine.check import trained_stand_ins
     from hitab_dsl.engine.simulation import Simulation
@@ -51,6 +53,8 @@ def worker(root: str, case: str, warm: int) -> None:
     library = load_library(Path(root) / "library" / "forage")
     config = load_config(Path(root) / "library" / "forage" / "worlds" / f"{world}.toml")
     kwargs = {"hfa": what} if what == "Forage" else {"layout": what}
+    if specialize:
+        kwargs["specialize"] = True
     sim = Simulation(library, config, seed=1, runs=runs, engine="batched",
                      substitute=trained_stand_ins(library) if trained else {}, **kwargs)
     sim.run(warm)
@@ -62,10 +66,12 @@ def worker(root: str, case: str, warm: int) -> None:
         print((time.process_time() - start) / ticks, flush=True)
 
 
-def compare(base: Path, case: str, windows: int, warm: int) -> str:
+def compare(base: Path, case: str, windows: int, warm: int, specialize: bool = False) -> str:
     sides = {"base": base, "this": ROOT}
     procs = {name: subprocess.Popen([sys.executable, __file__, "--worker", str(root), case,
-                                     "--warm", str(warm)],
+                                     "--warm", str(warm),
+                                     *(["--specialize"] if specialize and name == "this"
+                                       else [])],
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
              for name, root in sides.items()}
     try:
@@ -87,7 +93,8 @@ def compare(base: Path, case: str, windows: int, warm: int) -> str:
     ratios = sorted(a / b for a, b in zip(times["this"], times["base"]))
     q = len(ratios) // 4
     world, what, runs, _, trained = CASES[case]
-    label = f"{case} ({world} {what}{' trained' if trained else ''}, {runs} run(s))"
+    label = (f"{case} ({world} {what}{' trained' if trained else ''}, {runs} run(s)"
+             f"{', this one written out' if specialize else ''})")
     return (f"{label}: base {statistics.median(times['base']) * 1e3:.3f} ms a tick, this "
             f"{statistics.median(times['this']) * 1e3:.3f} ms (medians of {windows} windows); "
             f"this/base per window {statistics.median(ratios):.3f} "
@@ -100,17 +107,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
     parser.add_argument("--windows", type=int, default=60, help="windows per side")
     parser.add_argument("--warm", type=int, default=300, help="ticks before the first window")
+    parser.add_argument("--specialize", action="store_true",
+                        help="this checkout runs each plan's pass written out (specialize.py)")
     parser.add_argument("--worker", nargs=2, metavar=("ROOT", "CASE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
-        worker(args.worker[0], args.worker[1], args.warm)
+        worker(args.worker[0], args.worker[1], args.warm, args.specialize)
         return 0
     if args.base is None or not (args.base / "hitab_dsl").is_dir():
         parser.error("--base must name a checkout of hitab_dsl (git worktree add --detach ...)")
     print(f"# {time.strftime('%Y-%m-%d %H:%M')}: {ROOT} against {args.base.resolve()}",
           flush=True)
     for case in args.cases:
-        print(compare(args.base.resolve(), case, args.windows, args.warm), flush=True)
+        print(compare(args.base.resolve(), case, args.windows, args.warm, args.specialize),
+              flush=True)
     return 0
 
 
