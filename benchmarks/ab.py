@@ -35,6 +35,7 @@ CASES = {
     "exp3-trained": ("exp3", "FourLevel625", 1, 200, True),
     "exp3-swarm": ("exp3", "Swarm625", 1, 200, False),
     "exp1": ("exp1", "Groups10x5", 100, 50, False),
+    "exp1-trained": ("exp1", "Groups10x5", 100, 50, True),
     "forage20": ("exp3", "Forage", 20, 20, False),
 }
 

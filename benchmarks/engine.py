@@ -14,7 +14,7 @@ which is what one core spends):
   Target: at most 0.03 ms.
 - ``steady``: the same after a long warm-up (exp1: 20,000 ticks, exp3: 10,000), where a
   100,000-step experiment spends its time: boxes spread over many states, more agents hauling
-  and gathering than at the start (``--warm`` sets it).
+  and gathering than at the start (``--warm`` sets it); each also written out (w. o.).
 - ``reference``: the reference interpreter on the same work, and the ratio.
 - ``mesa``: agent-steps per second of benchmarks/mesa_forage.py (the same world and hand-coded
   Forage in Mesa 3) against the engine's, alone and in a batch of 20, measured in turn round
@@ -144,18 +144,22 @@ def exp1(library, args) -> dict[str, float]:
 
 def steady(library, args) -> None:
     trained = trained_stand_ins(library)
-    for experiment, layout, runs, substitute, warm in (
-            ("exp1", "Groups10x5", 100, {}, args.warm or 20_000),
-            ("exp1", "Groups10x5", 100, trained, args.warm or 20_000),
-            ("exp3", "FourLevel625", 1, {}, args.warm or 10_000),
-            ("exp3", "FourLevel625", 1, trained, args.warm or 10_000)):
+    for experiment, layout, runs, substitute, warm, written_out in (
+            ("exp1", "Groups10x5", 100, {}, args.warm or 20_000, False),
+            ("exp1", "Groups10x5", 100, trained, args.warm or 20_000, False),
+            ("exp1", "Groups10x5", 100, {}, args.warm or 20_000, True),
+            ("exp1", "Groups10x5", 100, trained, args.warm or 20_000, True),
+            ("exp3", "FourLevel625", 1, {}, args.warm or 10_000, False),
+            ("exp3", "FourLevel625", 1, trained, args.warm or 10_000, False),
+            ("exp3", "FourLevel625", 1, {}, args.warm or 10_000, True),
+            ("exp3", "FourLevel625", 1, trained, args.warm or 10_000, True)):
         config = load_config(WORLDS / f"{experiment}.toml")
         sim = Simulation(library, config, layout=layout, seed=1, runs=runs,
-                         substitute=substitute, engine="batched")
+                         substitute=substitute, engine="batched", specialize=written_out)
         early = per_tick(sim, 1000, warm=20)
         t = per_tick(sim, 1000, warm=warm - sim.tick)
-        kind = "trained" if substitute else "hand-coded"
-        print(f"steady {experiment} {layout} {kind:10s} {runs:3d} run(s): ticks 20-1,020 "
+        kind = ("trained" if substitute else "hand-coded") + (", w. o." if written_out else "")
+        print(f"steady {experiment} {layout} {kind:18s} {runs:3d} run(s): ticks 20-1,020 "
               f"{early / runs * 1e3:7.4f} ms per tick per run; after {warm:,} ticks "
               f"{t / runs * 1e3:7.4f} ms: x{t / early:.2f}", flush=True)
 
