@@ -58,6 +58,8 @@ def worker(root: str, case: str, warm: int, specialize: bool = False) -> None:
         kwargs["specialize"] = True
     sim = Simulation(library, config, seed=1, runs=runs, engine="batched",
                      substitute=trained_stand_ins(library) if trained else {}, **kwargs)
+    if specialize and not sim._batched.specialized:
+        raise SystemExit(f"ab: {root} did not write the pass out (see the warning)")
     sim.run(warm)
     print("ready", flush=True)
     for line in sys.stdin:

@@ -125,7 +125,10 @@ def _random_tree(rng: random.Random, tree_nodes: list, thresholds: list, depth: 
         leaves.append(at)
         return at
     feature = rng.randint(0, 3)
-    thresholds[at] = rng.choice((0.5, -0.0, 1.5, 2.999999, np.float64(np.float32(0.1)), 1e30))
+    # 0.1 against x = 0.1: float32(x) is above it, x itself is not (a writer that compared in
+    # float64, or rounded the threshold to float32, gives another leaf).
+    thresholds[at] = rng.choice((0.5, -0.0, 1.5, 2.999999, np.float64(np.float32(0.1)), 0.1,
+                                 1e30))
     left = _random_tree(rng, tree_nodes, thresholds, depth - 1, leaves)
     right = _random_tree(rng, tree_nodes, thresholds, depth - 1, leaves)
     tree_nodes[at] = (feature, left, right, -1)
@@ -169,8 +172,8 @@ def test_tree_tests_give_the_leaf_the_walk_gives() -> None:
          "\n".join("    " + line for line in walk.splitlines()) + "\n    return lf, k\n",
          namespace)
     written, walked = njit(namespace["written"]), njit(namespace["walked"])
-    values = [0.5, 0.49999997, 0.50000006, -0.0, 0.0, 1.5, 3.0, 0.1, np.float32(0.1), 1e30,
-              np.inf, np.nan, 30.0, 7.0]
+    values = [0.5, 0.49999997, 0.50000006, -0.0, 0.0, 1.5, 3.0, 0.1, float(np.float32(0.1)),
+              1e30, np.inf, np.nan, 30.0, 7.0]
     for _ in range(300):
         x = np.array([rng.choice(values) for _ in range(4)], dtype=np.float64)
         for t in range(len(roots)):
@@ -297,6 +300,48 @@ def test_the_written_source_holds_only_numbers_from_the_plan() -> None:
     assert names <= ALLOWED | feature_block_names, names - ALLOWED - feature_block_names
     for name in ("Forage", "Wander", "Goto", "ReturnWithBox", "ICanSeeABox", "Deposit"):
         assert name not in "\n".join(written)
+
+
+def test_paper_sized_treatments_write_their_pass_out_and_small_ones_do_not() -> None:
+    from hitab_dsl.experiments.run import tasks
+    from hitab_dsl.experiments.spec import load_experiment
+
+    experiments = LIBRARY / "forage" / "experiments"
+    exp3 = load_experiment(experiments / "exp3.toml")
+    assert exp3.runs * exp3.steps * 625 >= specialize.SPECIALIZE_FROM
+    assert {task["specialize"] for task in tasks(exp3, set())} == {True}
+    small = exp3.with_sizes(runs=2, steps=1000)
+    assert {task["specialize"] for task in tasks(small, set())} == {False}
+
+
+def test_a_folder_that_cannot_be_looked_into_is_no_cache(tmp_path, monkeypatch) -> None:
+    library = load_library(LIBRARY / "forage")
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path / ("x" * 300)))  # ENAMETOOLONG
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage",
+                               seeds=[4], specialize="cached")
+    assert not engine.specialized
+    with pytest.warns(RuntimeWarning, match="not specialized: cannot write"):
+        engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage",
+                               seeds=[4], specialize=True)
+    assert not engine.specialized
+
+
+def test_a_pass_python_cannot_import_falls_back(tmp_path, monkeypatch) -> None:
+    """Whatever goes wrong importing the written pass (here: a plan's pass Python refuses)
+    is a warning and the general pass, not a traceback."""
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(specialize, "render", lambda tables, codes: "def forage_agents(:\n")
+    library = load_library(LIBRARY / "forage")
+    with pytest.warns(RuntimeWarning, match="not specialized: cannot import .*SyntaxError"):
+        engine = BatchedEngine(library, ForageRuns(FORAGE_SMALL, [3]), hfa="Forage",
+                               seeds=[4], specialize=True)
+    assert not engine.specialized and not any(
+        name.startswith("hitab_dsl_specialized_") and name.endswith(
+            specialize.cached_path("def forage_agents(:\n", tmp_path).stem)
+        for name in __import__("sys").modules)
+    engine.run(5)
 
 
 def test_when_specializing_pays() -> None:

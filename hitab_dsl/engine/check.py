@@ -120,8 +120,11 @@ def compare(program: Program, config, *, hfa: str | None = None,
         kwargs = {"hfa": hfa, "arguments": arguments or {}}
     batch = (_world(config, world_seed) if isinstance(config, PatrolConfig)
              else ForageRuns(config, [world_seed]))
+    specialize = specialize and isinstance(batch, ForageRuns)
     engine = BatchedEngine(program, batch, seeds=[decisions], record=True,
-                           specialize=specialize and isinstance(batch, ForageRuns), **kwargs)
+                           specialize=specialize, **kwargs)
+    if specialize and not engine.specialized:  # a fallback would check the general pass
+        return "the pass was not written out for this plan (see the warning)"
     for tick in range(ticks):
         expected = reference.step()
         got = engine.step()[0]  # type: ignore[index]

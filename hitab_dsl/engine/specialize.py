@@ -10,15 +10,15 @@ rules as Python conditions (``x[2] < 4.0``) instead of bytecode; and each learne
 nested tests instead of a walk. Leaves, flags, entering, behaviors and records stay as fused.py
 has them. The arithmetic is the same: the same float64 comparisons in the same order, the same
 float32 cast in a tree test, the same feature code. Measured (benchmarks/engine.py ``--only
-specialize``): ticks 20-26% shorter (exp3 FourLevel625 x0.80, trained x0.81, a batch of 20
-Forage runs x0.74, a batch of 100 exp1 runs x0.78).
+specialize``, two runs): ticks 16-26% shorter (exp3 FourLevel625 x0.80-0.84, trained
+x0.81-0.84, a batch of 20 Forage runs x0.74-0.75, a batch of 100 exp1 runs x0.78-0.81).
 
 The source holds only numbers from the plan (codes, counts, thresholds written with ``repr``,
 which reads back as the same float), never a name from a library, so loading a library still
 runs no code of its own. It is written to a cache folder (``HITAB_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/hitab_dsl`` or ``~/.cache/hitab_dsl``) as ``pass_<digest>.py``, the digest
 being its own text's; numba caches its machine code next to it, so a plan compiles once per
-machine (about 10-15 s) and loads in under a second after. Any change to fused.py, and so to
+machine (10-30 s) and loads in under a second after. Any change to fused.py, and so to
 the kernels it copies, or to the plan gives another text and another file.
 
 Compiling costs more than short runs save, so the engine specializes only when asked
@@ -44,7 +44,7 @@ from hitab_dsl.engine import plan as p
 
 FUSED = Path(__file__).resolve().parent / "fused.py"
 #: Specialize a run (or a treatment's runs, which share the compiled pass) from this many
-#: agent-steps: the compile (10-15 s) costs about what 20% of 3e8 agent-steps saves.
+#: agent-steps: the compile (10-30 s) costs about what 20% of 3e8 agent-steps saves.
 SPECIALIZE_FROM = 300_000_000
 COMPARISONS = ("<", "<=", ">", ">=", "==", "!=")
 
@@ -54,11 +54,12 @@ class NotSpecialized(RuntimeError):
 
 
 def cache_dir() -> Path:
-    """Where the written passes and their compiled code live."""
+    """Where the written passes and their compiled code live (an absolute path: numba keys its
+    cache on the source file's path)."""
     if os.environ.get("HITAB_CACHE_DIR"):
-        return Path(os.environ["HITAB_CACHE_DIR"])
+        return Path(os.environ["HITAB_CACHE_DIR"]).absolute()
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "hitab_dsl"
+    return (Path(base) / "hitab_dsl").absolute()
 
 
 def worth_specializing(agent_steps: int, *, cached: bool = False) -> bool:
@@ -226,6 +227,12 @@ def render(tables, slot_codes: np.ndarray, fused_text: str | None = None,
         text = FUSED.read_text(encoding="utf-8") if fused_text is None else fused_text
     except OSError as error:
         raise NotSpecialized(f"cannot read {FUSED}: {error.strerror or error}") from None
+    # The pass links the kernels this process imported: it must be written from the fused.py
+    # they were generated with, and that fused.py must be current (else its copies are old).
+    from hitab_dsl.engine import fused
+
+    if not fused.CURRENT or f'COMPILED_AGAINST = "{fused.COMPILED_AGAINST}"' not in text:
+        raise NotSpecialized("fused.py is stale or changed since this process imported it")
     if feature_text is None:
         try:
             feature_text = block(FORAGE_KERNELS.read_text(encoding="utf-8"), "feature",
@@ -264,10 +271,12 @@ def cached_path(source: str, folder: Path | None = None) -> Path:
 
 
 def is_cached(tables, slot_codes: np.ndarray, folder: Path | None = None) -> bool:
-    """Whether this plan's pass is already written (and so, once run, compiled) here."""
+    """Whether this plan's pass is already written here. numba's compiled code beside it is
+    not checked: after a crash before the first tick, a numba upgrade or another
+    ``NUMBA_CACHE_DIR``, the first tick compiles again."""
     try:
-        return cached_path(render(tables, slot_codes), folder).exists()
-    except NotSpecialized:
+        return cached_path(render(tables, slot_codes), folder).is_file()
+    except (NotSpecialized, OSError):  # OSError: a folder that cannot be looked into
         return False
 
 
@@ -286,14 +295,19 @@ def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None)
     if path.name in _LOADED:  # this process has it imported (the same source)
         return _LOADED[path.name]
     name = f"hitab_dsl_specialized_{path.stem}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise NotSpecialized(f"cannot import {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[path.name] = module.forage_agents
-    return module.forage_agents
+    try:
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise ImportError("no loader")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        agents = module.forage_agents
+    except Exception as error:  # a plan too large for Python's compiler, numba with nowhere
+        sys.modules.pop(name, None)  # to cache, ...: the general pass runs instead
+        raise NotSpecialized(f"cannot import {path}: {type(error).__name__}: {error}") from error
+    _LOADED[path.name] = agents
+    return agents
 
 
 __all__ = ["NotSpecialized", "SPECIALIZE_FROM", "cache_dir", "is_cached", "render",

@@ -98,7 +98,7 @@ def _worth_specializing(experiment: Experiment, treatment) -> bool:
     from hitab_dsl.engine.specialize import worth_specializing
     from hitab_dsl.worlds.config import ForageConfig
 
-    return isinstance(treatment.world, ForageConfig) and worth_specializing(
+    return isinstance(treatment.config, ForageConfig) and worth_specializing(
         experiment.runs * experiment.steps * treatment.agents)
 
 
