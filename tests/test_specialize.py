@@ -2,8 +2,8 @@
 numbers as the pass it is written from, a cache that never serves other code, and source made
 only of the plan's numbers.
 
-The engine runs compile once per plan into a cache folder shared by this module's tests (about
-15-30 s each on a fresh machine)."""
+The end-to-end runs use the machine's cache (15-30 s a plan the first time); the cache's own
+tests a fresh folder shared by this module."""
 
 from __future__ import annotations
 
@@ -198,10 +198,12 @@ def _engines(program, config, runs: int, **kwargs):
 
 
 @pytest.mark.parametrize("kind", ["hfa", "layout", "trained-layout"])
-def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind, in_cache) -> None:
+def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind) -> None:
     """Hand-coded Forage on every agent, the Groups10x5 hierarchy hand-coded and with trained
     stand-ins (trees): the same records every tick in a batch of three runs, the same worlds
-    and features after."""
+    and features after. In the machine's own cache (as the CLI and the experiments use it):
+    a pass there is named by its text's digest, so it is this plan's, and a cold cache only
+    costs the compile."""
     library = load_library(LIBRARY / "forage")
     if kind == "hfa":
         config, kwargs = FORAGE_SMALL, {"hfa": "Forage"}
@@ -217,7 +219,8 @@ def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind, in_cache) ->
     for run in range(3):
         assert special.world.world(run).state_digest() == fused.world.world(run).state_digest()
     assert (special.features == fused.features).all() and (special.stamp == fused.stamp).all()
-    assert len(list(in_cache.glob("pass_*.py"))) >= 1
+    codes = special.world.feature_codes(special.plan.slots)
+    assert specialize.is_cached(special.plan.tables, codes)
 
 
 def test_the_cache_serves_only_the_plans_own_source(in_cache) -> None:
