@@ -436,11 +436,10 @@ def _fused_and_level_by_level(library, config, runs: int, **kwargs):
     return engines
 
 
-@pytest.mark.parametrize("kind", ["hfa", "layout", "trained-layout"])
-def test_the_fused_pass_gives_what_the_level_by_level_pass_gives(kind) -> None:
-    """The forage world's features computed inside the agents' loop, each agent's whole stack
-    at once, against the general pass (a level of every agent, then the world, then the next):
-    the same records every tick, in a batch of runs, and the same worlds after."""
+def forage_pass_case(kind: str):
+    """(program, world config, engine arguments) of a pass comparison: ``hfa`` (hand-coded
+    Forage on every agent), ``layout`` (Groups10x5) or ``trained-layout`` (with the trained
+    stand-ins, so trees)."""
     library = load_library(LIBRARY / "forage")
     if kind == "hfa":
         config, kwargs = FORAGE_SMALL, {"hfa": "Forage"}
@@ -448,12 +447,27 @@ def test_the_fused_pass_gives_what_the_level_by_level_pass_gives(kind) -> None:
         config, kwargs = world_config("forage", 50), {"layout": "Groups10x5"}
     program = Program(library, substitute=trained_stand_ins(library)
                       if kind == "trained-layout" else {})
+    return program, config, kwargs
+
+
+def assert_same_runs(first, second, ticks: int = 300) -> None:
+    """Two recording engines over the same runs: the same records every tick, the same worlds,
+    features and stamps after."""
+    for tick in range(ticks):
+        assert first.step() == second.step(), f"tick {tick}"
+    for run in range(first.world.runs):
+        assert first.world.world(run).state_digest() == second.world.world(run).state_digest()
+    assert (first.features == second.features).all() and (first.stamp == second.stamp).all()
+
+
+@pytest.mark.parametrize("kind", ["hfa", "layout", "trained-layout"])
+def test_the_fused_pass_gives_what_the_level_by_level_pass_gives(kind) -> None:
+    """The forage world's features computed inside the agents' loop, each agent's whole stack
+    at once, against the general pass (a level of every agent, then the world, then the next):
+    the same records every tick, in a batch of runs, and the same worlds after."""
+    program, config, kwargs = forage_pass_case(kind)
     fused, levels = _fused_and_level_by_level(program, config, 3, **kwargs)
-    for tick in range(300):
-        assert fused.step() == levels.step(), f"tick {tick}"
-    for run in range(3):
-        assert fused.world.world(run).state_digest() == levels.world.world(run).state_digest()
-    assert (fused.features == levels.features).all() and (fused.stamp == levels.stamp).all()
+    assert_same_runs(fused, levels)
 
 
 @pytest.mark.parametrize("fuse", [True, False])

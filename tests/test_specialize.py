@@ -10,7 +10,6 @@ from __future__ import annotations
 import random
 import re
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,8 +23,7 @@ from hitab_dsl.model import load_library
 from hitab_dsl.runtime.interpreter import Program
 from hitab_dsl.worlds.forage import ForageRuns, ForageWorld
 
-LIBRARY = Path(__file__).resolve().parents[1] / "library"
-FORAGE_SMALL = world_config("forage", 0)  # agent HFAs' world: 6 agents
+from test_engine import FORAGE_SMALL, LIBRARY, assert_same_runs, forage_pass_case
 
 
 @pytest.fixture(scope="module")
@@ -204,21 +202,11 @@ def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind) -> None:
     and features after. In the machine's own cache (as the CLI and the experiments use it):
     a pass there is named by its text's digest, so it is this plan's, and a cold cache only
     costs the compile."""
-    library = load_library(LIBRARY / "forage")
-    if kind == "hfa":
-        config, kwargs = FORAGE_SMALL, {"hfa": "Forage"}
-    else:
-        config, kwargs = world_config("forage", 50), {"layout": "Groups10x5"}
-    program = Program(library, substitute=trained_stand_ins(library)
-                      if kind == "trained-layout" else {})
+    program, config, kwargs = forage_pass_case(kind)
     special, fused = _engines(program, config, 3, **kwargs)
     assert special.specialized and not fused.specialized
     assert special._fused is not fused._fused
-    for tick in range(300):
-        assert special.step() == fused.step(), f"tick {tick}"
-    for run in range(3):
-        assert special.world.world(run).state_digest() == fused.world.world(run).state_digest()
-    assert (special.features == fused.features).all() and (special.stamp == fused.stamp).all()
+    assert_same_runs(special, fused)
     codes = special.world.feature_codes(special.plan.slots)
     assert specialize.is_cached(special.plan.tables, codes)
 

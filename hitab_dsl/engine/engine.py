@@ -216,9 +216,11 @@ class BatchedEngine:
         else:
             try:
                 codes = self.world.feature_codes(self.plan.slots)  # type: ignore[attr-defined]
-                if only_cached and not specialize.is_cached(self.plan.tables, codes):
+                written = specialize.specialized_pass(self.plan.tables, codes,
+                                                      only_cached=only_cached)
+                if written is None:  # "cached", and it is not
                     return
-                self._fused = specialize.specialized_pass(self.plan.tables, codes)
+                self._fused = written
                 self.specialized = True
             except UnknownPrimitive:
                 return  # the first tick names the missing feature, as without specializing

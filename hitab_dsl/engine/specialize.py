@@ -217,14 +217,13 @@ def _between(text: str, begin: str, end: str) -> tuple[int, int, str]:
     return start, stop, indent
 
 
-def render(tables, slot_codes: np.ndarray, fused_text: str | None = None,
-           feature_text: str | None = None) -> str:
+def render(tables, slot_codes: np.ndarray) -> str:
     """The specialized pass's module source, for a plan's tables and its world's slot codes."""
     from hitab_dsl.engine.fused_sources import FORAGE_KERNELS
     from hitab_dsl.engine.generate_fused import block
 
     try:
-        text = FUSED.read_text(encoding="utf-8") if fused_text is None else fused_text
+        text = FUSED.read_text(encoding="utf-8")
     except OSError as error:
         raise NotSpecialized(f"cannot read {FUSED}: {error.strerror or error}") from None
     # The pass links the kernels this process imported: it must be written from the fused.py
@@ -233,12 +232,11 @@ def render(tables, slot_codes: np.ndarray, fused_text: str | None = None,
 
     if not fused.CURRENT or f'COMPILED_AGAINST = "{fused.COMPILED_AGAINST}"' not in text:
         raise NotSpecialized("fused.py is stale or changed since this process imported it")
-    if feature_text is None:
-        try:
-            feature_text = block(FORAGE_KERNELS.read_text(encoding="utf-8"), "feature",
-                                 "hitab_dsl/worlds/forage_kernels.py")
-        except (OSError, SystemExit) as error:  # the generator's way to name a marker
-            raise NotSpecialized(str(error)) from None
+    try:
+        feature_text = block(FORAGE_KERNELS.read_text(encoding="utf-8"), "feature",
+                             "hitab_dsl/worlds/forage_kernels.py")
+    except (OSError, SystemExit) as error:  # the generator's way to name a marker
+        raise NotSpecialized(str(error)) from None
     start, stop, indent = _between(text, "# specialize: begin tree", "# specialize: end tree")
     walk = textwrap.dedent(text[text.index("\n", start) + 1:stop])
     text = text[:start] + textwrap.indent("\n".join(_trees(tables, walk)) + "\n", indent) + \
@@ -270,21 +268,37 @@ def cached_path(source: str, folder: Path | None = None) -> Path:
     return (folder or cache_dir()) / f"pass_{digest}.py"
 
 
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:  # a folder that cannot be looked into (a name too long, no access)
+        return False
+
+
 def is_cached(tables, slot_codes: np.ndarray, folder: Path | None = None) -> bool:
     """Whether this plan's pass is already written here. numba's compiled code beside it is
     not checked: after a crash before the first tick, a numba upgrade or another
     ``NUMBA_CACHE_DIR``, the first tick compiles again."""
     try:
-        return cached_path(render(tables, slot_codes), folder).is_file()
-    except (NotSpecialized, OSError):  # OSError: a folder that cannot be looked into
+        return _is_file(cached_path(render(tables, slot_codes), folder))
+    except NotSpecialized:
         return False
 
 
-def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None) -> Callable:
+def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None, *,
+                     only_cached: bool = False) -> Callable | None:
     """The ``forage_agents`` of this plan's pass, written to the cache if it is not there (or
-    not byte for byte), then imported; numba compiles it at its first call, or loads it."""
-    source = render(tables, slot_codes)
+    not byte for byte), then imported; numba compiles it at its first call, or loads it.
+    ``only_cached``: None unless the pass is written already (see :func:`is_cached`)."""
+    try:
+        source = render(tables, slot_codes)
+    except NotSpecialized:
+        if only_cached:  # nothing written, nothing to say
+            return None
+        raise
     path = cached_path(source, folder)
+    if only_cached and not _is_file(path):
+        return None
     try:  # a file of that name with other bytes (damaged, edited) is written again
         if not path.is_file() or path.read_text(encoding="utf-8") != source:
             path.parent.mkdir(parents=True, exist_ok=True)
