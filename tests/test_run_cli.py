@@ -54,6 +54,18 @@ def test_same_seed_same_output(tmp_path, capsys):
     assert capsys.readouterr().out == first
 
 
+def test_a_cache_folder_it_cannot_write_is_a_note_and_the_run_goes_on(tmp_path, capsys,
+                                                                      monkeypatch):
+    (tmp_path / "file").write_text("not a folder")
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path / "file" / "passes"))
+    code = main(["run", small_config(tmp_path), "--library", LIBRARY, "--hfa", "Forage",
+                 "--steps", "5", "--specialize", "yes"])
+    err = capsys.readouterr().err
+    assert code == 0
+    assert "note: not specialized: cannot write" in err and "set HITAB_CACHE_DIR" in err
+    assert "RuntimeWarning" not in err and "Traceback" not in err
+
+
 def test_a_bad_config_key_is_exit_1_with_the_diagnostic(tmp_path, capsys):
     config = small_config(tmp_path, "speeed = 0.2\n")
     code = main(["run", config, "--library", LIBRARY, "--hfa", "Forage", "--steps", "5"])

@@ -29,6 +29,7 @@ is 1.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import click
@@ -173,9 +174,14 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     shown_seed = config.seed if seed is None else seed
     try:
         is_patrol = isinstance(config, PatrolConfig)
-        sim = Simulation(lib, config, hfa=hfa_name, layout=layout_name, seed=shown_seed,
-                         engine=engine or "auto",
-                         specialize=_specialize(specialize, steps * config.agents, is_patrol))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            sim = Simulation(lib, config, hfa=hfa_name, layout=layout_name, seed=shown_seed,
+                             engine=engine or "auto",
+                             specialize=_specialize(specialize, steps * config.agents,
+                                                    is_patrol))
+        for warning in caught:  # the engine's fallbacks as notes, not Python's warning lines
+            click.echo(f"note: {warning.message}", err=True)
     except (PlacementError, patrol.PlacementError) as error:
         click.echo(f"error: {error}", err=True)
         return 1

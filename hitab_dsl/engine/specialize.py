@@ -305,7 +305,8 @@ def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None,
             atomic_write(path, source)
     except (OSError, UnicodeDecodeError) as error:
         raise NotSpecialized(f"cannot write {path}: "
-                             f"{getattr(error, 'strerror', None) or error}") from error
+                             f"{getattr(error, 'strerror', None) or error} (set HITAB_CACHE_DIR "
+                             "to a folder you can write)") from error
     if path.name in _LOADED:  # this process has it imported (the same source)
         return _LOADED[path.name]
     name = f"hitab_dsl_specialized_{path.stem}"
