@@ -79,9 +79,16 @@ def _each_run_once(folder: Path, experiment) -> list[dict]:
 
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.toml")), ids=lambda p: p.stem)
 def test_the_shipped_experiment_files_load(path: Path) -> None:
+    """The paper's experiments at the paper's size; the grids (reduced studies) with every
+    cell's treatments resolved."""
     experiment = load_experiment(path)
-    assert experiment.runs == 100 and experiment.steps == 100_000
     assert len(experiment.treatments) >= 2 and experiment.comparisons
+    if experiment.swept:
+        assert len(experiment.cells) == experiment.grid.size >= 4
+        assert all(len(cell.treatments) == len(experiment.treatments)
+                   for cell in experiment.cells)
+        return
+    assert experiment.runs == 100 and experiment.steps == 100_000
     assert experiment.sample_ticks()[-1] == 100_000
 
 
@@ -169,7 +176,7 @@ hfa = "Forage"
     code = main(["experiment", str(path), "--out", str(out), "--workers", "2"])
     captured = capsys.readouterr()
     assert code == 1  # failed runs make the command fail, after storing everything else
-    assert "3 FAILED" in captured.out and "runs 9/9 (100%)" in captured.err
+    assert "3 FAILED" in captured.out and "runs 9/9 stored, 100% of the work" in captured.err
     experiment = load_experiment(path)
     store = Store(out)
     ok = store.rows(include_failed=False)
@@ -253,8 +260,8 @@ def test_only_runs_one_treatment_and_the_others_may_change_until_they_ran(tmp_pa
     stored = Store(out).manifest()
     retrained = {**stored["treatments"], "groups": {**stored["treatments"]["groups"],
                                                    "digest": "retrained"}}
-    assert not changes({**stored, "treatments": retrained}, stored, {"swarm"})[0]
-    assert changes({**stored, "treatments": retrained}, stored, {"swarm", "groups"})[0]
+    assert not changes({**stored, "treatments": retrained}, stored, {("", "swarm")})[0]
+    assert changes({**stored, "treatments": retrained}, stored, {("", "swarm"), ("", "groups")})[0]
     Store(out).write_manifest({**stored, "treatments": retrained})
     summary = run_experiment(experiment, out, workers=1, resume=True)
     assert summary.skipped == 2 and summary.failed == 0
@@ -314,8 +321,8 @@ def test_an_external_cluster_and_a_worker_killed_mid_experiment(tmp_path, capsys
         out = tmp_path / "out"
         killed = []
 
-        def progress(done, total, elapsed):
-            if done >= 1 and not killed:  # a task in flight on the other worker: kill one
+        def progress(state):
+            if state.runs_done >= 1 and not killed:  # a task in flight on the other worker: kill one
                 victim = workers[0]
                 victim.send_signal(signal.SIGKILL)
                 victim.wait(timeout=30)

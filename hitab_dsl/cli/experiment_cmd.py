@@ -1,17 +1,21 @@
 """`hitab experiment FILE [--runs N] [--steps N] [--out DIR] [--scheduler ADDR] [--workers N]
-[--only TREATMENT]... [--resume [--redo TREATMENT]... | --fresh]` and `hitab report DIR... [--out DIR]`.
+[--only TREATMENT|FACTOR=VALUE|CELL]... [--resume [--redo TREATMENT]... | --fresh] [--dry-run]`
+and `hitab report DIR... [--out DIR] [--format md|csv]`.
 
 ``experiment`` runs an experiment file's treatments (docs/experiments.md): on an embedded Dask
 cluster on 127.0.0.1 (processes, one thread each, ``--workers``, default as many as cores) or on
 ``--scheduler tcp://HOST:PORT``; results go to ``--out`` (default ``out/<name>``) as they
-finish. A progress bar on a terminal, plain lines otherwise; a summary at the end (runs stored
-and failed per treatment, mean final metric, wall time). ``--resume`` skips runs already stored,
+finish. First the plan: the grid's cells, the runs, and the time they will take from a short
+timing (``--dry-run`` stops there). Progress comes from inside the tasks, with one estimate of
+the time left: a bar on a terminal, a line at least every 10 s otherwise; a summary at the end
+(runs stored and failed per treatment, mean final metric, wall time). ``--resume`` skips runs already stored,
 and is refused, saying what changed, when the sizes, the seed, or what a stored treatment runs
 (its definition, its world, the HFAs compiled for it) changed; an edit elsewhere in the
 experiment file or the library is only noted. ``--redo T`` runs treatment T again; ``--only T``
-runs just treatment T's missing runs (repeatable: a long reproduction in parts); ``--fresh`` discards what
-is stored. ``report`` writes the figures, the comparison table (Markdown, JSON) for result
-folders.
+runs just treatment T's missing runs, ``--only world.arena=300`` just the cells with that value
+(repeatable: a long reproduction in parts); ``--fresh`` discards what is stored. ``report``
+writes the figures and the comparison tables (Markdown, JSON; with ``--format csv`` also the
+tidy tables) for result folders; for a grid, each comparison's effect across the cells.
 
 Exit codes: 0 done; 1 errors (a bad experiment file, with every diagnostic; results of another
 experiment in the folder; failed runs; an unreachable scheduler); 2 usage.
@@ -43,15 +47,20 @@ from hitab_dsl.cli.common import print_diagnostics
 @click.option("--fresh", is_flag=True, help="Discard the results stored in --out first.")
 @click.option("--redo", multiple=True, metavar="TREATMENT",
               help="With --resume: run this treatment's runs again (repeatable).")
-@click.option("--only", multiple=True, metavar="TREATMENT",
-              help="Run only this treatment's missing runs (repeatable).")
+@click.option("--only", multiple=True, metavar="TREATMENT|FACTOR=VALUE|CELL",
+              help="Run only these treatments' or grid cells' missing runs (repeatable).")
+@click.option("--dry-run", is_flag=True,
+              help="Show the plan (cells, runs, estimated time) and stop.")
 def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
-               redo: tuple[str, ...], only: tuple[str, ...]) -> int:
+               redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
-    from hitab_dsl.experiments.run import ExperimentError, run_experiment
+    from hitab_dsl.experiments.plan import describe_cells, make_plan
+    from hitab_dsl.experiments.progress import Report
+    from hitab_dsl.experiments.run import ExperimentError, result_schema, run_experiment, select
     from hitab_dsl.experiments.spec import load_experiment
+    from hitab_dsl.experiments.store import Store
 
     if resume and fresh:
         raise click.UsageError("give at most one of --resume and --fresh")
@@ -65,15 +74,30 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         click.echo(f"not run: {len(error.diagnostics)} error(s) in {file}", err=True)
         return 1
     folder = Path(out) if out else Path("out") / spec.name
-    total_runs = spec.runs * len(spec.treatments)
-    click.echo(f"{spec.name}: {len(spec.treatments)} treatments x {spec.runs} runs x "
+    cells = f"{len(spec.cells)} cells x " if spec.swept else ""
+    click.echo(f"{spec.name}: {cells}{len(spec.treatments)} treatments x {spec.runs} runs x "
                f"{spec.steps:,} steps -> {folder}", err=True)
-    bar = _Progress(total_runs)
+    for text in describe_cells(spec):
+        click.echo(text, err=True)
+    try:
+        selection = select(spec, only)
+        done = Store(folder, result_schema(spec)).done() if resume else set()
+        if not dry_run:
+            click.echo("timing each treatment briefly for the plan ...", err=True)
+        plan = make_plan(spec, done, selection)
+    except ExperimentError as error:
+        click.echo(f"error: {error}", err=True)
+        return 1
+    for text in plan.lines(workers or (None if scheduler else _cores())):
+        click.echo(text, err=True)
+    if dry_run:
+        click.echo("dry run: nothing run", err=True)
+        return 0
+    bar = Report()
     try:
         summary = run_experiment(spec, folder, scheduler=scheduler, workers=workers,
-                                 resume=resume, fresh=fresh, redo=redo, only=only,
-                                 progress=bar.update,
-                                 note=lambda text: click.echo(text, err=True))
+                                 resume=resume, fresh=fresh, redo=redo, only=only, plan=plan,
+                                 progress=bar, note=lambda text: click.echo(text, err=True))
     except ExperimentError as error:
         bar.close()
         click.echo(f"error: {error}", err=True)
@@ -87,40 +111,17 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                + (f" ({summary.skipped} from before)" if summary.skipped else "")
                + (f"; {summary.failed} FAILED (see {summary.folder / 'failed'}; --resume "
                   "runs them again)" if summary.failed else "")
-               + f"; {summary.seconds:.0f} s on {summary.workers} worker(s)")
+               + f"; {summary.seconds:.0f} s on {summary.workers} worker(s)"
+               + (f" (planned: about {plan.wall_seconds(summary.workers):.0f} s)"
+                  if plan.runs else ""))
     click.echo(f"next: hitab report {summary.folder}", err=True)
     return 1 if summary.failed else 0
 
 
-class _Progress:
-    """Runs done / total with an ETA: tqdm on a terminal, a plain line per update otherwise."""
+def _cores() -> int:
+    import os
 
-    def __init__(self, total: int):
-        self.total = total
-        self.bar = None
-        if sys.stderr.isatty():
-            from tqdm.auto import tqdm
-
-            self.bar = tqdm(total=total, unit="run", desc="runs", file=sys.stderr)
-        self.shown = -1
-
-    def update(self, done: int, total: int, elapsed: float) -> None:
-        if self.bar is not None:
-            self.bar.total = total
-            self.bar.n = done
-            self.bar.refresh()
-            return
-        if done == self.shown:
-            return
-        self.shown = done
-        eta = "" if done == 0 or done >= total else \
-            f", about {elapsed / done * (total - done):.0f} s to go"
-        click.echo(f"runs {done}/{total} ({100 * done // max(total, 1)}%), {elapsed:.0f} s"
-                   + eta, err=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
+    return os.cpu_count() or 1
 
 
 @click.command("report")
@@ -128,7 +129,10 @@ class _Progress:
                 type=click.Path(exists=True, file_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="Where to write (default: the first DIR).")
-def report(folders: tuple[str, ...], out: str | None) -> int:
+@click.option("--format", "formats", type=click.Choice(["md", "csv"]), multiple=True,
+              help="csv: also the tidy tables, runs.csv and tests.csv (Markdown, JSON and the "
+              "figures are always written).")
+def report(folders: tuple[str, ...], out: str | None, formats: tuple[str, ...]) -> int:
     """The paper's figures and t-tests from experiment results (Markdown, JSON, PNG, SVG)."""
     from hitab_dsl.experiments.report import markdown, summarize, write
 
@@ -141,7 +145,7 @@ def report(folders: tuple[str, ...], out: str | None) -> int:
                        err=True)
             return 1
     target = Path(out) if out else Path(folders[0])
-    for path in write(reports, target):
+    for path in write(reports, target, csv="csv" in formats):
         click.echo(f"wrote {path}", err=True)
     click.echo(markdown(reports))
     return 0

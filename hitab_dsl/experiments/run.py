@@ -21,17 +21,22 @@ have this package installed).
 from __future__ import annotations
 
 import json
-import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from hitab_dsl.experiments.grid import column_type, column_value, short_name, value_text
 from hitab_dsl.experiments.spec import Experiment, library_texts
 from hitab_dsl.experiments.store import Store
+
+if TYPE_CHECKING:  # plan and progress import this module
+    from hitab_dsl.experiments.plan import Plan
+    from hitab_dsl.experiments.progress import Progress
 
 
 class ExperimentError(RuntimeError):
@@ -68,27 +73,45 @@ def versions() -> dict[str, str]:
 # ---- tasks ------------------------------------------------------------------------------------
 
 
-def tasks(experiment: Experiment, done: set[tuple[str, int]]) -> list[dict[str, Any]]:
-    """The runs still to do, as task payloads of at most ``batch`` runs of one treatment."""
+def tasks(experiment: Experiment, done: set[tuple[str, str, int]],
+          only: "Selection | None" = None) -> list[dict[str, Any]]:
+    """The runs still to do, as task payloads of at most ``batch`` runs of one treatment in
+    one cell. ``done``: (cell id, treatment, run) of the runs stored; ``only``: the cells and
+    treatments chosen (``--only``)."""
     library = library_texts(experiment.library, experiment.library_path)
     common = {"experiment": experiment.name, "steps": experiment.steps,
               "ticks": experiment.sample_ticks(), "seed": experiment.seed,
               "library": library, "library_hash": experiment.library_hash(),
               "experiment_hash": experiment.file_hash(), "versions": json.dumps(versions(),
                                                                                sort_keys=True)}
+    factors = {f.name: f for f in experiment.grid.factors} if experiment.grid else {}
     out = []
-    for treatment in experiment.treatments:
-        todo = [i for i in range(experiment.runs) if (treatment.name, i) not in done]
-        for start in range(0, len(todo), experiment.batch):
-            runs = todo[start:start + experiment.batch]
-            out.append({**common, "treatment": treatment.name, "runs": runs,
-                        "spawn": list(experiment.treatment_seed(treatment.name).spawn_key),
-                        "world_text": treatment.world_text, "world_name": treatment.world.name,
-                        "layout": treatment.layout, "hfa": treatment.hfa,
-                        "arguments": treatment.arguments, "behaviors": treatment.behaviors,
-                        "config_hash": treatment.digest(),
-                        "specialize": _worth_specializing(experiment, treatment),
-                        "key": f"{experiment.name}/{treatment.name}/{runs[0]}-{runs[-1]}"})
+    for cell in experiment.cells:
+        if only is not None and not only.takes_cell(cell):
+            continue
+        columns = {name: column_value(factors[name], value)
+                   for name, value in cell.values.items()}
+        for treatment in cell.treatments:
+            if only is not None and not only.takes_treatment(treatment.name):
+                continue
+            todo = [i for i in range(experiment.runs)
+                    if (cell.id, treatment.name, i) not in done]
+            for start in range(0, len(todo), experiment.batch):
+                runs = todo[start:start + experiment.batch]
+                where = f"{cell.id}/" if cell.id else ""
+                out.append({**common, "treatment": treatment.name, "runs": runs,
+                            "spawn": list(experiment.treatment_seed(treatment.name).spawn_key),
+                            "world_text": treatment.world_text,
+                            "world_name": treatment.world.name,
+                            "world_overrides": treatment.overrides(),
+                            "layout": treatment.layout, "hfa": treatment.hfa,
+                            "arguments": treatment.arguments, "behaviors": treatment.behaviors,
+                            "agents": treatment.agents,
+                            "config_hash": treatment.digest(),
+                            "cell": cell.id, "cell_columns": columns,
+                            "specialize": _worth_specializing(experiment, treatment),
+                            "key": f"{experiment.name}/{where}{treatment.name}/"
+                                   f"{runs[0]}-{runs[-1]}"})
     return out
 
 
@@ -99,11 +122,60 @@ def _worth_specializing(experiment: Experiment, treatment) -> bool:
     from hitab_dsl.worlds.config import ForageConfig
 
     return isinstance(treatment.config, ForageConfig) and worth_specializing(
-        experiment.runs * experiment.steps * treatment.agents)
+        len(experiment.cells) * experiment.runs * experiment.steps * treatment.agents)
 
 
 def task_name(task: dict[str, Any]) -> str:
-    return f"{task['treatment']}-{task['runs'][0]:04d}-{task['runs'][-1]:04d}"
+    """The task's part in the results folder: ``<treatment>-<first>-<last>``, inside its
+    cell's folder in a grid."""
+    name = f"{task['treatment']}-{task['runs'][0]:04d}-{task['runs'][-1]:04d}"
+    return f"{task['cell']}/{name}" if task.get("cell") else name
+
+
+def _row(task: dict[str, Any], run: int, **fields) -> dict[str, Any]:
+    """One run's row: what every row carries (the task's identity, the run's seed, a grid
+    cell's id and values), then ``fields``."""
+    row = {k: task[k] for k in ("experiment", "treatment", "steps", "library_hash",
+                                "experiment_hash", "versions", "config_hash")}
+    row.update(run=run, seed_entropy=str(task["seed"]), spawn_key=[*task["spawn"], run],
+               ticks=task["ticks"], error="")
+    if task.get("cell"):
+        row.update(cell=task["cell"], **task["cell_columns"])
+    row.update(fields)
+    return row
+
+
+def failed_rows(task: dict[str, Any], message: str) -> list[dict[str, Any]]:
+    return [_row(task, run, status="failed", error=message, values=[], final=-1, engine="",
+                 seconds=0.0) for run in task["runs"]]
+
+
+PROGRESS_TOPIC = "hitab-progress"
+PROGRESS_EVERY = 2.0
+"""Seconds between a task's progress events (run-ticks done), sent to the client through
+Dask's event log."""
+
+
+def _progress_sender(task: dict[str, Any]):
+    """``(every, callback)`` for Simulation.run: the callback tells the client how many ticks
+    the task's runs have done, at most every PROGRESS_EVERY seconds; None outside a Dask
+    worker."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return 0, None
+    last = [time.monotonic()]
+
+    def send(tick: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= task.get("event_every", PROGRESS_EVERY):
+            last[0] = now
+            worker.log_event(PROGRESS_TOPIC, {"key": task["key"], "tick": int(tick)})
+
+    # A call every few hundred ticks costs nothing beside them (a tick is ~0.1-1 ms).
+    return max(1, min(500, task["steps"] // 20)), send
 
 
 def run_task(task: dict[str, Any]) -> list[dict[str, Any]]:
@@ -111,29 +183,20 @@ def run_task(task: dict[str, Any]) -> list[dict[str, Any]]:
     ``status = "failed"`` and the error, not a lost run."""
     start = time.perf_counter()
     rows = []
-    base = {k: task[k] for k in ("experiment", "treatment", "steps", "library_hash",
-                                 "experiment_hash", "versions", "config_hash")}
-
-    def row(run: int, **fields) -> dict[str, Any]:
-        return {**base, "run": run, "seed_entropy": str(task["seed"]),
-                "spawn_key": [*task["spawn"], run], "ticks": task["ticks"], "error": "",
-                **fields}
-
     try:
         sim = _simulation(task)
-        sim.run(task["steps"])
+        every, send = _progress_sender(task)
+        sim.run(task["steps"], every, send)
         series = sim.metric()
         ticks = np.array(task["ticks"], dtype=np.int64)
         seconds = (time.perf_counter() - start) / len(task["runs"])
         for index, run in enumerate(task["runs"]):
             values = series[index, ticks - 1]
-            rows.append(row(run, status="ok", values=[int(v) for v in values],
-                            final=int(series[index, -1]), engine=sim.engine, seconds=seconds))
+            rows.append(_row(task, run, status="ok", values=[int(v) for v in values],
+                             final=int(series[index, -1]), engine=sim.engine,
+                             seconds=seconds))
     except Exception as error:  # recorded per run, with its seed: not dropped
-        message = f"{type(error).__name__}: {error}"
-        for run in task["runs"]:
-            rows.append(row(run, status="failed", error=message, values=[], final=-1,
-                            engine="", seconds=0.0))
+        rows = failed_rows(task, f"{type(error).__name__}: {error}")
     return rows
 
 
@@ -151,7 +214,8 @@ def _simulation(task: dict[str, Any]):
         library = load_library(root)
     if not library.ok:
         raise RuntimeError(f"the library has errors: {library.errors[0].message}")
-    config, problems = check_world_config(task["world_text"], task["world_name"])
+    config, problems = check_world_config(task["world_text"], task["world_name"],
+                                          task.get("world_overrides"))
     if config is None:
         raise RuntimeError(f"{task['world_name']}: {problems[0].message}")
     substitute = trained_stand_ins(library) if task["behaviors"] == "trained" else {}
@@ -162,43 +226,137 @@ def _simulation(task: dict[str, Any]):
                       substitute=substitute)
 
 
+# ---- choosing cells and treatments (--only) --------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What ``--only`` chose: treatments by name, cells by ``FACTOR=VALUE`` (the factor's full
+    or short name; a number matches 300 and 300.0) or by id. Empty parts choose everything."""
+
+    treatments: frozenset[str] = frozenset()
+    cells: frozenset[str] = frozenset()  # cell ids
+    chose_cells: bool = False
+
+    def takes_treatment(self, name: str) -> bool:
+        return not self.treatments or name in self.treatments
+
+    def takes_cell(self, cell) -> bool:
+        return not self.chose_cells or cell.id in self.cells
+
+
+def select(experiment: Experiment, only: tuple[str, ...]) -> Selection | None:
+    """The cells and treatments ``only`` names; ExperimentError for one that names nothing.
+    Values of one factor widen the choice; of several factors, narrow it."""
+    if not only:
+        return None
+    names = [t.name for t in experiment.treatments]
+    treatments: set[str] = set()
+    by_factor: dict[str, set[str]] = {}
+    ids = {cell.id for cell in experiment.cells if cell.id}
+    chosen_ids: set[str] = set()
+    factors = {f.name: f for f in experiment.grid.factors} if experiment.grid else {}
+    short = {short_name(name): name for name in factors}
+    for item in only:
+        if item in names:
+            treatments.add(item)
+        elif item in ids:
+            chosen_ids.add(item)
+        elif "=" in item:
+            key, text = item.split("=", 1)
+            name = key if key in factors else short.get(key)
+            if name is None:
+                raise ExperimentError(f"--only {item}: the experiment has no grid factor "
+                                      f"`{key}`" + (f" ({', '.join(factors)})" if factors else
+                                                    " (it has no grid)"))
+            matching = {cell.id for cell in experiment.cells
+                        if _same_value(cell.values[name], text)}
+            if not matching:
+                values = ", ".join(value_text(v) for v in factors[name].values)
+                raise ExperimentError(f"--only {item}: `{name}` has no value {text} "
+                                      f"({values})")
+            by_factor.setdefault(name, set()).update(matching)
+        else:
+            raise ExperimentError(f"--only {item}: the experiment has no treatment `{item}` "
+                                  f"({', '.join(names)})" + (
+                                      "; cells are chosen as FACTOR=VALUE" if factors else ""))
+    cells = set(ids) if by_factor else set()
+    for matching in by_factor.values():
+        cells &= matching
+    cells |= chosen_ids
+    return Selection(frozenset(treatments), frozenset(cells), bool(by_factor or chosen_ids))
+
+
+def _same_value(value: Any, text: str) -> bool:
+    if value_text(value) == text or str(value) == text:
+        return True
+    try:
+        return not isinstance(value, bool) and isinstance(value, (int, float)) and \
+            float(text) == float(value)
+    except ValueError:
+        return False
+
+
 # ---- the experiment ---------------------------------------------------------------------------
 
 
 def manifest_of(experiment: Experiment) -> dict[str, Any]:
-    return {"experiment": experiment.name, "title": experiment.title,
-            "file": str(experiment.path), "experiment_hash": experiment.file_hash(),
-            "library": str(experiment.library_path), "library_hash": experiment.library_hash(),
-            "steps": experiment.steps, "runs": experiment.runs,
-            "sample_every": experiment.sample_every, "seed": experiment.seed,
-            "metric": experiment.metric,
-            "order": [t.name for t in experiment.treatments],
-            "treatments": {t.name: {"label": t.label, "what": t.what, "behaviors": t.behaviors,
-                                    "world": t.world.name, "agents": t.agents,
-                                    "digest": t.digest()} for t in experiment.treatments},
-            "comparisons": [{"a": c.a, "b": c.b, "claim": c.claim}
-                            for c in experiment.comparisons],
-            "versions": versions()}
+    manifest = {"experiment": experiment.name, "title": experiment.title,
+                "file": str(experiment.path), "experiment_hash": experiment.file_hash(),
+                "library": str(experiment.library_path),
+                "library_hash": experiment.library_hash(),
+                "steps": experiment.steps, "runs": experiment.runs,
+                "sample_every": experiment.sample_every, "seed": experiment.seed,
+                "metric": experiment.metric,
+                "order": [t.name for t in experiment.treatments],
+                "treatments": {t.name: {"label": t.label, "what": t.what,
+                                        "behaviors": t.behaviors, "world": t.world.name,
+                                        "agents": t.agents, "digest": t.digest()}
+                               for t in experiment.treatments},
+                "comparisons": [{"a": c.a, "b": c.b, "claim": c.claim}
+                                for c in experiment.comparisons],
+                "versions": versions()}
+    if experiment.grid is not None:
+        manifest["grid"] = {"factors": [{"name": f.name, "values": list(f.values)}
+                                        for f in experiment.grid.factors],
+                            "max_cells": experiment.grid.max_cells}
+        manifest["cells"] = [{"id": cell.id, "index": cell.index, "label": cell.label,
+                              "values": cell.values,
+                              "digests": {t.name: t.digest() for t in cell.treatments}}
+                             for cell in experiment.cells]
+    return manifest
+
+
+def digests(manifest: dict[str, Any]) -> dict[tuple[str, str], str]:
+    """{(cell id, treatment): digest} of what a manifest's runs run (cell "" without a
+    grid)."""
+    if "cells" in manifest:
+        return {(cell["id"], name): digest for cell in manifest["cells"]
+                for name, digest in cell["digests"].items()}
+    return {("", name): t.get("digest") for name, t in manifest.get("treatments", {}).items()}
 
 
 def changes(stored: dict[str, Any], now: dict[str, Any],
-            holding: set[str] | None = None) -> tuple[list[str], list[str]]:
+            holding: set[tuple[str, str]] | None = None) -> tuple[list[str], list[str]]:
     """(what changed that the stored results depend on, what changed that they do not), in
     words: the sizes, the seed, or what a stored treatment runs (its definition, its world,
-    the program compiled for it) against the experiment file's or the library's text.
-    ``holding``: the treatments with runs stored (default: every treatment the manifest
-    names); a treatment with none stored may change freely."""
+    the program compiled for it; in a grid, in each cell) against the experiment file's or
+    the library's text. ``holding``: the (cell, treatment) pairs with runs stored (default:
+    every one the manifest names); one with none stored may change freely, and a grid may
+    gain cells."""
     matters, noted = [], []
     for key in ("steps", "sample_every", "seed"):
         if stored.get(key) != now[key]:
             matters.append(f"{key} was {stored.get(key)}, is now {now[key]}")
-    for name, treatment in now["treatments"].items():
-        before = stored.get("treatments", {}).get(name)
-        if holding is not None and name not in holding:
+    before, after = digests(stored), digests(now)
+    labels = {cell["id"]: cell["label"] for cell in now.get("cells", [])}
+    for (cell, name), digest in after.items():
+        if holding is not None and (cell, name) not in holding:
             continue
-        if before is not None and before.get("digest") != treatment["digest"]:
-            matters.append(f"treatment `{name}` changed (its definition, its world config or "
-                           "the HFAs it runs)")
+        if (cell, name) in before and before[(cell, name)] != digest:
+            where = f" in the cell {labels.get(cell, cell)}" if cell else ""
+            matters.append(f"treatment `{name}`{where} changed (its definition, its world "
+                           "config or the HFAs it runs)")
     if stored.get("experiment_hash") != now["experiment_hash"] and not matters:
         noted.append(f"the experiment file {now['file']} changed, but not what the stored "
                      "runs ran")
@@ -210,20 +368,29 @@ def changes(stored: dict[str, Any], now: dict[str, Any],
 def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str | None = None,
                    workers: int | None = None, resume: bool = False, fresh: bool = False,
                    redo: tuple[str, ...] = (), only: tuple[str, ...] = (),
-                   progress: Callable[[int, int, float], None] | None = None,
-                   note: Callable[[str], None] | None = None) -> Summary:
+                   plan: Plan | None = None,
+                   progress: Callable[[Progress], None] | None = None,
+                   note: Callable[[str], None] | None = None,
+                   progress_every: float = 1.0,
+                   event_every: float = PROGRESS_EVERY) -> Summary:
     """Run every run of ``experiment`` not stored yet in ``folder`` (see the module doc).
-    ``progress(done, total, elapsed)`` is called as runs finish; ``note(text)`` gets the
-    messages worth telling (a resumed folder, a warning about the scheduler's address).
-    ``only``: run just these treatments' missing runs (the others stay as stored)."""
+    ``progress(Progress)`` is called as runs advance (run-ticks from inside the tasks), at
+    least every ``progress_every`` seconds (each task reports its ticks every
+    ``event_every``); ``note(text)`` gets the messages worth telling
+    (a resumed folder, a warning about the scheduler's address). ``only``: run just these
+    treatments' or cells' missing runs (:func:`select`; the others stay as stored).
+    ``plan`` (:func:`~hitab_dsl.experiments.plan.make_plan`): its timing weighs the tasks
+    and gives the first estimate of the time left."""
+    from hitab_dsl.experiments.progress import Tracker
+
     note = note or (lambda text: None)
-    store = Store(folder)
+    store = Store(folder, schema=result_schema(experiment))
     manifest = manifest_of(experiment)
-    for name in (*redo, *only):
+    for name in redo:
         if name not in manifest["treatments"]:
-            option = "--redo" if name in redo else "--only"
-            raise ExperimentError(f"{option} {name}: the experiment has no treatment "
+            raise ExperimentError(f"--redo {name}: the experiment has no treatment "
                                   f"`{name}` ({', '.join(manifest['treatments'])})")
+    selection = select(experiment, only)
     stored = store.manifest()
     if fresh:
         store.clear()
@@ -238,8 +405,7 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
                                   f", not `{experiment.name}`: choose another --out, or --fresh")
         for name in redo:  # run these treatments again: forget their stored runs
             store.clear_treatment(name)
-            (stored or {}).get("treatments", {}).pop(name, None)
-        holding = {treatment for treatment, _ in store.done()}
+        holding = {(cell, treatment) for cell, treatment, _ in store.done()}
         matters, noted = changes(stored or {}, manifest, holding)
         if matters:
             raise ExperimentError("cannot resume: " + "; ".join(matters) + " since these "
@@ -250,59 +416,100 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
         store.clear_failed()
     store.write_manifest(manifest)
     done = store.done() if resume and not fresh else set()
-    skipped = sum(1 for t in experiment.treatments for i in range(experiment.runs)
-                  if (t.name, i) in done)
+    skipped = sum(1 for cell in experiment.cells for t in cell.treatments
+                  for i in range(experiment.runs) if (cell.id, t.name, i) in done)
     if skipped:
         note(f"resuming: {skipped} run(s) already stored in {store.folder}")
-    work = [task for task in tasks(experiment, done) if not only or task["treatment"] in only]
+    work = tasks(experiment, done, selection)
+    for task in work:
+        task["event_every"] = event_every
     total = sum(len(t["runs"]) for t in work)
-    start = time.perf_counter()
     failed = finished = 0
     client, cluster = _client(scheduler, workers, note)
+    start = time.perf_counter()  # the work's rate is measured from here, the cluster up
+    tracker = Tracker(work, plan)
+    lock = threading.Lock()
+
+    def on_event(event) -> None:  # on the client's event loop thread
+        message = event[1] if isinstance(event, tuple) else event
+        if isinstance(message, dict) and "key" in message:
+            with lock:
+                tracker.advance(message["key"], int(message.get("tick", 0)))
+
+    def report() -> None:
+        if progress:
+            with lock:
+                state = tracker.state(finished, total, time.perf_counter() - start)
+            progress(state)
+
     try:
         size = len(client.scheduler_info().get("workers", {})) or (workers or 1)
+        tracker.workers = size
+        client.subscribe_topic(PROGRESS_TOPIC, on_event)
         futures = [client.submit(run_task, task, key=task["key"], pure=False) for task in work]
         by_key = {task["key"]: task for task in work}
         from distributed import as_completed
 
-        if progress:
-            progress(0, total, 0.0)
-        for future in as_completed(futures):
+        report()
+        pending = as_completed(futures)
+        shown = time.perf_counter()
+        while not pending.is_empty():
+            if not pending.has_ready():
+                time.sleep(0.1)
+                if time.perf_counter() - shown >= progress_every:
+                    report()
+                    shown = time.perf_counter()
+                continue
+            future = next(pending)
             task = by_key[future.key]
             try:
                 rows = future.result()
             except Exception as error:  # the task could not run at all (a worker kept dying)
-                message = f"{type(error).__name__}: {error}"
-                rows = [{"experiment": experiment.name, "treatment": task["treatment"],
-                         "run": run, "status": "failed", "error": message,
-                         "seed_entropy": str(task["seed"]), "spawn_key": [*task["spawn"], run],
-                         "ticks": task["ticks"], "values": [], "final": -1, "engine": "",
-                         "steps": task["steps"], "config_hash": task["config_hash"],
-                         "library_hash": task["library_hash"],
-                         "experiment_hash": task["experiment_hash"],
-                         "versions": task["versions"], "seconds": 0.0} for run in task["runs"]]
+                rows = failed_rows(task, f"{type(error).__name__}: {error}")
             store.write(task_name(task), rows)
             failed += sum(1 for r in rows if r["status"] != "ok")
             finished += len(rows)
+            with lock:
+                tracker.finish(task["key"])
             future.release()
-            if progress:
-                progress(finished, total, time.perf_counter() - start)
+            report()
+            shown = time.perf_counter()
     finally:
+        try:
+            client.unsubscribe_topic(PROGRESS_TOPIC)
+        except Exception:  # the client may be gone already; it is being closed anyway
+            pass
         client.close()
         if cluster is not None:
             cluster.close()
     return _summary(experiment, store, skipped, failed, time.perf_counter() - start, size)
 
 
+def result_schema(experiment: Experiment):
+    """The Parquet schema of an experiment's rows: the store's, and in a grid the cell's id
+    and one column per factor (its full name, ``world.arena``), typed by its values."""
+    import pyarrow as pa
+
+    from hitab_dsl.experiments.store import SCHEMA
+
+    if experiment.grid is None:
+        return SCHEMA
+    extra = [pa.field("cell", pa.string())] + [pa.field(f.name, column_type(f))
+                                               for f in experiment.grid.factors]
+    return pa.schema([*SCHEMA, *extra])
+
+
 def _summary(experiment: Experiment, store: Store, skipped: int, failed: int, seconds: float,
              workers: int) -> Summary:
-    rows = store.rows(include_failed=False)
+    cells = {cell.id for cell in experiment.cells}
+    rows = [r for r in store.rows(include_failed=False) if r.get("cell", "") in cells]
     by_treatment: dict[str, dict[str, float]] = {}
     for treatment in experiment.treatments:
         finals = [r["final"] for r in rows if r["treatment"] == treatment.name]
         by_treatment[treatment.name] = {"runs": len(finals),
                                         "mean_final": float(np.mean(finals)) if finals else 0.0}
-    return Summary(experiment.name, store.folder, experiment.runs * len(experiment.treatments),
+    return Summary(experiment.name, store.folder,
+                   experiment.runs * len(experiment.treatments) * len(experiment.cells),
                    len(rows), failed, skipped, seconds, workers, by_treatment)
 
 
@@ -338,4 +545,5 @@ def _client(scheduler: str | None, workers: int | None, note: Callable[[str], No
     return Client(cluster), cluster
 
 
-__all__ = ["ExperimentError", "Summary", "run_experiment", "run_task", "tasks", "versions"]
+__all__ = ["ExperimentError", "Selection", "Summary", "failed_rows", "result_schema",
+           "run_experiment", "run_task", "select", "tasks", "versions"]

@@ -41,20 +41,22 @@ treatments never share a run's numbers.
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
+from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean
+from hitab_dsl.experiments.grid import Grid, cell_id, cell_label, read_grid, value_text
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
 from hitab_dsl.worlds.config import (PatrolConfig, TomlChecker, WorldConfig, check_world_config,
                                      parse_toml)
 
 _TOP = ("name", "title", "library", "runs", "steps", "seed", "sample_every", "batch", "metric",
-        "treatments", "comparisons")
+        "treatments", "comparisons", "grid")
 _TREATMENT = ("name", "label", "world", "layout", "hfa", "arguments", "behaviors")
 _COMPARISON = ("a", "b", "claim")
 BEHAVIORS = ("hand-coded", "trained")
@@ -82,14 +84,40 @@ class Treatment:
         return f"layout {self.layout}" if self.layout else f"HFA {self.hfa}"
 
     program_digest: str = ""  # what runs: the compiled plan's digest (see digest())
+    # A grid cell's world keys set over the config text, as JSON ({} outside a grid).
+    world_overrides: str = ""
 
     def digest(self) -> str:
-        """What the treatment's results depend on: its definition, its world's config text and
-        the program it runs (the batched engine's plan, compiled from the library with the
-        stand-ins it asks for), so an edit elsewhere in the library leaves it unchanged."""
+        """What the treatment's results depend on: its definition, its world's config text (and
+        a grid cell's keys over it) and the program it runs (the batched engine's plan,
+        compiled from the library with the stand-ins it asks for), so an edit elsewhere in the
+        library leaves it unchanged."""
         text = repr((self.name, self.layout, self.hfa, sorted(self.arguments.items()),
                      self.behaviors)) + "\n" + self.world_text + "\n" + self.program_digest
+        if self.world_overrides:
+            text += "\n" + self.world_overrides
         return hashlib.sha256(text.encode()).hexdigest()
+
+    def overrides(self) -> dict[str, Any]:
+        return json.loads(self.world_overrides) if self.world_overrides else {}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One combination of a grid's values, with the treatments as they run there. An
+    experiment without a grid has one cell, with no values and the id ``""``."""
+
+    id: str
+    index: int
+    values: dict[str, Any]
+    treatments: tuple[Treatment, ...]
+
+    @property
+    def label(self) -> str:
+        return cell_label(self.values) if self.values else "(no grid)"
+
+    def treatment(self, name: str) -> Treatment:
+        return next(t for t in self.treatments if t.name == name)
 
 
 @dataclass(frozen=True)
@@ -115,6 +143,12 @@ class Experiment:
     metric: str
     treatments: tuple[Treatment, ...]
     comparisons: tuple[Comparison, ...]
+    grid: Grid | None = None
+    cells: tuple[Cell, ...] = ()  # the grid's cells, or the one cell of an experiment without
+
+    @property
+    def swept(self) -> bool:
+        return self.grid is not None
 
     def with_sizes(self, runs: int | None = None, steps: int | None = None) -> "Experiment":
         """The same experiment with fewer or more runs or steps (``--runs``, ``--steps``)."""
@@ -205,7 +239,8 @@ def check_experiment(text: str, path: Path) -> tuple[Experiment | None, list[Dia
         checker.error("X113", ("library",), f"the library {library_path} has "
                       f"{len(library.errors)} error(s); first: {first.location()}: "
                       f"{first.message}", "run `hitab validate` on it")
-    treatments = _treatments(checker, data, path, library)
+    plans: dict = {}  # program digests by what they depend on: cells share them
+    treatments = _treatments(checker, data, path, library, plans=plans)
     names = [t.name for t in treatments]
     comparisons = []
     raw = data.get("comparisons", [])
@@ -236,11 +271,91 @@ def check_experiment(text: str, path: Path) -> tuple[Experiment | None, list[Dia
     if len(worlds) > 1:
         checker.error("X110", ("treatments",), "treatments of one experiment run in one kind "
                       "of world", "split the file")
+    grid = read_grid(data["grid"], checker, names) if "grid" in data else None
     diagnostics = [_recode(d) for d in checker.items]
     if diagnostics:
         return None, diagnostics
+    if grid is None:
+        cells = (Cell("", 0, {}, tuple(treatments)),)
+    else:
+        cells, diagnostics = _cells(grid, data, text, path, library, plans)
+        if diagnostics:
+            return None, diagnostics
     return Experiment(path, text, name, title, library_path, library, runs, steps, seed,
-                      sample_every, batch, metric, tuple(treatments), tuple(comparisons)), []
+                      sample_every, batch, metric, tuple(treatments), tuple(comparisons),
+                      grid, cells), []
+
+
+MAX_CELL_ERRORS = 5
+"""Cells whose problems are listed one by one; the rest are counted."""
+
+
+def _cells(grid: Grid, data: dict, text: str, path: Path, library: m.Library,
+           plans: dict) -> tuple[tuple[Cell, ...], list[Diagnostic]]:
+    """Every cell of ``grid`` with its treatments checked as the file's own are. Each value is
+    first checked alone, so a problem is located at its factor; combinations are checked
+    after (a problem of one is located at ``[grid]``, naming the cell)."""
+    locate = TomlChecker(text, str(path))
+    diagnostics: list[Diagnostic] = []
+    for factor in grid.factors:
+        line = locate.line_of(factor.where)
+        for value in factor.values:
+            _, problems = _cell_treatments({factor.name: value}, data, text, path, library,
+                                           plans)
+            diagnostics += [_located(d, f"`{factor.name}` = {value_text(value)}", path, line)
+                            for d in problems]
+    if diagnostics:
+        return (), diagnostics
+    cells = []
+    line = locate.line_of(("grid",))
+    failing = 0
+    for index, values in enumerate(grid.cells()):
+        treatments, problems = _cell_treatments(values, data, text, path, library,
+                                                plans)
+        if problems:
+            failing += 1
+            if failing <= MAX_CELL_ERRORS:
+                diagnostics += [_located(d, f"the cell {cell_label(values)}", path, line)
+                                for d in problems]
+            continue
+        cells.append(Cell(cell_id(values), index, values, treatments))
+    if failing > MAX_CELL_ERRORS:
+        diagnostics.append(Diagnostic("X116", f"and {failing - MAX_CELL_ERRORS} more cells "
+                                      "with problems", str(path), Span(line, 1, line, 1)))
+    return tuple(cells), diagnostics
+
+
+def _cell_treatments(values: dict[str, Any], data: dict, text: str, path: Path,
+                     library: m.Library, plans: dict) -> tuple[tuple[Treatment, ...],
+                                                               list[Diagnostic]]:
+    """The file's treatments with a cell's values set: its world keys over every treatment's
+    world, its treatment fields over every treatment or the one it names."""
+    import copy
+
+    overrides = {name.split(".", 1)[1]: value for name, value in values.items()
+                 if name.startswith("world.")}
+    entries = copy.deepcopy(data.get("treatments", []))
+    for name, value in values.items():
+        parts = name.split(".")
+        if parts[0] != "treatments":
+            continue
+        for entry in entries:
+            if len(parts) == 2 or entry.get("name") == parts[1]:
+                entry[parts[-1]] = copy.deepcopy(value)
+                if parts[-1] in ("layout", "hfa"):  # one of the two replaces the other
+                    entry.pop("hfa" if parts[-1] == "layout" else "layout", None)
+    checker = TomlChecker(text, str(path))
+    treatments = _treatments(checker, {"treatments": entries}, path, library,
+                             overrides=overrides, plans=plans)
+    return tuple(treatments), [_recode(d) for d in checker.items]
+
+
+def _located(d: Diagnostic, what: str, path: Path, line: int) -> Diagnostic:
+    """A cell's problem, moved to the grid line that caused it."""
+    return Diagnostic("X116", f"{what}: {d.message}", str(path),
+                      Span(line, 1, line, 1) if line else Span(0, 0, 0, 0),
+                      d.hint or "each value of a grid must make a world and treatment that "
+                      "check on their own")
 
 
 def _recode(d: Diagnostic) -> Diagnostic:
@@ -257,7 +372,9 @@ def _string(checker, table: dict, key: str, default: str, prefix: tuple = ()) ->
     return value
 
 
-def _treatments(checker, data: dict, path: Path, library: m.Library) -> list[Treatment]:
+def _treatments(checker, data: dict, path: Path, library: m.Library, *,
+                overrides: dict[str, Any] | None = None,
+                plans: dict | None = None) -> list[Treatment]:
     raw = data.get("treatments", [])
     if not isinstance(raw, list):
         checker.error("C102", ("treatments",), "must be an array of tables: [[treatments]]")
@@ -313,7 +430,12 @@ def _treatments(checker, data: dict, path: Path, library: m.Library) -> list[Tre
         except (OSError, UnicodeDecodeError) as error:
             checker.error("X114", (*where, "world"), f"cannot read {world}: {error}")
             continue
-        config, problems = check_world_config(world_text, str(world))
+        config, problems = check_world_config(world_text, str(world), overrides)
+        if config is None and overrides:  # a grid cell's keys over a world that checks
+            for problem in problems:
+                checker.error("X114", (*where, "world"), f"{world.name}: {problem.message}",
+                              problem.hint)
+            continue
         if config is None:
             checker.error("X114", (*where, "world"), f"{world} has {len(problems)} error(s); "
                           f"first: {problems[0].location()}: {problems[0].message}",
@@ -326,9 +448,19 @@ def _treatments(checker, data: dict, path: Path, library: m.Library) -> list[Tre
                           f"{library.layouts[layout].agents} agents; {world.name} has {agents}")
         treatment = Treatment(name, _string(checker, entry, "label", name, where), world,
                               world_text, config, layout if isinstance(layout, str) else None,
-                              hfa if isinstance(hfa, str) else None, dict(arguments), behaviors)
+                              hfa if isinstance(hfa, str) else None, dict(arguments), behaviors,
+                              world_overrides=json.dumps(overrides, sort_keys=True)
+                              if overrides else "")
         if not checker.items and library.ok:
-            treatment = replace(treatment, program_digest=program_digest(library, treatment))
+            key = (treatment.layout, treatment.hfa, json.dumps(treatment.arguments,
+                                                               sort_keys=True),
+                   treatment.behaviors, treatment.agents)
+            if plans is None or key not in plans:
+                digest = program_digest(library, treatment)
+                if plans is None:
+                    plans = {}
+                plans[key] = digest
+            treatment = replace(treatment, program_digest=plans[key])
         out.append(treatment)
     return out
 
@@ -351,5 +483,5 @@ def program_digest(library: m.Library, treatment: Treatment) -> str:
     return plan.digest()
 
 
-__all__ = ["BEHAVIORS", "Comparison", "Experiment", "Treatment", "check_experiment",
+__all__ = ["BEHAVIORS", "Cell", "Comparison", "Experiment", "Treatment", "check_experiment",
            "library_hash", "library_texts", "load_experiment"]

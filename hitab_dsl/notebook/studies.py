@@ -88,9 +88,15 @@ def run_experiment(experiment: str, size: str | Size = "small", *,
     folder = Path(out) if out is not None else \
         library_folder("forage").parents[1] / "out" / "notebooks" / f"{experiment}-{label}"
 
-    def tell(done: int, total: int, elapsed: float) -> None:
-        if progress is not None:
-            progress(f"{experiment}: {done}/{total} runs, {elapsed:.0f} s")
+    said: list[tuple[int, float]] = []
+
+    def tell(state) -> None:  # a line when a run is stored, and every 10 s between
+        if progress is None or (said and said[-1][0] == state.runs_done and
+                                state.elapsed - said[-1][1] < 10):
+            return
+        said.append((state.runs_done, state.elapsed))
+        progress(f"{experiment}: {state.runs_done}/{state.runs_total} runs, "
+                 f"{100 * state.fraction:.0f}% of the work, {state.elapsed:.0f} s")
 
     run(spec, folder, fresh=True, workers=workers, progress=tell)
     return report.summarize(folder)

@@ -22,7 +22,7 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean, shorten
 from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
@@ -120,7 +120,7 @@ class _Checker:
         table: list[Any] = []
         counts: dict[str, int] = {}
         header = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-]+)\s*\]")
-        key_line = re.compile(r"^\s*([A-Za-z0-9_.\-]+)\s*=")  # dotted keys too
+        key_line = re.compile(r'^\s*("[^"\n]+"|[A-Za-z0-9_.\-]+)\s*=')  # dotted, quoted
         for number, line in enumerate(self.lines, start=1):
             h = header.match(line)
             if h:
@@ -134,7 +134,8 @@ class _Checker:
                     return number
                 continue
             k = key_line.match(line)
-            parts = k.group(1).split(".") if k else []
+            parts = ([k.group(1)[1:-1]] if k.group(1).startswith('"') else
+                     k.group(1).split(".")) if k else []
             if k and [*table, *parts] == want[:len(table) + len(parts)]:
                 return number  # the key itself, or an inline table holding it
         return 0
@@ -679,12 +680,24 @@ WorldConfig = ForageConfig | PatrolConfig
 WORLD_CONFIGS = {"forage": _check_forage, "patrol": _check_patrol}
 
 
-def check_world_config(text: str,
-                       path: str = "<config>") -> tuple[WorldConfig | None, list[Diagnostic]]:
-    """Parse and check a config of any world; the ``world`` key picks it (default forage)."""
+def check_world_config(text: str, path: str = "<config>",
+                       overrides: Mapping[str, Any] | None = None,
+                       ) -> tuple[WorldConfig | None, list[Diagnostic]]:
+    """Parse and check a config of any world; the ``world`` key picks it (default forage).
+
+    ``overrides``: {dotted key path: value} set on the parsed text before it is checked, as an
+    experiment grid's cell does (``"arena"``, ``"deposit.radius"``, ``"boxes"`` for the whole
+    array, ``"boxes.1.count"`` for one entry). Every key is then checked as if the file said
+    it: an unknown key is C101 with close matches, a bad value its usual code."""
     data, diagnostics = _parse(text, path)
     if data is None:
         return None, diagnostics
+    if overrides:
+        data, problems = apply_overrides(data, overrides)
+        if problems:
+            return None, [Diagnostic("C102", f"`{key}`: {why}", path,
+                                     hint="a grid's world key names a key of the config")
+                          for key, why in problems]
     checker = _Checker(text, path)
     world = data.get("world", "forage")
     check = WORLD_CONFIGS.get(world) if isinstance(world, str) else None
@@ -694,6 +707,39 @@ def check_world_config(text: str,
                       "known worlds: " + ", ".join(WORLD_CONFIGS))
         return None, checker.items
     return check(data, checker)
+
+
+def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]
+                    ) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+    """A copy of parsed TOML ``data`` with each dotted key path set to its value, and the
+    paths that cannot be set, as (path, why). A missing table on the way is made; a number
+    segment indexes an entry an array has."""
+    import copy
+
+    out = copy.deepcopy(data)
+    problems = []
+    for dotted, value in overrides.items():
+        keys = dotted.split(".")
+        node: Any = out
+        for index, key in enumerate(keys):
+            last = index == len(keys) - 1
+            if isinstance(node, list):
+                if not (key.isdigit() and int(key) < len(node)):
+                    problems.append((dotted, f"`{'.'.join(keys[:index])}` is an array of "
+                                     f"{len(node)}; `{key}` is not one of its entries"))
+                    break
+                key = int(key)
+            elif not isinstance(node, dict):
+                problems.append((dotted, f"`{'.'.join(keys[:index])}` is a "
+                                 f"{type(node).__name__}, not a table"))
+                break
+            if last:
+                node[key] = copy.deepcopy(value)
+            elif isinstance(node, dict):
+                node = node.setdefault(key, {})
+            else:
+                node = node[key]
+    return out, problems
 
 
 MAX_CONFIG_BYTES = 1024 * 1024
