@@ -337,3 +337,23 @@ def test_a_grid_on_a_separate_scheduler_gives_the_embedded_cluster_s_rows(tmp_pa
         for process in [*workers, scheduler]:
             process.kill()
             process.wait(timeout=30)
+
+
+def test_the_docs_grid_example_loads_on_experiment_3(tmp_path) -> None:
+    """docs/experiments.md's [grid] block, added to exp3.toml, is a grid that checks."""
+    import re
+
+    docs = (ROOT / "docs" / "experiments.md").read_text(encoding="utf-8")
+    block = re.search(r"```toml\n(\[grid\]\n.*?)```", docs, re.S).group(1)
+    source = ROOT / "library" / "forage" / "experiments" / "exp3.toml"
+    text = source.read_text(encoding="utf-8").replace('"..', f'"{source.parent}/..')
+    path = tmp_path / "exp3-docs-grid.toml"
+    path.write_text(text + "\n" + block, encoding="utf-8")
+    experiment = load_experiment(path)
+    assert [f.name for f in experiment.grid.factors] == [
+        "world.arena", "world.sight", "world.deposit.radius", "world.boxes",
+        "treatments.behaviors", "treatments.four-level-hand.layout"]
+    assert len(experiment.cells) == 64 and experiment.grid.max_cells == 400
+    cell = experiment.cells[-1]
+    assert cell.treatment("four-level-hand").layout == "Swarm625"
+    assert [k.count for k in cell.treatment("swarm-hand").config.boxes] == [50, 2]

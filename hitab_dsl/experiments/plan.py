@@ -21,8 +21,8 @@ from hitab_dsl.experiments.progress import duration
 from hitab_dsl.experiments.run import Selection, tasks
 from hitab_dsl.experiments.spec import Experiment
 
-TIMING_TICKS = 40
-WARM_TICKS = 5
+TIMING_TICKS = 100
+WARM_TICKS = 50
 COMPILE_SECONDS = 20.0
 """A pass written out for one plan compiles in 10-30 s the first time a machine sees it
 (benchmarks/README.md, the fourth pass: 17.0 s for exp1 Groups10x5)."""

@@ -19,6 +19,9 @@
     behaviors = "trained"        # "hand-coded" (default) or "trained": every trained HFA stands
                                  # in for the one it was trained from
 
+    [grid.world]                 # optional: every treatment in every cell of a grid
+    arena = [225.0, 300.0]       # (hitab_dsl.experiments.grid)
+
     [[comparisons]]              # the pairwise tests the report makes at the final tick
     a = "groups-trained"
     b = "swarm-trained"
@@ -31,7 +34,8 @@ positive integer, ``X107`` a bad seed, ``X110`` a treatment that names no world,
 of ``hfa`` and ``layout``, an unknown HFA or layout, a world whose agent count is not the
 layout's, or duplicate names, ``X111`` a comparison naming an unknown treatment, ``X112`` no
 treatment, ``X113`` a library that does not load cleanly, ``X114`` a world config with errors
-(its own diagnostics follow).
+(its own diagnostics follow), ``X115`` a bad ``[grid]`` and ``X116`` a grid value or cell
+that does not make a world or treatment that checks (:mod:`hitab_dsl.experiments.grid`).
 
 A treatment's runs are seeded from the master seed, the treatment's name and the run's index
 (:meth:`Experiment.seed_of`), so any run can be rerun alone and gives the same series, and two
