@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -123,5 +124,36 @@ def check_output(path: str | Path, kind: OutputKind, reading: Iterable[str | Pat
                      f"write the {kind.name} to another path", errno.EEXIST)
 
 
+MAX_SCANNED = 10_000
+"""Entries of an output folder looked at for sources and traces (a results folder has a few)."""
+
+
+def check_output_folder(path: str | Path, what: str = "results") -> Path:
+    """``path`` as a folder a command may fill with its files (``hitab experiment --out``,
+    ``hitab report --out``), or :class:`WriteError`: a folder holding library sources (.hfa
+    files) or demonstration traces is someone's own work, not a place for results."""
+    folder = Path(path)
+    if os.path.lexists(folder) and not folder.is_dir():
+        raise WriteError(folder, "it is not a folder", f"give a folder for the {what}",
+                         errno.ENOTDIR)
+    if not folder.is_dir():
+        return folder
+    with os.scandir(folder) as entries:
+        for count, entry in enumerate(entries):
+            if count >= MAX_SCANNED:
+                break
+            name = Path(entry.path)
+            if name.suffix.lower() == ".hfa":
+                found = f"library sources ({entry.name})"
+            elif entry.is_file() and is_trace(name):
+                found = f"demonstration traces ({entry.name})"
+            else:
+                continue
+            raise WriteError(folder, f"it holds {found}; {what} are not written among them",
+                             f"choose a folder of their own, such as out/{folder.name}",
+                             errno.EEXIST)
+    return folder
+
+
 __all__ = ["BUNDLE", "OutputKind", "TRAINED_HFA", "TRAINED_MARKER", "check_output",
-           "is_bundle", "is_trace", "is_trained_hfa"]
+           "check_output_folder", "is_bundle", "is_trace", "is_trained_hfa"]

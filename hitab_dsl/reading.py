@@ -1,7 +1,11 @@
 """Reading a user's input file: regular files only, never more than a cap, never blocking.
 
-Every stage that reads a file the user names (``.hfa`` files and their imports, traces, world
-configs) reads it through :func:`read_capped`. A FIFO, a device, a socket or a directory where a
+Every file the package reads goes through this module: the files a user names (``.hfa`` files
+and their imports, traces, world configs, experiment files), the files a results folder holds
+(``experiment.json``, Parquet parts), notebook panel saves, the engine's pass cache, and the
+package's own data and sources (:func:`package_text`, :func:`own_source`). A test
+(``tests/test_one_reader.py``) fails when code under ``hitab_dsl/`` reads a file another way,
+so a new file kind gets these rules by construction. A FIFO, a device, a socket or a directory where a
 file is expected is refused before it is opened, so reading never hangs on a pipe with no
 writer and ``/dev/zero`` never fills memory; a symlink loop is reported as such; and no more than
 ``limit + 1`` bytes are ever read, even from a file that grows while it is read.
@@ -103,4 +107,48 @@ def read_capped(path: str | Path, limit: int) -> bytes:
     return data
 
 
-__all__ = ["InputTooLarge", "UnreadableInput", "kind_of", "read_capped", "regular_file_stat"]
+class NotText(UnreadableInput):
+    """A file that is not UTF-8 text; ``offset`` is the first bad byte."""
+
+    def __init__(self, path: str | Path, offset: int):
+        super().__init__(path, f"is not UTF-8 text (invalid byte at offset {offset:,})")
+        self.offset = offset
+
+
+def read_text(path: str | Path, limit: int) -> str:
+    """The UTF-8 text of the regular file ``path``, at most ``limit`` bytes (a BOM dropped):
+    :func:`read_capped`, then :class:`NotText` for bytes that are not UTF-8."""
+    data = read_capped(path, limit)
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise NotText(path, error.start) from None
+
+
+#: Caps of the file kinds read here besides sources, traces and world configs (whose caps
+#: live with their readers): what a sane file of the kind can be, many times over.
+EXPERIMENT_BYTES = 1024 * 1024  # an experiment file: a few dozen lines
+MANIFEST_BYTES = 64 * 1024 * 1024  # experiment.json: a grid of 100,000 cells fits
+PART_BYTES = 1024 * 1024 * 1024  # one Parquet part: a task's runs and their series
+PANEL_BYTES = 64 * 1024 * 1024  # a notebook panel's save (a manifest)
+PASS_BYTES = 16 * 1024 * 1024  # a pass written out for one plan
+OWN_BYTES = 16 * 1024 * 1024  # the package's own sources and data files
+
+
+def package_text(relative: str) -> str:
+    """A data file shipped inside the package (``grammars/hfa.lark``, ``schemas/...``), through
+    the import system, so a zipped install works too."""
+    from importlib import resources
+
+    return resources.files("hitab_dsl").joinpath(relative).read_text(encoding="utf-8")
+
+
+def own_source(path: str | Path) -> bytes:
+    """The bytes of one of the package's own files (a module the engine's generator copies
+    from, or digests), capped like any other read."""
+    return read_capped(path, OWN_BYTES)
+
+
+__all__ = ["EXPERIMENT_BYTES", "InputTooLarge", "MANIFEST_BYTES", "NotText", "OWN_BYTES",
+           "PANEL_BYTES", "PART_BYTES", "PASS_BYTES", "UnreadableInput", "kind_of",
+           "own_source", "package_text", "read_capped", "read_text", "regular_file_stat"]

@@ -61,6 +61,7 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
     from hitab_dsl.experiments.run import ExperimentError, result_schema, run_experiment, select
     from hitab_dsl.experiments.spec import load_experiment
     from hitab_dsl.experiments.store import Store
+    from hitab_dsl.reading import EXPERIMENT_BYTES, read_capped
 
     if resume and fresh:
         raise click.UsageError("give at most one of --resume and --fresh")
@@ -69,8 +70,12 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
     try:
         spec = load_experiment(file).with_sizes(runs, steps)
     except HitabError as error:
-        text = Path(file).read_text(encoding="utf-8", errors="replace")
-        print_diagnostics(error.diagnostics, {file: text})
+        texts = {}
+        try:  # the file's lines, to show beside each diagnostic (when it is text at all)
+            texts[file] = read_capped(file, EXPERIMENT_BYTES).decode("utf-8", "replace")
+        except OSError:
+            pass
+        print_diagnostics(error.diagnostics, texts)
         click.echo(f"not run: {len(error.diagnostics)} error(s) in {file}", err=True)
         return 1
     folder = Path(out) if out else Path("out") / spec.name
@@ -81,7 +86,7 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         click.echo(text, err=True)
     try:
         selection = select(spec, only)
-        done = Store(folder, result_schema(spec)).done() if resume else set()
+        done = Store(folder, result_schema(spec)).done(skip_damaged=True) if resume else set()
         if not dry_run:
             click.echo("timing each treatment briefly for the plan ...", err=True)
         plan = make_plan(spec, done, selection)
@@ -132,20 +137,47 @@ def _cores() -> int:
 @click.option("--format", "formats", type=click.Choice(["md", "csv"]), multiple=True,
               help="csv: also the tidy tables, runs.csv and tests.csv (Markdown, JSON and the "
               "figures are always written).")
-def report(folders: tuple[str, ...], out: str | None, formats: tuple[str, ...]) -> int:
+@click.option("--skip-damaged", is_flag=True,
+              help="Report from the readable parts when some are damaged (they are named).")
+def report(folders: tuple[str, ...], out: str | None, formats: tuple[str, ...],
+           skip_damaged: bool) -> int:
     """The paper's figures and t-tests from experiment results (Markdown, JSON, PNG, SVG)."""
-    from hitab_dsl.experiments.report import markdown, summarize, write
+    from hitab_dsl.experiments.report import DamagedResults, markdown, summarize, write
+    from hitab_dsl.experiments.store import DamagedPart
 
     reports = []
     for folder in folders:
         try:
-            reports.append(summarize(folder))
+            reports.append(summarize(folder, skip_damaged=skip_damaged))
         except FileNotFoundError as error:
             click.echo(f"error: {error}; run `hitab experiment FILE --out {folder}` first",
                        err=True)
             return 1
+        except DamagedPart as error:
+            click.echo(f"error: {error}: not an experiment's results (restore it from a copy)",
+                       err=True)
+            return 1
+        except DamagedResults as error:
+            for part in error.damaged:
+                click.echo(f"error: {part.path}: damaged: {part.why}", err=True)
+            click.echo(f"not reported: {len(error.damaged)} damaged part(s) in {folder}; "
+                       "`hitab experiment FILE --out DIR --resume` moves them aside and runs "
+                       "their runs again, or --skip-damaged reports from the rest", err=True)
+            return 1
+        if skip_damaged and reports[-1].manifest.get("skipped"):
+            for text in reports[-1].manifest["skipped"]:
+                click.echo(f"warning: left out, damaged: {text}", err=True)
+    from hitab_dsl.atomic import WriteError
+    from hitab_dsl.outputs import check_output_folder
+
     target = Path(out) if out else Path(folders[0])
-    for path in write(reports, target, csv="csv" in formats):
+    try:
+        check_output_folder(target, "reports")
+        written = write(reports, target, csv="csv" in formats)
+    except WriteError as error:
+        click.echo(f"error: {error}", err=True)
+        return 1
+    for path in written:
         click.echo(f"wrote {path}", err=True)
     click.echo(markdown(reports))
     return 0

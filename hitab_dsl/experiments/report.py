@@ -121,14 +121,30 @@ class GridReport:
         return [t for cell in self.cells for t in cell.tests]
 
 
-def summarize(folder: str | Path) -> ExperimentReport | GridReport:
-    """The statistics of one experiment's stored results."""
+class DamagedResults(RuntimeError):
+    """A results folder with parts that cannot be read (``damaged``: each named, with why)."""
+
+    def __init__(self, folder: Path, damaged: list):
+        super().__init__(f"{folder}: {len(damaged)} damaged part(s)")
+        self.folder, self.damaged = folder, damaged
+
+
+def summarize(folder: str | Path, *, skip_damaged: bool = False) -> ExperimentReport | GridReport:
+    """The statistics of one experiment's stored results. A damaged part (truncated, other
+    bytes, another schema) raises DamagedResults naming each, unless ``skip_damaged``: then
+    the report is made from the rest and says what it left out."""
     store = Store(folder)
-    manifest = store.manifest()
+    manifest = store.manifest()  # DamagedPart if experiment.json is damaged
     if manifest is None:
         raise FileNotFoundError(f"{folder} holds no experiment results (no experiment.json)")
-    rows = store.rows(include_failed=False)
-    failed = len(store.rows()) - len(rows)
+    damaged = store.damaged()
+    if damaged and not skip_damaged:
+        raise DamagedResults(Path(folder), damaged)
+    everything = store.rows(skip_damaged=True)
+    rows = store.rows(include_failed=False, skip_damaged=True)
+    failed = len(everything) - len(rows)
+    if damaged:
+        manifest = {**manifest, "skipped": [f"{d.path} {d.why}" for d in damaged]}
     if "grid" in manifest:
         return _summarize_grid(manifest, rows, failed)
     series = _series(rows, manifest)
@@ -255,6 +271,9 @@ def figure(report: ExperimentReport):
 def markdown(reports: list[ExperimentReport | GridReport]) -> str:
     lines = []
     for r in reports:
+        if r.manifest.get("skipped"):
+            lines += [f"**Left out, damaged** ({r.experiment}): "
+                      + "; ".join(r.manifest["skipped"]) + ".", ""]
         if isinstance(r, GridReport):
             lines += grid_markdown(r)
             continue
@@ -529,7 +548,9 @@ def write(reports: list[ExperimentReport | GridReport], out: str | Path, *,
         written += _save(figure(r), out / r.experiment)
     atomic_write(out / "report.md", markdown(reports))
     data = [{**{k: v for k, v in asdict(r).items() if k != "manifest"},
-             "treatments": r.manifest["treatments"]} for r in reports]
+             "treatments": r.manifest["treatments"],
+             **({"skipped": r.manifest["skipped"]} if r.manifest.get("skipped") else {})}
+            for r in reports]
     atomic_write(out / "report.json", json.dumps(data, indent=2, sort_keys=True) + "\n")
     written += [out / "report.md", out / "report.json"]
     if csv:

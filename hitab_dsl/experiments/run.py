@@ -32,7 +32,7 @@ import numpy as np
 
 from hitab_dsl.experiments.grid import column_type, column_value, short_name, value_text
 from hitab_dsl.experiments.spec import Experiment, library_texts
-from hitab_dsl.experiments.store import Store
+from hitab_dsl.experiments.store import DamagedPart, Store
 
 if TYPE_CHECKING:  # plan and progress import this module
     from hitab_dsl.experiments.plan import Plan
@@ -384,6 +384,13 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
     from hitab_dsl.experiments.progress import Tracker
 
     note = note or (lambda text: None)
+    from hitab_dsl.atomic import WriteError
+    from hitab_dsl.outputs import check_output_folder
+
+    try:
+        check_output_folder(folder)
+    except WriteError as error:
+        raise ExperimentError(str(error)) from None
     store = Store(folder, schema=result_schema(experiment))
     manifest = manifest_of(experiment)
     for name in redo:
@@ -391,7 +398,11 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
             raise ExperimentError(f"--redo {name}: the experiment has no treatment "
                                   f"`{name}` ({', '.join(manifest['treatments'])})")
     selection = select(experiment, only)
-    stored = store.manifest()
+    try:
+        stored = None if fresh else store.manifest()
+    except DamagedPart as error:
+        raise ExperimentError(f"{error}: cannot tell what these results belong to (restore it, "
+                              "or --fresh to start over)") from None
     if fresh:
         store.clear()
         stored = None
@@ -403,6 +414,9 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
         if stored is not None and stored.get("experiment") != experiment.name:
             raise ExperimentError(f"{store.folder} holds experiment `{stored.get('experiment')}`"
                                   f", not `{experiment.name}`: choose another --out, or --fresh")
+        for damaged in store.damaged():  # never deleted: moved aside, its runs run again
+            moved = store.move_aside(damaged.path)
+            note(f"damaged: {damaged.path} {damaged.why}; moved to {moved}, its runs run again")
         for name in redo:  # run these treatments again: forget their stored runs
             store.clear_treatment(name)
         holding = {(cell, treatment) for cell, treatment, _ in store.done()}

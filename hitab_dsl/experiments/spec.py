@@ -56,8 +56,9 @@ from hitab_dsl.diagnostics import Diagnostic, HitabError, Span, did_you_mean
 from hitab_dsl.experiments.grid import Grid, cell_id, cell_label, read_grid, value_text
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
-from hitab_dsl.worlds.config import (PatrolConfig, TomlChecker, WorldConfig, check_world_config,
-                                     parse_toml)
+from hitab_dsl.reading import EXPERIMENT_BYTES, UnreadableInput, read_text
+from hitab_dsl.worlds.config import (MAX_CONFIG_BYTES, PatrolConfig, TomlChecker, WorldConfig,
+                                     check_world_config, parse_toml)
 
 _TOP = ("name", "title", "library", "runs", "steps", "seed", "sample_every", "batch", "metric",
         "treatments", "comparisons", "grid")
@@ -210,10 +211,14 @@ def load_experiment(path: str | Path) -> Experiment:
     """Read and check an experiment file; raises HitabError carrying every diagnostic."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise HitabError([Diagnostic("X100", f"cannot read the experiment file: {error}",
-                                     str(path))]) from None
+        text = read_text(path, EXPERIMENT_BYTES)
+    except UnreadableInput as error:
+        raise HitabError([Diagnostic("X100", f"cannot read the experiment file: it "
+                                     f"{error.reason}", str(path),
+                                     hint="an experiment file is a short TOML file")]) from None
+    except OSError as error:
+        raise HitabError([Diagnostic("X100", f"cannot read the experiment file: "
+                                     f"{error.strerror or error}", str(path))]) from None
     experiment, diagnostics = check_experiment(text, path)
     if experiment is None:
         raise HitabError(diagnostics)
@@ -430,9 +435,14 @@ def _treatments(checker, data: dict, path: Path, library: m.Library, *,
             continue
         world = (path.parent / world_name).resolve()
         try:
-            world_text = world.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as error:
-            checker.error("X114", (*where, "world"), f"cannot read {world}: {error}")
+            world_text = read_text(world, MAX_CONFIG_BYTES)
+        except UnreadableInput as error:
+            checker.error("X114", (*where, "world"), f"cannot read {world}: it {error.reason}",
+                          "a world config is a short TOML file")
+            continue
+        except OSError as error:
+            checker.error("X114", (*where, "world"), f"cannot read {world}: "
+                          f"{error.strerror or error}")
             continue
         config, problems = check_world_config(world_text, str(world), overrides)
         if config is None and overrides:  # a grid cell's keys over a world that checks
