@@ -55,6 +55,14 @@ def atomic_write(path: str | Path, data: bytes | str, *, make_parents: bool = Fa
     return writable_target(target)
 
 
+def open_stream(path: str | Path, *, overwrite: bool = False):
+    """A text file opened for writing line by line (a trace being recorded: each line is
+    flushed as it comes, so a crash keeps what was written). ``overwrite`` False: the file
+    must not exist (``x``). The one writer besides :func:`atomic_write`."""
+    target = writable_target(path) if overwrite else Path(path)
+    return open(target, "w" if overwrite else "x", encoding="utf-8", newline="\n")
+
+
 def writable_target(path: str | Path) -> Path:
     """The file a write to ``path`` replaces: ``path`` itself, or where its symlink points.
     Raises :class:`WriteError` when that is a directory, a device, a FIFO or a socket, a symlink

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +21,9 @@ BUNDLE_VERSION = 1
 
 
 def schema() -> dict[str, Any]:
-    text = resources.files("hitab_dsl").joinpath("schemas/bundle.schema.json").read_text("utf-8")
-    return json.loads(text)
+    from hitab_dsl.reading import package_text
+
+    return json.loads(package_text("schemas/bundle.schema.json"))
 
 
 def bundle_json(library: m.Library) -> str:

@@ -8,10 +8,12 @@ or empty: nothing there is ever overwritten. Exit codes: 0 copied, 1 refused or 
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import click
+
+from hitab_dsl.atomic import atomic_write
+from hitab_dsl.reading import own_source
 
 
 def examples_source() -> Path | None:
@@ -46,7 +48,7 @@ def examples(directory: str) -> int:
         if path.is_dir():
             (target / relative).mkdir(exist_ok=True)
         elif path.is_file():
-            shutil.copyfile(path, target / relative)
+            atomic_write(target / relative, own_source(path))  # capped, atomic
             copied += 1
     libraries = sorted(p.name for p in target.iterdir() if p.is_dir() and any(p.glob("*.hfa")))
     click.echo(f"copied {copied} files to {directory}: libraries {', '.join(libraries)}")

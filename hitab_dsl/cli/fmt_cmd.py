@@ -14,9 +14,11 @@ import click
 
 from hitab_dsl.atomic import WriteError
 from hitab_dsl.cli.common import InputPath, atomic_write, print_diagnostics
+from hitab_dsl.language.parser import MAX_FILE_BYTES
 from hitab_dsl.language.fmt import format_ast
 from hitab_dsl.language.parser import parse_file
 from hitab_dsl.model.loader import display_path
+from hitab_dsl.reading import read_capped
 
 
 @click.command()
@@ -41,7 +43,7 @@ def fmt(paths: tuple[str, ...], check: bool, show_diff: bool) -> int:
             failed += 1
             continue
         formatted = format_ast(result.ast)
-        original = path.read_bytes().decode("utf-8")
+        original = read_capped(path, MAX_FILE_BYTES).decode("utf-8")  # parsed: it reads
         if formatted == original:
             continue
         changed += 1

@@ -6,6 +6,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+from hitab_dsl.reading import own_source
+
 HERE = Path(__file__).resolve().parent
 KERNELS = HERE / "kernels.py"
 PLAN = HERE / "plan.py"
@@ -19,7 +21,7 @@ def sources_digest(paths=SOURCES) -> str:
     digest = hashlib.sha256()
     try:
         for path in paths:
-            digest.update(Path(path).read_bytes())
+            digest.update(own_source(path))
     except OSError:  # no sources to compare (an install without them): never current
         return "unreadable"
     return digest.hexdigest()[:16]

@@ -19,6 +19,7 @@ import textwrap
 
 from hitab_dsl.atomic import atomic_write
 from hitab_dsl.engine.fused_sources import FORAGE_KERNELS, HERE, KERNELS, sources_digest
+from hitab_dsl.reading import own_source
 
 TARGET = HERE / "fused.py"
 
@@ -53,8 +54,9 @@ def level_block(source: str) -> str:
 
 def render() -> str:
     """fused.py as it should be now."""
-    level = level_block(KERNELS.read_text())
-    feature = block(FORAGE_KERNELS.read_text(), "feature", "hitab_dsl/worlds/forage_kernels.py")
+    level = level_block(own_source(KERNELS).decode("utf-8"))
+    feature = block(own_source(FORAGE_KERNELS).decode("utf-8"), "feature",
+                    "hitab_dsl/worlds/forage_kernels.py")
     return TEMPLATE.format(
         digest=sources_digest(),
         feature=textwrap.indent(feature, " " * 24),
@@ -186,7 +188,7 @@ AGENT_PASSES = {{"forage": forage_agents}} if CURRENT else {{}}
 
 def main() -> int:
     text = render()
-    if TARGET.exists() and TARGET.read_text() == text:
+    if TARGET.exists() and own_source(TARGET).decode("utf-8") == text:
         print(f"{TARGET.relative_to(HERE.parents[1])} is up to date")
         return 0
     atomic_write(TARGET, text)

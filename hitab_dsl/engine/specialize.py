@@ -41,6 +41,7 @@ import numpy as np
 
 from hitab_dsl.atomic import atomic_write
 from hitab_dsl.engine import plan as p
+from hitab_dsl.reading import PASS_BYTES, UnreadableInput, own_source, read_capped
 
 FUSED = Path(__file__).resolve().parent / "fused.py"
 #: Specialize a run (or a treatment's runs, which share the compiled pass) from this many
@@ -223,7 +224,7 @@ def render(tables, slot_codes: np.ndarray) -> str:
     from hitab_dsl.engine.generate_fused import block
 
     try:
-        text = FUSED.read_text(encoding="utf-8")
+        text = own_source(FUSED).decode("utf-8")
     except OSError as error:
         raise NotSpecialized(f"cannot read {FUSED}: {error.strerror or error}") from None
     # The pass links the kernels this process imported: it must be written from the fused.py
@@ -233,7 +234,7 @@ def render(tables, slot_codes: np.ndarray) -> str:
     if not fused.CURRENT or f'COMPILED_AGAINST = "{fused.COMPILED_AGAINST}"' not in text:
         raise NotSpecialized("fused.py is stale or changed since this process imported it")
     try:
-        feature_text = block(FORAGE_KERNELS.read_text(encoding="utf-8"), "feature",
+        feature_text = block(own_source(FORAGE_KERNELS).decode("utf-8"), "feature",
                              "hitab_dsl/worlds/forage_kernels.py")
     except (OSError, SystemExit) as error:  # the generator's way to name a marker
         raise NotSpecialized(str(error)) from None
@@ -261,6 +262,15 @@ def render(tables, slot_codes: np.ndarray) -> str:
 
 
 _LOADED: dict[str, Callable] = {}
+
+
+def _holds(path: Path, source: str) -> bool:
+    """Whether the cache file ``path`` holds exactly ``source`` (anything unreadable does not,
+    and is written again or refused by the writer)."""
+    try:
+        return read_capped(path, PASS_BYTES) == source.encode("utf-8")
+    except (UnreadableInput, OSError):
+        return False
 
 
 def cached_path(source: str, folder: Path | None = None) -> Path:
@@ -300,7 +310,7 @@ def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None,
     if only_cached and not _is_file(path):
         return None
     try:  # a file of that name with other bytes (damaged, edited) is written again
-        if not path.is_file() or path.read_text(encoding="utf-8") != source:
+        if not _holds(path, source):
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(path, source)
     except (OSError, UnicodeDecodeError) as error:

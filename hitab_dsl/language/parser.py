@@ -13,6 +13,7 @@ import errno
 import functools
 import gc
 import hashlib
+import os
 import re
 import threading
 import unicodedata
@@ -24,7 +25,8 @@ from lark import __version__ as lark_version
 from lark import Lark, Token, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from hitab_dsl.diagnostics import Diagnostic, Related, Span
-from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
+from hitab_dsl.reading import (InputTooLarge, UnreadableInput, own_source, package_text,
+                               read_capped)
 from hitab_dsl.language import ast
 from hitab_dsl.language.transformer import RESERVED_WORDS, AstBuilder, callbacks
 
@@ -60,10 +62,8 @@ def grammar_text() -> str:
     """The grammar shipped in the wheel (``hitab_dsl/grammars``) or, in a checkout, ``grammars/``."""
     path = _grammar_path()
     if path.is_file():
-        return path.read_text(encoding="utf-8")
-    from importlib import resources  # an unusual install (a zip): ask the import system
-
-    return resources.files("hitab_dsl").joinpath("grammars/hfa.lark").read_text(encoding="utf-8")
+        return own_source(path).decode("utf-8")
+    return package_text("grammars/hfa.lark")  # an unusual install (a zip): the import system
 
 
 def grammar_sha256() -> str:
@@ -235,6 +235,10 @@ def parse_file(path: str | Path, *, text: str | None = None) -> ParseResult:
             "E401", f"cannot read file: it {error.reason}", display,
             hint="a .hfa file must be a regular file"))
     except OSError as error:
+        if isinstance(error, FileNotFoundError) and os.path.islink(path):
+            return _failed(display, "", _diag(
+                "E401", f"cannot read file: it is a symlink to `{os.readlink(path)}`, which "
+                "does not exist", display, hint="remove the link, or restore what it points to"))
         return _failed(display, "", _diag(
             "E401", f"cannot read file: {error.strerror or error}", display,
             hint="check the path and its permissions"))

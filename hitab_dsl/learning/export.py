@@ -44,6 +44,8 @@ from sklearn.tree import DecisionTreeClassifier
 from hitab_dsl.atomic import atomic_write
 from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.language import ast
+from hitab_dsl.language.parser import MAX_FILE_BYTES
+from hitab_dsl.reading import read_text
 from hitab_dsl.language.fmt import format_ast
 from hitab_dsl.language.parser import MAX_FILE_BYTES, parse_text
 from hitab_dsl.language.transformer import RESERVED_WORDS
@@ -192,7 +194,7 @@ def hfa_decl(library: m.Library, hfa: m.HfaDef) -> ast.HfaDecl:
 def _original(library: m.Library, hfa: m.HfaDef) -> ast.FileAst:
     text = library.files.get(hfa.path)
     if text is None:
-        text = Path(hfa.path).read_text(encoding="utf-8")
+        text = read_text(hfa.path, MAX_FILE_BYTES)
     result = parse_text(text, hfa.path)
     if result.ast is None or not result.ok:
         raise HitabError(result.diagnostics)

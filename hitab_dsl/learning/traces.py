@@ -52,14 +52,15 @@ import numbers
 import os
 import re
 from dataclasses import dataclass, field
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 from typing import IO, Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from hitab_dsl.atomic import atomic_write
-from hitab_dsl.reading import InputTooLarge, UnreadableInput, read_capped
+from hitab_dsl.atomic import open_stream
+from hitab_dsl.reading import InputTooLarge, UnreadableInput, package_text, read_capped
 from hitab_dsl.diagnostics import Diagnostic, Related, Span, did_you_mean
 from hitab_dsl.learning.examples import Example, ExampleKind
 from hitab_dsl.learning.recording import PAPER, STAYS, RecordingError, RecordingRule, as_rule
@@ -136,7 +137,7 @@ _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 
 def schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of one trace line: a header or an example."""
-    text = resources.files("hitab_dsl").joinpath("schemas/trace.schema.json").read_text("utf-8")
+    text = package_text("schemas/trace.schema.json")
     return json.loads(text)
 
 
@@ -347,8 +348,7 @@ class TraceWriter:
         self._fsync = fsync
         self._ids: set[int] = set()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._handle: IO[str] | None = open(self.path, "w" if overwrite else "x",
-                                            encoding="utf-8", newline="\n")
+        self._handle: IO[str] | None = open_stream(self.path, overwrite=overwrite)
         self._write(_line(header.to_json()))
 
     def _write(self, text: str) -> None:

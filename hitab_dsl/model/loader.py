@@ -46,14 +46,23 @@ class LoadedFiles:
         return list(seen)
 
 
+def resolved(path: Path) -> Path:
+    """``path.resolve()``, or the absolute path when it cannot be resolved (a symlink loop
+    raises RuntimeError there; reading the file then reports the loop with its place)."""
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):
+        return Path(os.path.abspath(path))
+
+
 def display_path(path: Path) -> str:
     """Paths in diagnostics: relative to the working directory when below it."""
-    resolved = path.resolve()
+    real = resolved(path)
     try:
-        return os.path.relpath(resolved, Path.cwd()) if resolved.is_relative_to(Path.cwd()) \
-            else str(resolved)
+        return os.path.relpath(real, Path.cwd()) if real.is_relative_to(Path.cwd()) \
+            else str(real)
     except ValueError:
-        return str(resolved)
+        return str(real)
 
 
 def _hidden(path: Path, below: Path) -> bool:
@@ -110,7 +119,7 @@ def load_files(root: Path | None, starts: list[Path],
         shown = display_path(path)
         if shown in loaded.parsed:
             continue
-        result = parse_file(path, text=texts.get(path.resolve()))
+        result = parse_file(path, text=texts.get(resolved(path)))
         loaded.parsed[shown] = result
         loaded.diagnostics.extend(result.diagnostics)
         loaded.imports[shown] = []
@@ -126,7 +135,7 @@ def load_files(root: Path | None, starts: list[Path],
                                                      refusal[1]))
                 continue
             target = (path.parent / item.path)
-            if not target.is_file() and target.resolve() not in texts:
+            if not target.is_file() and resolved(target) not in texts:
                 near = [p.name for p in hfa_files(path.parent)]
                 hint = "imports are paths relative to the importing file"
                 if near:

@@ -35,6 +35,7 @@ from hitab_dsl.atomic import atomic_write
 from hitab_dsl.learning import export
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
+from hitab_dsl.reading import PANEL_BYTES, read_capped, read_text
 
 MANIFEST = "hitab-panel.json"
 MANIFEST_FORMAT = 1
@@ -78,8 +79,8 @@ def _read_manifest(folder: Path) -> dict[str, Any]:
     if not path.is_file():
         return {}
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        data = json.loads(read_text(path, PANEL_BYTES))
+    except (OSError, json.JSONDecodeError) as error:  # reading.UnreadableInput too
         raise SaveRefused(f"{path} is not a manifest this panel wrote ({error}); remove it or "
                           "save into another folder") from None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
@@ -150,7 +151,7 @@ def save_training(session: Any, folder: str | Path, *, name: str | None = None,
         if not path.is_file():
             raise SaveRefused(f"{path} exists and is not a file; remove it or save into "
                               "another folder")
-        current = _sha(path.read_bytes())
+        current = _sha(read_capped(path, PANEL_BYTES))
         key = path.relative_to(folder).as_posix()
         if ours.get(key) == current or (new is not None and _sha(new) == current):
             return
@@ -197,7 +198,7 @@ def save_training(session: Any, folder: str | Path, *, name: str | None = None,
     hfa_file = Path(built.path) if built.path is not None else copy
     qualified = f"{hfa.scope}.{built.name}" if hfa.scope else built.name
 
-    files = {p.relative_to(folder).as_posix(): _sha(p.read_bytes())
+    files = {p.relative_to(folder).as_posix(): _sha(read_capped(p, PANEL_BYTES))
              for p in [*(p for p, _ in writes), trace, hfa_file] if p.is_file()}
     record = {"format": MANIFEST_FORMAT, "hfa": hfa.qualified, "name": qualified,
               "library": copy.relative_to(folder).as_posix(),

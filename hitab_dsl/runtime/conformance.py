@@ -52,6 +52,7 @@ from hitab_dsl.language.parser import parse_text
 from hitab_dsl.model import model as m
 from hitab_dsl.model.loader import LoadedFiles
 from hitab_dsl.model.resolve import resolve
+from hitab_dsl.reading import EXPERIMENT_BYTES, read_text
 from hitab_dsl.runtime.interpreter import ReferenceInterpreter, StepRecord
 from hitab_dsl.runtime.scripted import ScriptedWorld, call_text
 
@@ -126,7 +127,9 @@ def fixture_paths(directory: str | Path | None = None) -> list[Path]:
 def load_fixture(path: str | Path) -> Fixture:
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_text(path, EXPERIMENT_BYTES))  # a short TOML file
+    except OSError as error:  # reading.UnreadableInput too
+        raise FixtureError(f"{path}: cannot be read: {error.strerror or error}") from None
     except tomllib.TOMLDecodeError as error:
         raise FixtureError(f"{path}: not valid TOML: {error}") from None
     where = str(path)

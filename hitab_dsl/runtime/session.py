@@ -48,6 +48,8 @@ from typing import Any, Iterable, Mapping
 from hitab_dsl.atomic import WriteError
 from hitab_dsl.diagnostics import Diagnostic, HitabError, did_you_mean
 from hitab_dsl.learning import export, traces
+from hitab_dsl.learning.traces import MAX_TRACE_BYTES
+from hitab_dsl.reading import read_capped
 from hitab_dsl.learning.examples import Example
 from hitab_dsl.learning.fit import StateTrees
 from hitab_dsl.learning.ranges import column_ranges
@@ -470,7 +472,7 @@ class TrainingSession:
         self._may_write(path, overwrite, "write_trace")
         traces.write_trace(path, self.trace_header(notes), self.examples)
         self._created.add(Path(path).resolve())
-        digest = export.trace_hash(Path(path).read_bytes())
+        digest = export.trace_hash(read_capped(path, MAX_TRACE_BYTES))
         self._written = (tuple(e.id for e in self.examples), digest)
 
     def trace_id(self) -> str:
