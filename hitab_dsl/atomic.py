@@ -121,6 +121,7 @@ def replacing(path: str | Path, *, suffix: str = ".tmp") -> Iterator[Path]:
         raise _named(error, given) from None
     os.close(fd)
     tmp = Path(name)
+    IN_FLIGHT.add(tmp)
     try:
         yield tmp
         os.chmod(tmp, mode)
@@ -137,6 +138,21 @@ def replacing(path: str | Path, *, suffix: str = ".tmp") -> Iterator[Path]:
         if isinstance(error, OSError) and not isinstance(error, WriteError):
             raise _named(error, given) from None
         raise
+    finally:
+        IN_FLIGHT.discard(tmp)
+
+
+IN_FLIGHT: set[Path] = set()
+"""The temporary files of the writes under way: a process that must end at once (the CLI's
+signal watchdog) removes them first, so no partial output is left behind."""
+
+
+def remove_in_flight() -> None:
+    for tmp in list(IN_FLIGHT):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
 
 
 def _keep_owner(tmp: Path, info: os.stat_result, shown: Path) -> None:

@@ -2,15 +2,22 @@
 
 Exit codes: 0 ok, 1 errors found, 2 usage, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 A user mistake never shows a traceback, and neither does an interruption: Ctrl-C at any moment,
-start-up included, ends with one line and the exit code. A subcommand's module is imported only
+start-up included, ends with one line and the exit code. The signal raises an exception in the
+main thread, so writes clean up their temporary files; and since Python runs that handler only
+between bytecodes, a watchdog thread, woken by the signal itself (``signal.set_wakeup_fd``),
+ends the process :data:`GRACE_SECONDS` later should the main thread still be inside a long
+C call (a tree fit, a compiled tick, a graph library's loop): the writes' temporary files are
+removed and the worker processes stopped first, so nothing partial is left. A subcommand's module is imported only
 when that subcommand runs, so `hitab validate` never loads what training or running need.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
+import time
 
 import click
 
@@ -36,6 +43,66 @@ class Terminated(BaseException):
 
 def _raise_terminated(signum: int, frame: object) -> None:
     raise Terminated()
+
+
+GRACE_SECONDS = 1.5
+"""How long the main thread has to clean up after SIGINT or SIGTERM before the watchdog ends
+the process."""
+
+
+def _arm_watchdog():
+    """Start the watchdog (see the module doc); returns the function that stops it."""
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    try:
+        previous = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    except (ValueError, OSError):  # not the main thread, or no such call here
+        os.close(read_fd)
+        os.close(write_fd)
+        return lambda: None
+    stopped = threading.Event()
+
+    def watch() -> None:
+        while True:
+            try:
+                data = os.read(read_fd, 64)
+            except OSError:
+                return
+            if not data or stopped.is_set():
+                return
+            caught = [n for n in data if n in (signal.SIGINT, signal.SIGTERM)]
+            if not caught:
+                continue
+            if stopped.wait(GRACE_SECONDS):
+                return  # the main thread finished in time
+            _leave_now(caught[0])
+
+    thread = threading.Thread(target=watch, name="hitab-signal-watchdog", daemon=True)
+    thread.start()
+
+    def disarm() -> None:
+        stopped.set()
+        signal.set_wakeup_fd(previous)
+        os.close(write_fd)  # the watchdog's read returns: it ends
+        thread.join(timeout=1)
+        os.close(read_fd)
+
+    return disarm
+
+
+def _leave_now(signum: int) -> None:
+    """End the process at once: no partial output (temporary files removed), no orphaned
+    worker processes."""
+    from hitab_dsl.atomic import remove_in_flight
+
+    remove_in_flight()
+    _stop_children()
+    interrupted = signum == signal.SIGINT
+    try:
+        os.write(2, b"interrupted\n" if interrupted else b"terminated\n")
+    except OSError:
+        pass
+    os._exit(130 if interrupted else 143)
 
 
 class LazyGroup(click.Group):
@@ -70,18 +137,34 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     previous_term = signal.signal(signal.SIGTERM, _raise_terminated) \
         if hasattr(signal, "SIGTERM") else None
+    disarm = _arm_watchdog()
     try:
         return _main(argv)
     except KeyboardInterrupt:
+        _stop_children()
         _say("interrupted")
         return 130
     except Terminated:
+        _stop_children()
         _say("terminated")
         return 143
     finally:
+        disarm()
         signal.signal(signal.SIGINT, previous)
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
+
+
+def _stop_children() -> None:
+    """Kill the worker processes this process started (an experiment's cluster): the command
+    is ending, and Python's exit would otherwise wait for them to shut down in their time."""
+    try:
+        import multiprocessing
+
+        for child in multiprocessing.active_children():
+            child.kill()
+    except Exception:  # ending anyway
+        pass
 
 
 def _main(argv: list[str] | None) -> int:

@@ -14,7 +14,8 @@ import click
 
 from hitab_dsl.cli.common import InputPath, atomic_write, load_usable_library
 from hitab_dsl.outputs import OutputKind, check_output
-from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, render_to
+from hitab_dsl.viz.render import (FORMATS, MAX_NODES, DiagramTooLarge, hfa_dot, layout_dot,
+                                  library_dot, render_to)
 
 
 @click.command("render")
@@ -27,15 +28,21 @@ from hitab_dsl.viz.render import FORMATS, hfa_dot, layout_dot, library_dot, rend
 @click.option("--stay", is_flag=True,
               help="With --hfa: also draw the learned edges from a state to itself (hidden by "
               "default: every learned state has one).")
+@click.option("--summary", is_flag=True,
+              help="With --layout: one node per level with its count (any size).")
+@click.option("--max-nodes", type=click.IntRange(min=1), default=MAX_NODES, show_default=True,
+              help="Refuse to draw a diagram built from more units or states than this.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="Where to write the diagram: " + ", ".join(FORMATS) + ".")
 def render(library: str, hfa_name: str | None, layout_name: str | None, expand: bool,
-           stay: bool, output: str) -> int:
+           stay: bool, summary: bool, max_nodes: int, output: str) -> int:
     """Draw an HFA, a hierarchy layout, or (with neither option) the library's uses-graph."""
     if hfa_name is not None and layout_name is not None:
         raise click.UsageError("give --hfa or --layout, not both")
     if (expand or stay) and hfa_name is None:
         raise click.UsageError(f"--{'expand' if expand else 'stay'} only applies with --hfa")
+    if summary and layout_name is None:
+        raise click.UsageError("--summary only applies with --layout")
     suffix = Path(output).suffix.lower()
     if suffix not in FORMATS:
         click.echo(f"error: cannot render to `{output}`: the output must end in "
@@ -46,14 +53,18 @@ def render(library: str, hfa_name: str | None, layout_name: str | None, expand: 
         return lib
     try:
         if hfa_name is not None:
-            dot = hfa_dot(lib, hfa_name, expand=expand, stay=stay)
+            dot = hfa_dot(lib, hfa_name, expand=expand, stay=stay, max_nodes=max_nodes)
         elif layout_name is not None:
-            dot = layout_dot(lib, layout_name)
+            dot = layout_dot(lib, layout_name, max_nodes=max_nodes, summary=summary)
         else:
-            dot = library_dot(lib)
+            dot = library_dot(lib, max_nodes=max_nodes)
     except KeyError as error:
         click.echo(f"error: {error.args[0] if error.args else error}", err=True)
         return 2
+    except DiagramTooLarge as error:
+        click.echo(f"error: {error}", err=True)
+        click.echo(f"  hint: {error.hint}", err=True)
+        return 1
     kind = OutputKind.by_signature("diagram", FORMATS)
 
     def write(path: Path, data: bytes) -> None:

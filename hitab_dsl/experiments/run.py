@@ -546,8 +546,15 @@ def _client(scheduler: str | None, workers: int | None, note: Callable[[str], No
             return Client(scheduler, timeout="20s"), None
         except (OSError, TimeoutError) as error:
             raise ExperimentError(f"cannot reach the scheduler at {scheduler}: {error}") from None
+    import sys
     import warnings
 
+    # A command stopped by SIGTERM or Ctrl-C kills its workers at once (cli/main.py); the
+    # resource tracker multiprocessing starts then cleans up their semaphores and warns that
+    # it did, after the command's last line. It takes its -W options from this process's.
+    quiet = "ignore:resource_tracker:UserWarning"
+    if quiet not in sys.warnoptions:
+        sys.warnoptions.append(quiet)
     count = workers or os.cpu_count() or 1
     with warnings.catch_warnings():
         # The scheduler's small HTTP server moves to a free port when 8787 is taken (another

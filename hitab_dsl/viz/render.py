@@ -64,6 +64,12 @@ MAX_DEPTH = 4
 LAYOUT_WIDTH = 5
 """How many children of a unit a layout diagram shows before ``… N more``."""
 
+MAX_NODES = 20_000
+"""The largest graph a diagram is built from unless ``max_nodes`` says otherwise: a layout's
+units, an HFA's states (the expanded ones inside included), the library's definitions. Past
+it a drawing is unreadable, and building it would take memory and minutes: it is refused
+first (:class:`DiagramTooLarge`)."""
+
 LAYOUT_ROUNDS = 5
 """At most this many layouts of one HFA diagram while labels are found on top of others."""
 
@@ -74,6 +80,53 @@ FONT = "Helvetica"
 _RETURN_COLOR = "gray40"
 _ANY_COLOR = "gray30"
 _LEARNED_COLOR = "#1f5fa8"
+
+
+class DiagramTooLarge(ValueError):
+    """A diagram refused before its graph is built: ``size`` nodes, more than ``limit``."""
+
+    def __init__(self, what: str, size: int, limit: int, hint: str):
+        super().__init__(f"{what} has {size:,} nodes to draw, more than the limit of "
+                         f"{limit:,}; not drawn")
+        self.size, self.limit, self.hint = size, limit, hint
+
+
+def diagram_size(library: m.Library, *, hfa: str | None = None, layout: str | None = None,
+                 expand: bool = False, limit: int = MAX_NODES) -> int:
+    """The nodes the diagram would be built from, counted without building it (a count past
+    ``limit`` stops early): a layout's units, an HFA's states with, when ``expand``, those of
+    the HFAs they run (to :data:`MAX_DEPTH`), or the library's definitions."""
+    if layout is not None:
+        return sum(library.layouts[layout].units_per_level().values()) \
+            if layout in library.layouts else 0
+    if hfa is None:
+        return len(library.all_hfas()) + len(library.behaviors)
+    hfas = library.all_hfas()
+
+    def count(qualified: str, depth: int, budget: int) -> int:
+        definition = hfas.get(qualified)
+        if definition is None:
+            return 1
+        total = 0
+        for state in definition.states:
+            total += 1
+            runs = getattr(state, "runs", None)
+            if expand and depth < MAX_DEPTH and isinstance(runs, str) and runs in hfas:
+                total += count(runs, depth + 1, budget - total)
+            if total > budget:
+                break
+        return total
+
+    try:
+        qualified = library.hfa(hfa).qualified
+    except KeyError:
+        return 0
+    return count(qualified, 0, limit)
+
+
+def _refuse_if_large(size: int, limit: int, what: str, hint: str) -> None:
+    if size > limit:
+        raise DiagramTooLarge(what, size, limit, hint)
 
 
 # ---- labels and identifiers -----------------------------------------------------------------
@@ -141,7 +194,7 @@ def _runs(data: dict) -> str:
 
 
 def hfa_dot(library: m.Library, name: str, expand: bool = False,
-            stay: bool = False) -> graphviz.Digraph:
+            stay: bool = False, max_nodes: int = MAX_NODES) -> graphviz.Digraph:
     """The HFA ``name`` (qualified or a unique plain name) drawn as a state machine.
 
     Raises KeyError (with close matches) for an unknown name. With ``expand`` a state that runs
@@ -149,6 +202,10 @@ def hfa_dot(library: m.Library, name: str, expand: bool = False,
     with ``stay`` the learned edges from a state to itself are drawn too.
     """
     hfa = library.hfa(name)
+    _refuse_if_large(diagram_size(library, hfa=name, expand=expand, limit=max_nodes), max_nodes,
+                     f"hfa {hfa.qualified}" + (" expanded" if expand else ""),
+                     "draw it without --expand, or raise --max-nodes" if expand else
+                     "raise --max-nodes to draw it anyway")
     title = f"hfa {hfa.qualified}"
     if hfa.params:
         title += "(" + ", ".join(p.signature() for p in hfa.params) + ")"
@@ -403,16 +460,26 @@ class _HfaDrawer:
 # ---- hierarchy layouts ----------------------------------------------------------------------
 
 
-def layout_dot(library: m.Library, name: str, width: int = LAYOUT_WIDTH) -> graphviz.Digraph:
+def layout_dot(library: m.Library, name: str, width: int = LAYOUT_WIDTH, *,
+               max_nodes: int = MAX_NODES, summary: bool = False) -> graphviz.Digraph:
     """The hierarchy layout ``name``: one legend node per level (kind, count, what it runs) beside
     a compact tree of units. The first root is expanded along its first child at every level;
     up to ``width`` children of an expanded unit are shown, the rest collapse into ``… N more``.
 
-    Raises KeyError (with close matches) for an unknown layout.
+    ``summary``: the legend nodes only, one per level with its count, built from the counts
+    alone (any size). A layout of more than ``max_nodes`` units is otherwise refused with
+    :class:`DiagramTooLarge` before its tree is built. Raises KeyError (with close matches)
+    for an unknown layout.
     """
-    tree = layout_tree(library, name)
+    if name not in library.layouts:
+        layout_tree(library, name)  # the KeyError with close matches
     layout = library.layouts[name]
     counts = layout.units_per_level()
+    if not summary:
+        _refuse_if_large(sum(counts.values()), max_nodes, f"layout {name}",
+                         "--summary draws one node per level with its count, or raise "
+                         "--max-nodes to draw the tree anyway")
+        tree = layout_tree(library, name)
     title = (f"layout {layout.name}: {sum(counts.values())} units "
              f"({layout.agents} agents, {layout.controllers} controllers)")
     dot = graphviz.Digraph(name=_id("layout_" + layout.name), comment=_escape(title))
@@ -434,8 +501,10 @@ def layout_dot(library: m.Library, name: str, width: int = LAYOUT_WIDTH) -> grap
                  fillcolor="#f4f4f4")
         ranks.setdefault(level.level, []).append(legend)
         if previous is not None:
-            dot.edge(previous, legend, style="invis")
+            dot.edge(previous, legend, style="invis" if not summary else "solid")
         previous = legend
+    if summary:
+        return dot
 
     def unit_id(node: str) -> str:
         return _id("unit#" + node.replace(":", "#"))
@@ -492,9 +561,11 @@ def layout_dot(library: m.Library, name: str, width: int = LAYOUT_WIDTH) -> grap
 # ---- the library's uses-graph ---------------------------------------------------------------
 
 
-def library_dot(library: m.Library) -> graphviz.Digraph:
+def library_dot(library: m.Library, max_nodes: int = MAX_NODES) -> graphviz.Digraph:
     """The uses-graph: which HFA runs or directs which HFA or behavior. Each controller's HFAs
     sit in a cluster; basic behaviors in another. ``direct`` edges are dashed."""
+    _refuse_if_large(diagram_size(library), max_nodes, "the library's uses-graph",
+                     "draw one HFA (--hfa) or raise --max-nodes")
     graph = uses_graph(library)
     title = "library" + (f" (world {library.world})" if library.world else "")
     dot = graphviz.Digraph(name="library", comment=_escape(title))
