@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "f2e14a7943b585a0"
+COMPILED_AGAINST = "5e7cf0b9e3b09b13"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:
@@ -74,8 +74,8 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                  agents_per_run, behavior, behavior_args, record, rec_node, rec_state,
                  rec_entered, rec_x, top_node, top_state, x, stack, flags_out, last_flags, tick,
                  slot_feature, slot_how, slot_value, agents, named, target_kind, position,
-                 heading, attached, box_position, box_size, nearest, nearest_edge, draw,
-                 deposit, sight, missing, boxes):
+                 heading, attached, box_position, box_size, nearest, nearest_edge, see_edge,
+                 draw, deposit, sight, missing, boxes):
     nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \
         leaf_values, leaf_cumulative = tables
     for a in range(node_of.shape[0]):
@@ -100,7 +100,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                         elif feature == F_DRAW:
                             value = draw[a]
                         elif feature == F_SEE:
-                            value = 1.0 if nearest_edge[a] <= sight else 0.0
+                            value = 1.0 if see_edge[a] <= sight else 0.0
                         else:
                             code = int(slot_value[j]) if slot_how[j] == 0 else int(params[a, int(slot_value[j])])
                             measure = True  # the distance to a point (the deposit, an agent), not a box edge
@@ -245,7 +245,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
 @njit(cache=CURRENT)
 def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents, named,
                   target_kind, position, heading, attached, box_position, box_size, nearest,
-                  nearest_edge, draw, deposit, sight, missing, boxes):
+                  nearest_edge, see_edge, draw, deposit, sight, missing, boxes):
     """Every agent's tick (kernels.begin_agents, agents_at_level at every level, end_agents)
     with the foraging world's features (ForageRuns.feature_inputs) computed in the same loop.
     Returns -1, or the first target code the world does not know."""
@@ -256,7 +256,7 @@ def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents
                         b.rec_entered, b.rec_x, b.top_node, b.top_state, b.x, b.stack, b.flags,
                         b.last_flags, tick, slot_feature, slot_how, slot_value, agents, named,
                         target_kind, position, heading, attached, box_position, box_size,
-                        nearest, nearest_edge, draw, deposit, sight, missing, boxes)
+                        nearest, nearest_edge, see_edge, draw, deposit, sight, missing, boxes)
 
 
 #: A world's ``FEATURE_KERNEL`` -> the agent pass that inlines its features (none while stale).

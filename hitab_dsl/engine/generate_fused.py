@@ -138,8 +138,8 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
                  agents_per_run, behavior, behavior_args, record, rec_node, rec_state,
                  rec_entered, rec_x, top_node, top_state, x, stack, flags_out, last_flags, tick,
                  slot_feature, slot_how, slot_value, agents, named, target_kind, position,
-                 heading, attached, box_position, box_size, nearest, nearest_edge, draw,
-                 deposit, sight, missing, boxes):
+                 heading, attached, box_position, box_size, nearest, nearest_edge, see_edge,
+                 draw, deposit, sight, missing, boxes):
     nodes, states, args, cols, rules, code_i, code_f, tree_nodes, thresholds, trees, \\
         leaf_values, leaf_cumulative = tables
     for a in range(node_of.shape[0]):
@@ -165,7 +165,7 @@ def _forage_pass(tables, node_of, state_of, child_flags, pulsed, entered, raised
 @njit(cache=CURRENT)
 def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents, named,
                   target_kind, position, heading, attached, box_position, box_size, nearest,
-                  nearest_edge, draw, deposit, sight, missing, boxes):
+                  nearest_edge, see_edge, draw, deposit, sight, missing, boxes):
     """Every agent's tick (kernels.begin_agents, agents_at_level at every level, end_agents)
     with the foraging world's features (ForageRuns.feature_inputs) computed in the same loop.
     Returns -1, or the first target code the world does not know."""
@@ -176,7 +176,7 @@ def forage_agents(b, tick, draw_base, slot_feature, slot_how, slot_value, agents
                         b.rec_entered, b.rec_x, b.top_node, b.top_state, b.x, b.stack, b.flags,
                         b.last_flags, tick, slot_feature, slot_how, slot_value, agents, named,
                         target_kind, position, heading, attached, box_position, box_size,
-                        nearest, nearest_edge, draw, deposit, sight, missing, boxes)
+                        nearest, nearest_edge, see_edge, draw, deposit, sight, missing, boxes)
 
 
 #: A world's ``FEATURE_KERNEL`` -> the agent pass that inlines its features (none while stale).

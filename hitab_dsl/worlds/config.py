@@ -12,7 +12,9 @@ the key can be found in the text, its line; :func:`load_config` raises them toge
 Codes: ``C100`` TOML syntax, ``C101`` unknown key, ``C102`` wrong type, ``C103`` bad ``dt``,
 ``C104`` a count that is not a positive integer, ``C105`` a length or rate out of range or not
 finite, ``C106`` boxes, deposit, obstacles, home base, paths or spawn points that do not fit in
-the arena (or overlap), ``C107`` bad seed, ``C108`` an unknown or mismatched ``world``.
+the arena (or overlap), ``C107`` bad seed, ``C108`` an unknown or mismatched ``world``,
+``C109`` a ``[mechanics]`` choice that is not one of its values, or a setting for a choice not
+made.
 """
 
 from __future__ import annotations
@@ -70,6 +72,41 @@ class ExperimentConfig:
 
 
 @dataclass(frozen=True)
+class Mechanics:
+    """The forage world's mechanics that the paper leaves open and the authors' code settles
+    otherwise (docs/fidelity.md): each default is this package's reading, each alternative the
+    authors' code, named with its file and line there. The defaults are the world as it was
+    before these options, bit for bit."""
+
+    # "grows": radius box_radius_scale * sqrt(size) (ours, B2); "fixed": every box
+    # box_diameter across (F/Box.java L32: diameter 5 whatever the requirement).
+    box_geometry: str = "grows"
+    box_diameter: float = 5.0
+    # "edge": distances to a box's edge, directions to its centre (ours, B8); "corner": both to
+    # one point, the corner (x - r, y - r) of the box's bounding square (F/Box.java L54-57).
+    box_reference: str = "edge"
+    # False: ICanSeeABox ignores boxes that have all their pullers (F/features/CanSeeBox.java
+    # L41); NearestVisibleBox and GrabBox still find them, as the code's ClosestBox and Grab do.
+    full_boxes_visible: bool = True
+    # "arrival": a holder within the deposit radius, collected a tick later (ours, M4);
+    # "release": when a holder lets go with the box within collect_radius of the deposit
+    # (F/Box.java L68-109: 2 * HOME_RANGE = 10).
+    collection: str = "arrival"
+    collect_radius: float = 10.0
+    # "uniform": agents start anywhere (the paper, §5.1); "deposit": at the deposit, random
+    # headings (F/hardcoded/CodedAgent.java L38, the hand-coded agents).
+    start: str = "uniform"
+
+
+#: Each choice's values, the first the default.
+MECHANICS_CHOICES = {"box_geometry": ("grows", "fixed"), "box_reference": ("edge", "corner"),
+                     "collection": ("arrival", "release"), "start": ("uniform", "deposit")}
+#: A setting that only a choice's other value reads: (setting, choice, that value).
+MECHANICS_SETTINGS = (("box_diameter", "box_geometry", "fixed"),
+                      ("collect_radius", "collection", "release"))
+
+
+@dataclass(frozen=True)
 class ForageConfig:
     """The foraging world of paper section 5. Lengths in world units, times in ticks."""
 
@@ -87,6 +124,7 @@ class ForageConfig:
     boxes: tuple[BoxKind, ...] = (BoxKind(5, 10),)
     seed: int = 0
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+    mechanics: Mechanics = field(default_factory=Mechanics)
 
     @property
     def deposit_point(self) -> tuple[float, float]:
@@ -95,14 +133,18 @@ class ForageConfig:
         return self.deposit
 
     def box_radius(self, size: int) -> float:
+        if self.mechanics.box_geometry == "fixed":
+            return self.mechanics.box_diameter / 2
         return self.box_radius_scale * math.sqrt(size)
 
 
 _TOP_KEYS = ("world", "name", "arena", "agents", "speed", "turn_rate", "dt", "sight", "grab",
-             "box_radius_scale", "seed", "deposit", "boxes", "experiment")
+             "box_radius_scale", "seed", "deposit", "boxes", "experiment", "mechanics")
 _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
 _EXPERIMENT_KEYS = ("steps", "runs")
+_MECHANICS_KEYS = ("box_geometry", "box_diameter", "box_reference", "full_boxes_visible",
+                   "collection", "collect_radius", "start")
 _FLOATS = ("arena", "speed", "turn_rate", "sight", "grab", "box_radius_scale")
 
 
@@ -293,6 +335,8 @@ def _check_forage(data: dict[str, Any],
         runs=checker.positive_int(experiment_table, "runs", ExperimentConfig.runs,
                                   ("experiment",)))
 
+    mechanics = _check_mechanics(checker.table(data, "mechanics"), checker)
+
     raw_boxes = data.get("boxes", [{"size": 5, "count": 10}])
     kinds: list[BoxKind] = []
     if not isinstance(raw_boxes, list):
@@ -315,10 +359,11 @@ def _check_forage(data: dict[str, Any],
             checker.error("C106", ("boxes",), f"box size {size} is listed twice; give one "
                           "entry per size with its count")
 
-    scale = floats["box_radius_scale"]
-    cover = sum(kind.count * math.pi * (scale * math.sqrt(kind.size)) ** 2 for kind in kinds)
+    # The radius the world will give each size (ForageConfig.box_radius).
+    shape = ForageConfig(box_radius_scale=floats["box_radius_scale"], mechanics=mechanics)
+    cover = sum(kind.count * math.pi * shape.box_radius(kind.size) ** 2 for kind in kinds)
     for index, kind in enumerate(kinds):
-        r = scale * math.sqrt(kind.size)
+        r = shape.box_radius(kind.size)
         if 2 * r >= arena / 2:
             checker.error("C106", ("boxes", index, "size"), f"a size-{kind.size} box has radius "
                           f"{r:g}, too big for the {arena:g} x {arena:g} arena")
@@ -331,8 +376,44 @@ def _check_forage(data: dict[str, Any],
         return None, checker.items
     config = ForageConfig(name=name, agents=agents, dt=dt, deposit=deposit,
                           deposit_radius=radius, boxes=tuple(kinds), seed=seed,
-                          experiment=experiment, **floats)
+                          experiment=experiment, mechanics=mechanics, **floats)
     return config, []
+
+
+def _check_mechanics(table: dict[str, Any], checker: _Checker) -> Mechanics:
+    """The ``[mechanics]`` table (docs/worlds.md, "Mechanics"): each choice one of its values
+    (C109, with a close match), each length finite and > 0 (C105), ``full_boxes_visible`` a
+    boolean (C102), and a setting only where its choice reads it (C109)."""
+    where = ("mechanics",)
+    checker.unknown(table, _MECHANICS_KEYS, where)
+    d = Mechanics
+    values: dict[str, Any] = {}
+    for key, choices in MECHANICS_CHOICES.items():
+        value = table.get(key, getattr(d, key))
+        if not isinstance(value, str):
+            checker.error("C102", (*where, key), f"must be a string, one of "
+                          f"{', '.join(map(repr, choices))}; not {shorten(repr(value))}")
+            value = getattr(d, key)
+        elif value not in choices:
+            checker.error("C109", (*where, key), f"must be one of {', '.join(map(repr, choices))}"
+                          f", not {shorten(repr(value))}", did_you_mean(value, choices))
+            value = getattr(d, key)
+        values[key] = value
+    for key, choice, value in MECHANICS_SETTINGS:
+        values[key] = checker.number(table, key, getattr(d, key), where)
+        # (a choice already refused reads as its default: no second error about it)
+        if key in table and values[choice] != value and table.get(choice, values[choice]) \
+                == values[choice]:
+            checker.error("C109", (*where, key), f"is read only with {choice} = {value!r} "
+                          f"(here {values[choice]!r})", f"set {choice} = {value!r}, or leave "
+                          f"{key} out")
+    visible = table.get("full_boxes_visible", d.full_boxes_visible)
+    if not isinstance(visible, bool):
+        checker.error("C102", (*where, "full_boxes_visible"), f"must be true or false, not "
+                      f"{shorten(repr(visible))}")
+        visible = d.full_boxes_visible
+    values["full_boxes_visible"] = visible
+    return Mechanics(**values)
 
 
 def load_config(path: str | Path) -> ForageConfig:

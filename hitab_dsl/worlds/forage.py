@@ -10,7 +10,8 @@ line from its lead puller (the holder nearest the deposit) to the deposit, and i
 with it. The tick a holder comes within the deposit radius the box has arrived: its holders
 keep it for one more tick (the one at home sees itself there with the box and releases it, as
 the paper's ReturnWithBox does), then it is collected and a new box of the same size appears at
-a random free place. Every choice the paper leaves open is in docs/worlds.md.
+a random free place. Every choice the paper leaves open is in docs/worlds.md; the config's
+``[mechanics]`` switches several of them to what the authors' code does (docs/fidelity.md).
 
 Two classes, one world:
 
@@ -138,6 +139,8 @@ class ForageRuns:
                                                                     placed=np.arange(box))
             # Agents: uniformly at random over the arena, random headings.
             self.position[run * N:(run + 1) * N] = rng.uniform(0.0, c.arena, size=(N, 2))
+            if c.mechanics.start == "deposit":  # drawn all the same: the stream is unchanged
+                self.position[run * N:(run + 1) * N] = self.deposit
             self.heading[run * N:(run + 1) * N] = rng.uniform(-math.pi, math.pi, size=N)
             self.draw[run * N:(run + 1) * N] = rng.random(N)
         self.collected = np.zeros(R, dtype=np.int64)
@@ -163,6 +166,20 @@ class ForageRuns:
         self._cell_boxes = np.zeros((R, max(16 * B, 1)), dtype=np.int64)
         self._seen_start = np.zeros(R * N + 1, dtype=np.int64)  # boxes each agent sees
         self._seen_box = np.zeros(max(R * N, 16), dtype=np.int64)
+        # The mechanics options (config.Mechanics, docs/fidelity.md). Distances to one point
+        # of each box (box_reference "corner"): geometry sees discs of radius 0 there.
+        m = c.mechanics
+        self._corner = m.box_reference == "corner"
+        self._corner_offset = np.tile(self.box_radius, R)[:, None]
+        self._reference_position = np.zeros((R * B, 2)) if self._corner else self.box_position
+        self._reference_radius = np.zeros(B) if self._corner else self.box_radius
+        # ICanSeeABox blind to boxes with all their holders (full_boxes_visible false).
+        self._hide_full = not m.full_boxes_visible
+        self._box_full = np.zeros(R * B, dtype=bool)
+        self.see_edge = np.full(R * N, np.inf) if self._hide_full else self.nearest_edge
+        # Boxes let go of since the last step (the "release" collection rule reads them).
+        self._released = np.zeros(R * B, dtype=bool)
+        self._release_rule = m.collection == "release"
         self._unit_counts = np.zeros(max(B, 1), dtype=np.int64)
         self._unit_held = np.zeros(max(B, 1), dtype=bool)
         self._velocity = np.zeros((R * B, 2))
@@ -352,12 +369,16 @@ class ForageRuns:
         if self._geometry_tick == self.tick:
             return
         if self.boxes:
+            position, radius = self.reference_points()
+            if self._hide_full:
+                self._mark_full()
             while True:
-                need = k.geometry(self.position, self.box_position, self.box_radius,
+                need = k.geometry(self.position, position, radius,
                                   self.runs, self.agents_per_run, self.boxes, self._cell_size,
                                   self._cells, self._reach, self.config.sight,
                                   self._cell_start, self._cell_boxes, self.nearest,
-                                  self.nearest_edge, self._seen_start, self._seen_box)
+                                  self.nearest_edge, self._seen_start, self._seen_box,
+                                  self._hide_full, self._box_full, self.see_edge)
                 if need < 0:
                     break
                 if need > self._seen_box.shape[0]:
@@ -367,8 +388,25 @@ class ForageRuns:
         else:
             self.nearest[:] = -1
             self.nearest_edge[:] = np.inf
+            self.see_edge[:] = np.inf
             self._seen_start[:] = 0
         self._geometry_tick = self.tick
+
+    def reference_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """What distances to a box are measured to, as discs (position rows, radius per box):
+        the boxes themselves (to the edge), or with ``box_reference = "corner"`` the corner
+        (x - r, y - r) of each box's bounding square with radius 0 (the authors' ``Box.loc``)."""
+        if not self._corner:
+            return self.box_position, self.box_radius
+        np.subtract(self.box_position, self._corner_offset, out=self._reference_position)
+        return self._reference_position, self._reference_radius
+
+    def _mark_full(self) -> None:
+        """Which boxes have as many holders as they need (the authors' isEnoughAttachments)."""
+        N, B = self.agents_per_run, self.boxes
+        rows = np.flatnonzero(self.attached >= 0)
+        holders = np.bincount(rows // N * B + self.attached[rows], minlength=self.runs * B)
+        np.greater_equal(holders, np.tile(self.box_size, self.runs), out=self._box_full)
 
     def compute(self, slot_feature: np.ndarray, slot_how: np.ndarray, slot_value: np.ndarray,
                 rows: np.ndarray, slot_ids: np.ndarray, named: int, target_kind: np.ndarray,
@@ -378,9 +416,10 @@ class ForageRuns:
         c = self.config
         return k.feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids,
                                self.agents_per_run, named, target_kind, params, self.position,
-                               self.heading, self.attached, self.box_position, self.box_size,
-                               self.nearest, self.nearest_edge, self.draw, self.deposit, c.sight,
-                               MISSING_DISTANCE, self.boxes, table, out)
+                               self.heading, self.attached, self.reference_points()[0],
+                               self.box_size, self.nearest, self.nearest_edge, self.see_edge,
+                               self.draw, self.deposit, c.sight, MISSING_DISTANCE, self.boxes,
+                               table, out)
 
     # ---- the batch interface (hitab_dsl.worlds.batch.WorldBatch) ------------------------------
 
@@ -407,9 +446,9 @@ class ForageRuns:
         self.geometry()
         c = self.config
         return (*self._slot_spec(slots), self.agents_per_run, self._named, self._target_kind,
-                self.position, self.heading, self.attached, self.box_position, self.box_size,
-                self.nearest, self.nearest_edge, self.draw, self.deposit, c.sight,
-                MISSING_DISTANCE, self.boxes)
+                self.position, self.heading, self.attached, self.reference_points()[0],
+                self.box_size, self.nearest, self.nearest_edge, self.see_edge, self.draw,
+                self.deposit, c.sight, MISSING_DISTANCE, self.boxes)
 
     def feature_codes(self, slots) -> np.ndarray:
         """Each slot's feature code, as feature_inputs gives it (a library naming a feature
@@ -467,9 +506,9 @@ class ForageRuns:
     def act_all(self, behavior: np.ndarray, arguments: np.ndarray) -> None:
         self.geometry()
         codes = self._behavior_codes
-        unknown = k.act(self._rows, behavior, codes, self.boxes, self.config.turn_rate,
-                        self.config.grab, self.forward, self.turn, self.attached, self.nearest,
-                        self.nearest_edge)
+        unknown = k.act(self._rows, behavior, codes, self.agents_per_run, self.boxes,
+                        self.config.turn_rate, self.config.grab, self.forward, self.turn,
+                        self.attached, self.nearest, self.nearest_edge, self._released)
         if unknown >= 0:
             raise UnknownPrimitive("behavior", self._behavior_names[unknown], self.BEHAVIORS)
         self._values_tick = -1  # `attached` may have changed
@@ -480,6 +519,10 @@ class ForageRuns:
         """One fixed time step of every run."""
         c = self.config
         R, N, B = self.runs, self.agents_per_run, self.boxes
+        if self._release_rule:
+            self._collect_released()
+        # Under the release rule no box arrives: a radius nothing is within.
+        arrival_radius = -1.0 if self._release_rule else c.deposit_radius
         stepping = k.prepare_step(self.heading, self.turn, self.forward, self.attached,
                                   self.position, c.speed, c.arena, R, N, B, self.box_size,
                                   self.box_position, self.box_radius, self.arrived,
@@ -501,14 +544,14 @@ class ForageRuns:
         due = np.flatnonzero(self.arrived) if B else ()
         if len(due):  # boxes that arrived last tick: collected between following and arriving
             k.finish_step(R, N, B, self.attached, self.position, self.box_position,
-                          new_position, c.arena, self.deposit, c.deposit_radius, self.arrived,
+                          new_position, c.arena, self.deposit, arrival_radius, self.arrived,
                           self.forward, self.turn, self._chunk, self._chunk_used, self.draw,
                           self._history, self.tick, self.collected, True, False)
             for index in due:  # a few per run: box by box is fine
                 self._collect(int(index) // B, int(index) % B)
             self._refill()  # placing a box put its run's generator back: new numbers
         refill = k.finish_step(R, N, B, self.attached, self.position, self.box_position,
-                               new_position, c.arena, self.deposit, c.deposit_radius,
+                               new_position, c.arena, self.deposit, arrival_radius,
                                self.arrived, self.forward, self.turn, self._chunk,
                                self._chunk_used, self.draw, self._history, self.tick,
                                self.collected, not len(due), True)
@@ -516,6 +559,28 @@ class ForageRuns:
             self._refill()
         self.tick += 1
         self.invalidate()
+
+    def _collect_released(self) -> None:
+        """The release rule (``collection = "release"``, the authors' Box.decrementAttachment):
+        a box let go of since the last step is collected if it is within ``collect_radius`` of
+        the deposit, measured to the box as every distance is (its edge, or its corner point).
+        A box let go of farther away has only lost a holder."""
+        let_go = np.flatnonzero(self._released)
+        if not len(let_go):
+            return
+        self._released[:] = False
+        B = self.boxes
+        position, radius = self.reference_points()
+        reach = self.config.mechanics.collect_radius
+        collected = False
+        for index in let_go:  # a few a tick: box by box is fine
+            run, box = int(index) // B, int(index) % B
+            gap = max(float(np.linalg.norm(position[index] - self.deposit)) - radius[box], 0.0)
+            if gap <= reach:
+                self._collect(run, box)
+                collected = True
+        if collected:
+            self._refill()  # placing a box put its run's generator back: new numbers
 
     def _refill(self) -> None:
         """The runs whose RandomDraw numbers run out next tick get the next chunk."""
@@ -673,9 +738,10 @@ class ForageWorld:
         members = np.asarray(agents, dtype=np.int64) + self._agents.start
         out = np.zeros(1)
         runs = self.runs
+        position, radius = runs.reference_points()
         k.controller_values(code, members, np.array([0, len(members)], dtype=np.int64),
                             np.array([self.run], dtype=np.int64), runs.boxes, runs.attached,
-                            runs.position, runs.box_size, runs.box_position, runs.box_radius,
+                            runs.position, runs.box_size, position, radius,
                             self.config.sight, out)
         return float(out[0])
 
@@ -689,8 +755,9 @@ class ForageWorld:
         runs = self.runs
         runs.geometry()
         k.act(rows, np.zeros(len(rows), dtype=np.int64), np.array([code], dtype=np.int64),
-              runs.boxes, self.config.turn_rate, self.config.grab, runs.forward, runs.turn,
-              runs.attached, runs.nearest, runs.nearest_edge)
+              runs.agents_per_run, runs.boxes, self.config.turn_rate, self.config.grab,
+              runs.forward, runs.turn, runs.attached, runs.nearest, runs.nearest_edge,
+              runs._released)
         if code in (k.B_GRAB, k.B_RELEASE):
             runs._values_tick = -1  # `attached` changes now
 

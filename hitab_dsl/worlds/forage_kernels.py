@@ -46,9 +46,14 @@ def _cell(value, size, cells):
 
 @njit(cache=True)
 def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size, cells, reach,
-             sight, cell_start, cell_boxes, nearest, nearest_edge, seen_start, seen_box):
+             sight, cell_start, cell_boxes, nearest, nearest_edge, seen_start, seen_box,
+             hide_full, box_full, see_edge):
     """Per agent, the nearest box by edge distance (-1 and inf when none is within ``reach``,
     the farther of sight and grab) and that distance, floored at 0 (an agent inside a box).
+    A box is a disc of ``box_radius`` at ``box_position``; the world passes its reference
+    points there, with radius 0, when distances are to one point of a box (box_reference).
+    With ``hide_full``, also the distance to the nearest box that is not ``box_full``
+    (``see_edge``, inf when none is within reach): what ICanSeeABox reads then.
 
     Each grid cell lists the boxes whose edge can be within ``reach`` of a point of the cell
     (the box's disc grown by ``reach`` meets the cell's square), so an agent looks at its own
@@ -94,6 +99,7 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
             k = _cell(y, cell_size, cells) * cells + _cell(x, cell_size, cells)
             best = -1
             best_edge = np.inf
+            see_best = np.inf
             for j in range(start[k], start[k + 1]):
                 b = cell_boxes[run, j]
                 dx = x - box_position[b0 + b, 0]
@@ -113,7 +119,11 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
                     seen += 1
                 if edge < best_edge or (edge == best_edge and b < best):
                     best, best_edge = b, edge
+                if hide_full and edge < see_best and not box_full[b0 + b]:
+                    see_best = edge
             seen_start[a + 1] = seen
+            if hide_full:
+                see_edge[a] = max(see_best, 0.0) if see_best <= reach else np.inf
             if best >= 0 and best_edge <= reach:
                 nearest[a] = best
                 nearest_edge[a] = max(best_edge, 0.0)
@@ -126,12 +136,15 @@ def geometry(position, box_position, box_radius, runs, agents, boxes, cell_size,
 @njit(cache=True)
 def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, named,
                   target_kind, params, position, heading, attached, box_position, box_size,
-                  nearest, nearest_edge, draw, deposit, sight, missing, boxes, table, out):
+                  nearest, nearest_edge, see_edge, draw, deposit, sight, missing, boxes, table,
+                  out):
     """Feature slot ``slot_ids[k]`` of agent row ``rows[k]``, for every pair ``k``: into
     ``out[rows[k], slot_ids[k]]`` when ``table``, else ``out[k, 0]``. A slot is feature code
     ``slot_feature[j]`` with its target (if any) the constant code ``slot_value[j]``
-    (``slot_how[j] == 0``) or root parameter number ``slot_value[j]`` (``2``). Returns -1, or
-    the first target code this world does not know."""
+    (``slot_how[j] == 0``) or root parameter number ``slot_value[j]`` (``2``). ICanSeeABox
+    reads ``see_edge`` (``nearest_edge`` itself unless full boxes are hidden from it), box
+    directions ``box_position`` (the boxes' reference points). Returns -1, or the first target
+    code this world does not know."""
     for k in range(rows.shape[0]):
         a = rows[k]
         j = slot_ids[k]
@@ -146,7 +159,7 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
         elif feature == F_DRAW:
             value = draw[a]
         elif feature == F_SEE:
-            value = 1.0 if nearest_edge[a] <= sight else 0.0
+            value = 1.0 if see_edge[a] <= sight else 0.0
         else:
             code = int(slot_value[j]) if slot_how[j] == 0 else int(params[a, int(slot_value[j])])
             measure = True  # the distance to a point (the deposit, an agent), not a box edge
@@ -196,12 +209,13 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
 
 
 @njit(cache=True)
-def act(rows, behavior, codes, boxes, turn_rate, grab, forward, turn, attached, nearest,
-        nearest_edge):
+def act(rows, behavior, codes, agents, boxes, turn_rate, grab, forward, turn, attached,
+        nearest, nearest_edge, released):
     """Agent ``rows[i]`` performs behavior ``behavior[i]`` (the caller's code, -1 none; its
     world code is ``codes[behavior[i]]``) during the coming step. GrabBox attaches a free agent
-    to its nearest box within grab range; boxes are shared. Returns -1, or the caller's code of
-    a behavior this world does not implement."""
+    to its nearest box within grab range; boxes are shared. A release marks the box let go in
+    ``released`` (run-major rows; read by the release collection rule). Returns -1, or the
+    caller's code of a behavior this world does not implement."""
     for i in range(rows.shape[0]):
         b = behavior[i]
         if b < 0:
@@ -218,6 +232,8 @@ def act(rows, behavior, codes, boxes, turn_rate, grab, forward, turn, attached, 
             if boxes > 0 and attached[a] < 0 and nearest[a] >= 0 and nearest_edge[a] <= grab:
                 attached[a] = nearest[a]
         elif w == B_RELEASE:
+            if attached[a] >= 0:
+                released[(a // agents) * boxes + attached[a]] = True
             attached[a] = -1
         elif w != B_DONE:
             return b
