@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "library" / "forage"
 #: Every option at the authors' setting (docs/fidelity.md), with their grab range.
 AUTHORS = Mechanics(box_geometry="fixed", box_reference="corner", full_boxes_visible=False,
-                    collection="release", start="deposit")
+                    collection="release", start="deposit", placement="anywhere")
 
 
 def world(agents: int = 3, size: int = 5, **mechanics) -> ForageWorld:
@@ -53,11 +53,12 @@ full_boxes_visible = false
 collection = "release"
 collect_radius = 12.5
 start = "deposit"
+placement = "anywhere"
 """
     config, diagnostics = check_config(text)
     assert diagnostics == []
     assert config.mechanics == Mechanics("fixed", 4.0, "corner", False, "release", 12.5,
-                                         "deposit")
+                                         "deposit", "anywhere")
     assert check_config("")[0].mechanics == Mechanics() == ForageConfig().mechanics
     for path in sorted((LIBRARY / "worlds").glob("*.toml")):  # the experiments' worlds
         assert load_config(path).mechanics == Mechanics(), path
@@ -242,6 +243,30 @@ def test_agents_can_start_at_the_deposit_and_nothing_else_changes() -> None:
     assert np.array_equal(home.draw, uniform.draw)
 
 
+def test_boxes_can_be_placed_anywhere() -> None:
+    """Authors: a box goes to a uniform random place, at the start and after collection,
+    wherever that is (Box.java L43-52); ours keeps clear of the deposit and of other boxes."""
+    config = ForageConfig(arena=60.0, agents=2, boxes=(BoxKind(5, 12), BoxKind(25, 3)), seed=2)
+    anywhere = dataclasses.replace(config, mechanics=Mechanics(placement="anywhere"))
+    clear, free = ForageWorld(config), ForageWorld(anywhere)
+    assert clear.resamples > 0 and free.resamples == 0
+    rng = np.random.default_rng(np.random.SeedSequence(2))
+    first = rng.uniform(math.sqrt(5), 60.0 - math.sqrt(5), size=2)
+    assert np.array_equal(free.box_position[0], first)  # the first draw, kept
+    assert np.array_equal(clear.box_position[0], first)  # here the first draw was clear too
+    # Across seeds, some box overlaps another or lies within grab reach of the deposit.
+    keep_out = config.deposit_radius + config.grab + 1.0
+    crowded = 0
+    for seed in range(20):
+        w = ForageWorld(anywhere, seed=seed)
+        centres, radii = w.box_position, w.box_radius
+        near = np.linalg.norm(centres - w.deposit, axis=1) - radii <= keep_out
+        gaps = np.linalg.norm(centres[:, None] - centres[None], axis=2) - radii[:, None] - radii
+        crowded += near.any() or (gaps[~np.eye(len(radii), dtype=bool)] <= 1.0).any()
+        assert np.all((centres >= radii[:, None]) & (centres <= 60.0 - radii[:, None]))
+    assert crowded > 0
+
+
 # ---- both engines, every option -------------------------------------------------------------
 
 
@@ -256,7 +281,8 @@ def small_config(mechanics: Mechanics, agents: int = 0):
 
 OPTIONS = {"fixed": Mechanics(box_geometry="fixed"), "corner": Mechanics(box_reference="corner"),
            "hidden": Mechanics(full_boxes_visible=False), "release": Mechanics(
-               collection="release"), "deposit": Mechanics(start="deposit"), "authors": AUTHORS}
+               collection="release"), "deposit": Mechanics(start="deposit"),
+           "anywhere": Mechanics(placement="anywhere"), "authors": AUTHORS}
 
 
 @pytest.mark.parametrize("option", OPTIONS)
@@ -300,3 +326,17 @@ def test_the_options_change_the_runs() -> None:
     for name, (digest, _, _) in digests.items():
         assert digest != ours, name
     assert digests["release"][2].collected.sum() > 0
+
+
+def test_the_engine_check_runs_the_shipped_cases_under_mechanics(capsys) -> None:
+    """python -m hitab_dsl.engine.check --mechanics KEY=VALUE ...: checked as a config is."""
+    from hitab_dsl.engine.check import main, parse_mechanics
+
+    assert parse_mechanics(["start=deposit", "full_boxes_visible=false"]) == (
+        Mechanics(start="deposit", full_boxes_visible=False), [])
+    options, errors = parse_mechanics(["box_geometry=fix"])
+    assert options is None and "C109" in errors[0] and "fixed" in errors[0]
+    assert main(["--mechanics", "start"]) == 2
+    assert main(["--only", "forage-hand-Forage", "--ticks", "60", "--mechanics",
+                 "collection=release", "box_reference=corner"]) == 0
+    assert "2 the same, 0 different" in capsys.readouterr().out

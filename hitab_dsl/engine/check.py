@@ -12,6 +12,8 @@ trained HFA standing in for the one it was trained from, each with the world it 
     python -m hitab_dsl.engine.check                    # every shipped case, 2,000 ticks
     python -m hitab_dsl.engine.check --ticks 500 --only forage
     python -m hitab_dsl.engine.check --specialize       # each plan's pass written out
+    python -m hitab_dsl.engine.check --only forage --mechanics box_reference=corner \
+        full_boxes_visible=false                        # the forage worlds' [mechanics]
 
 prints one line per case and exits 1 if any differs. CI runs it in full (``.ci/run``); the
 test suite runs the same cases shorter (tests/test_engine.py).
@@ -20,7 +22,9 @@ test suite runs the same cases shorter (tests/test_engine.py).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass
@@ -32,7 +36,8 @@ from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
 from hitab_dsl.runtime.hierarchy import HierarchyInterpreter
 from hitab_dsl.runtime.interpreter import Program, ReferenceInterpreter
-from hitab_dsl.worlds.config import BoxKind, ForageConfig, PatrolConfig, load_world_config
+from hitab_dsl.worlds.config import (BoxKind, ForageConfig, Mechanics, PatrolConfig,
+                                     check_config, load_world_config)
 from hitab_dsl.worlds.forage import ForageRuns, ForageWorld
 from hitab_dsl.worlds.patrol import PatrolWorld
 
@@ -137,11 +142,14 @@ def compare(program: Program, config, *, hfa: str | None = None,
 
 
 def check_case(case: Case, ticks: int, root: Path = ROOT / "library",
-               specialize: bool = False) -> str | None:
+               specialize: bool = False, mechanics: Mechanics | None = None) -> str | None:
+    """One case; ``mechanics``: the forage world's ``[mechanics]`` options to run it under."""
     library = load_library(root / case.library)
     program = Program(library, substitute=trained_stand_ins(library)
                       if case.label == "trained" else {})
     config = world_config(case.library, case.agents, root)
+    if mechanics is not None and isinstance(config, ForageConfig):
+        config = dataclasses.replace(config, mechanics=mechanics)
     if case.kind == "layout":
         return compare(program, config, layout=case.name, ticks=ticks, specialize=specialize)
     hfa = library.hfa(case.name)
@@ -149,6 +157,26 @@ def check_case(case: Case, ticks: int, root: Path = ROOT / "library",
                  for p in hfa.params}
     return compare(program, config, hfa=case.name, arguments=arguments, ticks=ticks,
                    specialize=specialize)
+
+
+def parse_mechanics(settings: Sequence[str]) -> tuple[Mechanics | None, list[str]]:
+    """``key=value`` settings as a forage config's ``[mechanics]`` table, checked as a config
+    is: (the options, or None and the errors). A bare word is a string (``start=deposit``)."""
+    lines = []
+    for setting in settings:
+        key, equals, value = setting.partition("=")
+        if not equals:
+            return None, [f"--mechanics {setting!r}: give key=value, e.g. start=deposit"]
+        value = value.strip()
+        if re.fullmatch(r"[A-Za-z_]\w*", value) and value not in ("true", "false"):
+            value = f'"{value}"'
+        lines.append(f"{key.strip()} = {value}")
+    config, diagnostics = check_config("[mechanics]\n" + "\n".join(lines) + "\n",
+                                       "--mechanics")
+    if config is None:
+        return None, [f"--mechanics: {d.code} {d.message}" + (f" ({d.hint})" if d.hint else "")
+                      for d in diagnostics]
+    return config.mechanics, []
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -159,12 +187,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--specialize", action="store_true",
                         help="the batched engine runs each plan's pass written out (the "
                              "foraging world's cases; a compile per plan the first time)")
+    parser.add_argument("--mechanics", nargs="+", default=None, metavar="KEY=VALUE",
+                        help="run the forage worlds with these [mechanics] options "
+                             "(docs/worlds.md), e.g. collection=release start=deposit")
     args = parser.parse_args(argv)
+    mechanics, errors = parse_mechanics(args.mechanics) if args.mechanics else (None, [])
+    if errors:
+        print("\n".join(errors), file=sys.stderr)
+        return 2
     cases = [c for c in shipped_cases() if args.only is None or args.only in c.id]
     failed = 0
     for case in cases:
         start = time.perf_counter()
-        difference = check_case(case, args.ticks, specialize=args.specialize)
+        difference = check_case(case, args.ticks, specialize=args.specialize,
+                                mechanics=mechanics)
         seconds = time.perf_counter() - start
         config = world_config(case.library, case.agents)
         agents = config.robots if isinstance(config, PatrolConfig) else config.agents

@@ -96,11 +96,15 @@ class Mechanics:
     # "uniform": agents start anywhere (the paper, §5.1); "deposit": at the deposit, random
     # headings (F/hardcoded/CodedAgent.java L38, the hand-coded agents).
     start: str = "uniform"
+    # "clear": boxes placed and respawned clear of the deposit and of each other (ours, B7);
+    # "anywhere": uniformly in the arena, overlaps and the deposit allowed (F/Box.java L43-52).
+    placement: str = "clear"
 
 
 #: Each choice's values, the first the default.
 MECHANICS_CHOICES = {"box_geometry": ("grows", "fixed"), "box_reference": ("edge", "corner"),
-                     "collection": ("arrival", "release"), "start": ("uniform", "deposit")}
+                     "collection": ("arrival", "release"), "start": ("uniform", "deposit"),
+                     "placement": ("clear", "anywhere")}
 #: A setting that only a choice's other value reads: (setting, choice, that value).
 MECHANICS_SETTINGS = (("box_diameter", "box_geometry", "fixed"),
                       ("collect_radius", "collection", "release"))
@@ -144,7 +148,7 @@ _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
 _EXPERIMENT_KEYS = ("steps", "runs")
 _MECHANICS_KEYS = ("box_geometry", "box_diameter", "box_reference", "full_boxes_visible",
-                   "collection", "collect_radius", "start")
+                   "collection", "collect_radius", "start", "placement")
 _FLOATS = ("arena", "speed", "turn_rate", "sight", "grab", "box_radius_scale")
 
 

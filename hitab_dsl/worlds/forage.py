@@ -337,11 +337,14 @@ class ForageRuns:
 
     def _free_place(self, run: int, box: int, placed: np.ndarray) -> np.ndarray:
         """A random centre for ``box`` of run ``run`` clear of the deposit and of the ``placed``
-        boxes (indices in the run)."""
+        boxes (indices in the run); with ``placement = "anywhere"`` the first draw, wherever it
+        falls (pymunk then pushes overlapping boxes apart)."""
         c = self.config
         self._sync_rng(run)
         rng = self.rngs[run]
         r = self.box_radius[box]
+        if c.mechanics.placement == "anywhere":
+            return rng.uniform(r, c.arena - r, size=2)
         keep_out = c.deposit_radius + c.grab + PLACEMENT_GAP
         others = self.box_position[run * self.boxes + placed]
         for attempt in range(PLACEMENT_ATTEMPTS):
