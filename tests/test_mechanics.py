@@ -317,6 +317,21 @@ def test_the_fused_pass_gives_the_level_by_level_pass_under_the_options(option) 
     assert fused[0] == levels[0] and fused[1] == levels[1]
 
 
+def test_the_pass_written_out_per_plan_gives_the_fused_pass_under_the_options() -> None:
+    """specialize.py writes its pass from fused.py, so it reads the options' arrays too."""
+    seeds = run_seeds(5, 2)
+    config = small_config(AUTHORS)
+    special, fused = [BatchedEngine(load_library(LIBRARY),
+                                    ForageRuns(config, [w for w, _ in seeds]),
+                                    seeds=[d for _, d in seeds], record=True, specialize=choice,
+                                    hfa="Forage") for choice in (True, False)]
+    assert special.specialized and not fused.specialized
+    for tick in range(300):
+        assert special.step() == fused.step(), f"tick {tick}"
+    for run in range(2):
+        assert special.world.world(run).state_digest() == fused.world.world(run).state_digest()
+
+
 def test_the_options_change_the_runs() -> None:
     """Each option moves something in a run (so the agreement tests above test something), and
     the authors' release rule still delivers boxes."""
@@ -340,3 +355,18 @@ def test_the_engine_check_runs_the_shipped_cases_under_mechanics(capsys) -> None
     assert main(["--only", "forage-hand-Forage", "--ticks", "60", "--mechanics",
                  "collection=release", "box_reference=corner"]) == 0
     assert "2 the same, 0 different" in capsys.readouterr().out
+
+
+def test_the_authors_world_of_fidelity_md_checks_and_runs() -> None:
+    """docs/fidelity.md's world file at the authors' settings is a valid config and runs."""
+    import re
+
+    text = (ROOT / "docs" / "fidelity.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"^```toml\n(.*?)^```", text, re.M | re.S)
+    assert blocks
+    for block in blocks:
+        config, diagnostics = check_config(block, "docs/fidelity.md")
+        assert diagnostics == [], diagnostics
+    assert config.mechanics == dataclasses.replace(AUTHORS, start="uniform")
+    digests, _, runs = _run(config, "Groups10x5", 300)
+    assert np.all(runs.position >= 0) and len(set(digests)) == 2
