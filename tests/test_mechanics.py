@@ -67,9 +67,9 @@ placement = "anywhere"
 @pytest.mark.parametrize("text, code, where, hint", [
     ('[mechanics]\nbox_geometery = "fixed"\n', "C101", 2, "box_geometry"),
     ('[mechanics]\nbox_geometry = "fix"\n', "C109", 2, "fixed"),
-    ('[mechanics]\nbox_reference = "centre"\n', "C109", 2, None),
-    ('[mechanics]\ncollection = 3\n', "C102", 2, None),
-    ('[mechanics]\nfull_boxes_visible = "no"\n', "C102", 2, None),
+    ('[mechanics]\nbox_reference = "centre"\n', "C109", 2, "authors' code"),
+    ('[mechanics]\ncollection = 3\n', "C102", 2, 'collection = "release"'),
+    ('[mechanics]\nfull_boxes_visible = "no"\n', "C102", 2, "true or false"),
     ('[mechanics]\nbox_geometry = "fixed"\nbox_diameter = -1\n', "C105", 3, None),
     ('[mechanics]\nbox_geometry = "fixed"\nbox_diameter = nan\n', "C105", 3, None),
     ('[mechanics]\ncollect_radius = 5.0\n', "C109", 2, "collection = 'release'"),

@@ -394,13 +394,16 @@ def _check_mechanics(table: dict[str, Any], checker: _Checker) -> Mechanics:
     values: dict[str, Any] = {}
     for key, choices in MECHANICS_CHOICES.items():
         value = table.get(key, getattr(d, key))
+        quoted = f'write it in quotes: {key} = "{choices[1]}"'
         if not isinstance(value, str):
             checker.error("C102", (*where, key), f"must be a string, one of "
-                          f"{', '.join(map(repr, choices))}; not {shorten(repr(value))}")
+                          f"{', '.join(map(repr, choices))}; not {shorten(repr(value))}", quoted)
             value = getattr(d, key)
         elif value not in choices:
             checker.error("C109", (*where, key), f"must be one of {', '.join(map(repr, choices))}"
-                          f", not {shorten(repr(value))}", did_you_mean(value, choices))
+                          f", not {shorten(repr(value))}", did_you_mean(value, choices) or
+                          f"{choices[0]!r} is this package's reading, {choices[1]!r} the "
+                          "authors' code (docs/fidelity.md)")
             value = getattr(d, key)
         values[key] = value
     for key, choice, value in MECHANICS_SETTINGS:
@@ -414,7 +417,7 @@ def _check_mechanics(table: dict[str, Any], checker: _Checker) -> Mechanics:
     visible = table.get("full_boxes_visible", d.full_boxes_visible)
     if not isinstance(visible, bool):
         checker.error("C102", (*where, "full_boxes_visible"), f"must be true or false, not "
-                      f"{shorten(repr(visible))}")
+                      f"{shorten(repr(visible))}", "TOML booleans are bare: true or false")
         visible = d.full_boxes_visible
     values["full_boxes_visible"] = visible
     return Mechanics(**values)
