@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "library" / "forage"
 #: Every option at the authors' setting (docs/fidelity.md), with their grab range.
 AUTHORS = Mechanics(box_geometry="fixed", box_reference="corner", full_boxes_visible=False,
-                    collection="release", start="deposit", placement="anywhere")
+                    collection="release", start="deposit", placement="anywhere", wall="turn")
 
 
 def world(agents: int = 3, size: int = 5, **mechanics) -> ForageWorld:
@@ -54,11 +54,12 @@ collection = "release"
 collect_radius = 12.5
 start = "deposit"
 placement = "anywhere"
+wall = "turn"
 """
     config, diagnostics = check_config(text)
     assert diagnostics == []
     assert config.mechanics == Mechanics("fixed", 4.0, "corner", False, "release", 12.5,
-                                         "deposit", "anywhere")
+                                         "deposit", "anywhere", "turn")
     assert check_config("")[0].mechanics == Mechanics() == ForageConfig().mechanics
     for path in sorted((LIBRARY / "worlds").glob("*.toml")):  # the experiments' worlds
         assert load_config(path).mechanics == Mechanics(), path
@@ -267,6 +268,26 @@ def test_boxes_can_be_placed_anywhere() -> None:
     assert crowded > 0
 
 
+def test_an_agent_at_a_wall_can_turn_to_the_centre() -> None:
+    """Authors: a step that would leave the arena turns the agent to face the centre from
+    where it would have ended, and is taken that way (Forward.java L37-50); ours slides."""
+    slide, turn = world(agents=2), world(agents=2, wall="turn")
+    for w in (slide, turn):
+        w.place_agents([0, 1], [(199.95, 100.0), (60.0, 150.0)], [0.0, 0.3])
+        w.act("Forward", (), np.array([0, 1]))
+        w.advance()
+    assert slide.position[0] == pytest.approx((200.0, 100.0)) and slide.heading[0] == 0.0
+    assert turn.heading[0] == pytest.approx(-math.pi)  # west, to the centre
+    assert turn.position[0] == pytest.approx((199.85, 100.0))
+    assert np.array_equal(slide.position[1], turn.position[1])  # away from walls: the same
+    assert slide.heading[1] == turn.heading[1] == pytest.approx(0.3)
+    # In a corner, diagonally toward the centre.
+    turn.place_agents([0], [(0.05, 0.05)], [-3 * math.pi / 4])
+    turn.act("Forward", (), np.array([0]))
+    turn.advance()
+    assert turn.heading[0] == pytest.approx(math.pi / 4, abs=1e-3)
+
+
 # ---- both engines, every option -------------------------------------------------------------
 
 
@@ -282,7 +303,8 @@ def small_config(mechanics: Mechanics, agents: int = 0):
 OPTIONS = {"fixed": Mechanics(box_geometry="fixed"), "corner": Mechanics(box_reference="corner"),
            "hidden": Mechanics(full_boxes_visible=False), "release": Mechanics(
                collection="release"), "deposit": Mechanics(start="deposit"),
-           "anywhere": Mechanics(placement="anywhere"), "authors": AUTHORS}
+           "anywhere": Mechanics(placement="anywhere"), "turn": Mechanics(wall="turn"),
+           "authors": AUTHORS}
 
 
 @pytest.mark.parametrize("option", OPTIONS)

@@ -99,12 +99,15 @@ class Mechanics:
     # "clear": boxes placed and respawned clear of the deposit and of each other (ours, B7);
     # "anywhere": uniformly in the arena, overlaps and the deposit allowed (F/Box.java L43-52).
     placement: str = "clear"
+    # "slide": an agent walking into a wall stays at it, sliding along (ours, W2); "turn": a
+    # step that would leave the arena is taken facing the centre (behaviors/Forward.java L37-50).
+    wall: str = "slide"
 
 
 #: Each choice's values, the first the default.
 MECHANICS_CHOICES = {"box_geometry": ("grows", "fixed"), "box_reference": ("edge", "corner"),
                      "collection": ("arrival", "release"), "start": ("uniform", "deposit"),
-                     "placement": ("clear", "anywhere")}
+                     "placement": ("clear", "anywhere"), "wall": ("slide", "turn")}
 #: A setting that only a choice's other value reads: (setting, choice, that value).
 MECHANICS_SETTINGS = (("box_diameter", "box_geometry", "fixed"),
                       ("collect_radius", "collection", "release"))
@@ -148,7 +151,7 @@ _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
 _EXPERIMENT_KEYS = ("steps", "runs")
 _MECHANICS_KEYS = ("box_geometry", "box_diameter", "box_reference", "full_boxes_visible",
-                   "collection", "collect_radius", "start", "placement")
+                   "collection", "collect_radius", "start", "placement", "wall")
 _FLOATS = ("arena", "speed", "turn_rate", "sight", "grab", "box_radius_scale")
 
 

@@ -535,7 +535,8 @@ class ForageRuns:
                                   self._stepping, WRITE_BODY_BY_BODY, READ_BODY_BY_BODY,
                                   self._space_order, self._space_velocity, self._step_plan,
                                   self._writes, self._write_velocity, self._reads,
-                                  self._trig_heading, self._cos_heading, self._sin_heading)
+                                  self._trig_heading, self._cos_heading, self._sin_heading,
+                                  c.mechanics.wall == "turn")
         new_position = self.box_position
         if stepping:
             new_position = self.box_position.copy()

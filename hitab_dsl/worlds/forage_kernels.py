@@ -242,10 +242,12 @@ def act(rows, behavior, codes, agents, boxes, turn_rate, grab, forward, turn, at
 
 @njit(cache=True)
 def move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
-                sin_h):
+                sin_h, turn_at_wall):
     """Turn, then walk the free agents that go forward (clipped to the arena). An agent's
     cosine and sine are kept with the heading they are of (``trig_heading``) and computed
-    again only when the heading is another number: most agents walk straight."""
+    again only when the heading is another number: most agents walk straight. With
+    ``turn_at_wall`` a step that would leave the arena is taken facing the arena's centre
+    instead (from where it would have ended), then clipped: the authors' Forward."""
     for a in range(heading.shape[0]):
         heading[a] = wrap(heading[a] + turn[a])
         if forward[a] and attached[a] < 0:
@@ -258,6 +260,14 @@ def move_agents(heading, turn, forward, attached, position, speed, arena, trig_h
                 trig_heading[a] = h
             x = position[a, 0] + speed * cos_h[a]
             y = position[a, 1] + speed * sin_h[a]
+            if turn_at_wall and (x < 0.0 or y < 0.0 or x > arena or y > arena):
+                h = wrap(math.atan2(0.5 * arena - y, 0.5 * arena - x))
+                heading[a] = h
+                cos_h[a] = math.cos(h)
+                sin_h[a] = math.sin(h)
+                trig_heading[a] = h
+                x = position[a, 0] + speed * cos_h[a]
+                y = position[a, 1] + speed * sin_h[a]
             position[a, 0] = min(max(x, 0.0), arena)
             position[a, 1] = min(max(y, 0.0), arena)
 
@@ -552,14 +562,14 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
                  stepping, write_single, read_single, order, space_velocity, plan, writes,
-                 write_velocity, reads, trig_heading, cos_h, sin_h):
+                 write_velocity, reads, trig_heading, cos_h, sin_h, turn_at_wall):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
     its pymunk step can change anything (something to write or read, or pymunk not yet clear of
     old contacts: ``idle`` counts the idle steps taken); and the lists the physics loop reads
     (touch_lists). Returns how many runs step."""
     move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
-                sin_h)
+                sin_h, turn_at_wall)
     if boxes == 0:
         return 0
     box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
