@@ -24,7 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "library" / "forage"
 #: Every option at the authors' setting (docs/fidelity.md), with their grab range.
 AUTHORS = Mechanics(box_geometry="fixed", box_reference="corner", full_boxes_visible=False,
-                    collection="release", start="deposit", placement="anywhere", wall="turn")
+                    collection="release", start="deposit", placement="anywhere", wall="turn",
+                    pulling="nudge")
 
 
 def world(agents: int = 3, size: int = 5, **mechanics) -> ForageWorld:
@@ -55,11 +56,12 @@ collect_radius = 12.5
 start = "deposit"
 placement = "anywhere"
 wall = "turn"
+pulling = "nudge"
 """
     config, diagnostics = check_config(text)
     assert diagnostics == []
     assert config.mechanics == Mechanics("fixed", 4.0, "corner", False, "release", 12.5,
-                                         "deposit", "anywhere", "turn")
+                                         "deposit", "anywhere", "turn", "nudge")
     assert check_config("")[0].mechanics == Mechanics() == ForageConfig().mechanics
     for path in sorted((LIBRARY / "worlds").glob("*.toml")):  # the experiments' worlds
         assert load_config(path).mechanics == Mechanics(), path
@@ -288,6 +290,44 @@ def test_an_agent_at_a_wall_can_turn_to_the_centre() -> None:
     assert turn.heading[0] == pytest.approx(math.pi / 4, abs=1e-3)
 
 
+def test_nudged_boxes_follow_their_holders_at_their_speed() -> None:
+    """Authors: holders of a box with all its holders walk freely and each draws the box 10%
+    of the way to its own goal every step (SimAgent.java L339-359); an understaffed box's
+    holders cannot move (Forward.java L56-61); more pullers are no faster."""
+    w = world(agents=6, pulling="nudge")
+    r = w.box_radius[0]
+    ring = np.array([(50.0 + (r + 1) * math.cos(t), 50.0 + (r + 1) * math.sin(t))
+                     for t in np.linspace(0, 2 * math.pi, 6, endpoint=False)])
+    w.place_agents(np.arange(6), ring, np.zeros(6))  # all facing east
+    w.act("GrabBox", (), np.arange(4))
+    _haul(w, np.arange(4), 50)
+    assert w.box_position[0] == pytest.approx((50.0, 50.0))  # four of five: nobody moves
+    assert np.array_equal(w.position[:4], ring[:4])
+    w.act("GrabBox", (), np.array([4]))
+    _haul(w, np.arange(5), 300)
+    walked = w.position[:5] - ring[:5]
+    assert walked == pytest.approx(np.tile((30.0, 0.0), (5, 1)))  # holders walk freely
+    lag = 0.1 * 0.9 ** 5 / (1 - 0.9 ** 5)  # the steady lag of five 10% pulls a step
+    assert w.box_position[0] == pytest.approx((80.0 - lag, 50.0), abs=1e-6)
+    # A sixth holder makes it no faster: the lag only shrinks.
+    w.act("GrabBox", (), np.array([5]))
+    before = w.box_position[0].copy()
+    _haul(w, np.arange(6), 100)
+    assert w.box_position[0][0] - before[0] == pytest.approx(10.0, abs=0.1)
+    # Holders walking apart pull it toward their compromise.
+    w.place_agents(np.arange(6), w.position[:6], [math.pi / 2] * 3 + [-math.pi / 2] * 3)
+    before = w.box_position[0].copy()
+    _haul(w, np.arange(6), 50)
+    assert w.box_position[0][1] == pytest.approx(before[1], abs=0.5)
+    assert np.ptp(w.position[:6, 1]) > 9.0
+
+
+def _haul(w: ForageWorld, agents: np.ndarray, ticks: int) -> None:
+    for _ in range(ticks):
+        w.act("Forward", (), agents)
+        w.advance()
+
+
 # ---- both engines, every option -------------------------------------------------------------
 
 
@@ -304,7 +344,7 @@ OPTIONS = {"fixed": Mechanics(box_geometry="fixed"), "corner": Mechanics(box_ref
            "hidden": Mechanics(full_boxes_visible=False), "release": Mechanics(
                collection="release"), "deposit": Mechanics(start="deposit"),
            "anywhere": Mechanics(placement="anywhere"), "turn": Mechanics(wall="turn"),
-           "authors": AUTHORS}
+           "nudge": Mechanics(pulling="nudge"), "authors": AUTHORS}
 
 
 @pytest.mark.parametrize("option", OPTIONS)

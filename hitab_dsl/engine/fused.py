@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "a7df196684e4b09f"
+COMPILED_AGAINST = "6850c3c1677bd504"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:

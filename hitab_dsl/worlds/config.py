@@ -102,12 +102,18 @@ class Mechanics:
     # "slide": an agent walking into a wall stays at it, sliding along (ours, W2); "turn": a
     # step that would leave the arena is taken facing the centre (behaviors/Forward.java L37-50).
     wall: str = "slide"
+    # "straight": a box with at least size pullers goes home at agent speed along its lead
+    # holder's line, holders carried with it (ours, M1); "nudge": holders of a box with all
+    # its holders walk freely, and each draws the box 10% of the way to its own goal, its place
+    # plus the box's offset at the grab, every step (agent/SimAgent.java L339-359).
+    pulling: str = "straight"
 
 
 #: Each choice's values, the first the default.
 MECHANICS_CHOICES = {"box_geometry": ("grows", "fixed"), "box_reference": ("edge", "corner"),
                      "collection": ("arrival", "release"), "start": ("uniform", "deposit"),
-                     "placement": ("clear", "anywhere"), "wall": ("slide", "turn")}
+                     "placement": ("clear", "anywhere"), "wall": ("slide", "turn"),
+                     "pulling": ("straight", "nudge")}
 #: A setting that only a choice's other value reads: (setting, choice, that value).
 MECHANICS_SETTINGS = (("box_diameter", "box_geometry", "fixed"),
                       ("collect_radius", "collection", "release"))
@@ -151,7 +157,7 @@ _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
 _EXPERIMENT_KEYS = ("steps", "runs")
 _MECHANICS_KEYS = ("box_geometry", "box_diameter", "box_reference", "full_boxes_visible",
-                   "collection", "collect_radius", "start", "placement", "wall")
+                   "collection", "collect_radius", "start", "placement", "wall", "pulling")
 _FLOATS = ("arena", "speed", "turn_rate", "sight", "grab", "box_radius_scale")
 
 

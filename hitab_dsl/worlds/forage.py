@@ -180,6 +180,11 @@ class ForageRuns:
         # Boxes let go of since the last step (the "release" collection rule reads them).
         self._released = np.zeros(R * B, dtype=bool)
         self._release_rule = m.collection == "release"
+        # The authors' pulling (pulling "nudge"): each holder's offset from its box at the grab,
+        # and which boxes have all their holders this step.
+        self._nudge = m.pulling == "nudge"
+        self._offset = np.zeros((R * N, 2))
+        self._enough = np.zeros(R * B, dtype=bool)
         self._unit_counts = np.zeros(max(B, 1), dtype=np.int64)
         self._unit_held = np.zeros(max(B, 1), dtype=bool)
         self._velocity = np.zeros((R * B, 2))
@@ -511,7 +516,8 @@ class ForageRuns:
         codes = self._behavior_codes
         unknown = k.act(self._rows, behavior, codes, self.agents_per_run, self.boxes,
                         self.config.turn_rate, self.config.grab, self.forward, self.turn,
-                        self.attached, self.nearest, self.nearest_edge, self._released)
+                        self.attached, self.nearest, self.nearest_edge, self._released,
+                        self.position, self.box_position, self._offset)
         if unknown >= 0:
             raise UnknownPrimitive("behavior", self._behavior_names[unknown], self.BEHAVIORS)
         self._values_tick = -1  # `attached` may have changed
@@ -536,7 +542,8 @@ class ForageRuns:
                                   self._space_order, self._space_velocity, self._step_plan,
                                   self._writes, self._write_velocity, self._reads,
                                   self._trig_heading, self._cos_heading, self._sin_heading,
-                                  c.mechanics.wall == "turn")
+                                  c.mechanics.wall == "turn", self._nudge, self._offset,
+                                  self._enough)
         new_position = self.box_position
         if stepping:
             new_position = self.box_position.copy()
@@ -550,7 +557,7 @@ class ForageRuns:
             k.finish_step(R, N, B, self.attached, self.position, self.box_position,
                           new_position, c.arena, self.deposit, arrival_radius, self.arrived,
                           self.forward, self.turn, self._chunk, self._chunk_used, self.draw,
-                          self._history, self.tick, self.collected, True, False)
+                          self._history, self.tick, self.collected, True, False, self._nudge)
             for index in due:  # a few per run: box by box is fine
                 self._collect(int(index) // B, int(index) % B)
             self._refill()  # placing a box put its run's generator back: new numbers
@@ -558,7 +565,7 @@ class ForageRuns:
                                new_position, c.arena, self.deposit, arrival_radius,
                                self.arrived, self.forward, self.turn, self._chunk,
                                self._chunk_used, self.draw, self._history, self.tick,
-                               self.collected, not len(due), True)
+                               self.collected, not len(due), True, self._nudge)
         if refill:
             self._refill()
         self.tick += 1
@@ -761,7 +768,7 @@ class ForageWorld:
         k.act(rows, np.zeros(len(rows), dtype=np.int64), np.array([code], dtype=np.int64),
               runs.agents_per_run, runs.boxes, self.config.turn_rate, self.config.grab,
               runs.forward, runs.turn, runs.attached, runs.nearest, runs.nearest_edge,
-              runs._released)
+              runs._released, runs.position, runs.box_position, runs._offset)
         if code in (k.B_GRAB, k.B_RELEASE):
             runs._values_tick = -1  # `attached` changes now
 

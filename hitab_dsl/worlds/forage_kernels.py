@@ -24,6 +24,9 @@ B_FORWARD, B_LEFT, B_RIGHT, B_GRAB, B_RELEASE, B_DONE, B_UNKNOWN = range(7)
 
 PI = math.pi
 TWO_PI = 2 * math.pi
+#: The authors' pulling rule (pulling = "nudge"): each holder moves its box this share of the
+#: way to its own goal every step (agent/SimAgent.java L340, NUDGE_MULTIPLIER).
+NUDGE = 0.1
 
 
 @njit(cache=True)
@@ -210,11 +213,12 @@ def feature_pairs(slot_feature, slot_how, slot_value, rows, slot_ids, agents, na
 
 @njit(cache=True)
 def act(rows, behavior, codes, agents, boxes, turn_rate, grab, forward, turn, attached,
-        nearest, nearest_edge, released):
+        nearest, nearest_edge, released, position, box_position, offset):
     """Agent ``rows[i]`` performs behavior ``behavior[i]`` (the caller's code, -1 none; its
     world code is ``codes[behavior[i]]``) during the coming step. GrabBox attaches a free agent
-    to its nearest box within grab range; boxes are shared. A release marks the box let go in
-    ``released`` (run-major rows; read by the release collection rule). Returns -1, or the
+    to its nearest box within grab range; boxes are shared; the box's offset from the agent at
+    that moment is kept in ``offset`` (the nudge rule's goal). A release marks the box let go
+    in ``released`` (run-major rows; read by the release collection rule). Returns -1, or the
     caller's code of a behavior this world does not implement."""
     for i in range(rows.shape[0]):
         b = behavior[i]
@@ -231,6 +235,9 @@ def act(rows, behavior, codes, agents, boxes, turn_rate, grab, forward, turn, at
         elif w == B_GRAB:
             if boxes > 0 and attached[a] < 0 and nearest[a] >= 0 and nearest_edge[a] <= grab:
                 attached[a] = nearest[a]
+                held = (a // agents) * boxes + nearest[a]
+                offset[a, 0] = box_position[held, 0] - position[a, 0]
+                offset[a, 1] = box_position[held, 1] - position[a, 1]
         elif w == B_RELEASE:
             if attached[a] >= 0:
                 released[(a // agents) * boxes + attached[a]] = True
@@ -242,15 +249,20 @@ def act(rows, behavior, codes, agents, boxes, turn_rate, grab, forward, turn, at
 
 @njit(cache=True)
 def move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
-                sin_h, turn_at_wall):
+                sin_h, turn_at_wall, nudge, enough, agents, boxes):
     """Turn, then walk the free agents that go forward (clipped to the arena). An agent's
     cosine and sine are kept with the heading they are of (``trig_heading``) and computed
     again only when the heading is another number: most agents walk straight. With
     ``turn_at_wall`` a step that would leave the arena is taken facing the arena's centre
-    instead (from where it would have ended), then clipped: the authors' Forward."""
+    instead (from where it would have ended), then clipped: the authors' Forward. With
+    ``nudge`` the holders of a box that has ``enough`` holders walk too (their box follows
+    them: box_velocities)."""
     for a in range(heading.shape[0]):
         heading[a] = wrap(heading[a] + turn[a])
-        if forward[a] and attached[a] < 0:
+        walks = attached[a] < 0
+        if nudge and not walks:
+            walks = enough[(a // agents) * boxes + attached[a]]
+        if forward[a] and walks:
             h = heading[a]
             last = trig_heading[a]
             # NaN (never computed) equals nothing; 0.0 equals -0.0, but their sines differ
@@ -275,7 +287,7 @@ def move_agents(heading, turn, forward, attached, position, speed, arena, trig_h
 @njit(cache=True)
 def box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
                    box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
-                   contact_margin, dirty, pending, write, read, active):
+                   contact_margin, dirty, pending, write, read, active, nudge, offset):
     """Per box, the velocity its pullers give it this step: a box moves while at least
     ``size`` holders pull (go forward) and it has not just arrived, toward the deposit along
     the line from its lead (the holder nearest the deposit, ties to the lower index).
@@ -287,20 +299,31 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
     (``dirty``: it moved or touched last step), which is then set to zero (``write``). A box
     put somewhere by hand (a collected box's replacement) keeps the overlap correction of its
     last contact: ``pending``, read once. A run with nothing to write or read is ``active``
-    False: its step would change nothing."""
+    False: its step would change nothing.
+
+    With ``nudge`` (the authors' rule, agent/SimAgent.java L339-359) a box goes instead where
+    its holders' goals draw it: each holder in turn (agent order) moves it ``NUDGE`` of the way
+    to its goal, the holder's place plus the offset the box had from it when grabbed."""
     lead = np.empty(boxes, np.int64)
     lead_distance = np.empty(boxes)
+    goal_x = np.empty(boxes)
+    goal_y = np.empty(boxes)
     for run in range(runs):
         b0 = run * boxes
         for b in range(boxes):
             pulling[b0 + b] = 0
             lead[b] = -1
             lead_distance[b] = np.inf
+            goal_x[b] = box_position[b0 + b, 0]
+            goal_y[b] = box_position[b0 + b, 1]
         for i in range(agents):
             a = run * agents + i
             held = attached[a]
             if held < 0:
                 continue
+            if nudge:
+                goal_x[held] += NUDGE * (position[a, 0] + offset[a, 0] - goal_x[held])
+                goal_y[held] += NUDGE * (position[a, 1] + offset[a, 1] - goal_y[held])
             if forward[a]:
                 pulling[b0 + held] += 1
             ox = deposit[0] - position[a, 0]
@@ -314,7 +337,12 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
             velocity[b0 + b, 0] = 0.0
             velocity[b0 + b, 1] = 0.0
             moves = False
-            if pulling[b0 + b] >= box_size[b] and not arrived[b0 + b] and lead[b] >= 0:
+            if nudge:
+                if not arrived[b0 + b]:
+                    velocity[b0 + b, 0] = (goal_x[b] - box_position[b0 + b, 0]) / dt
+                    velocity[b0 + b, 1] = (goal_y[b] - box_position[b0 + b, 1]) / dt
+                    moves = velocity[b0 + b, 0] != 0.0 or velocity[b0 + b, 1] != 0.0
+            elif pulling[b0 + b] >= box_size[b] and not arrived[b0 + b] and lead[b] >= 0:
                 a = run * agents + lead[b]
                 tx = deposit[0] - position[a, 0]
                 ty = deposit[1] - position[a, 1]
@@ -349,9 +377,11 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
 
 
 @njit(cache=True)
-def follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena):
-    """Holders move with their box (clipped to the arena); the boxes take their new places."""
-    for run in range(runs):
+def follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena,
+                 nudge):
+    """Holders move with their box (clipped to the arena; not with ``nudge``, where they walk
+    and the box follows); the boxes take their new places."""
+    for run in range(runs if not nudge else 0):
         b0 = run * boxes
         for i in range(agents):
             a = run * agents + i
@@ -562,19 +592,28 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
                  stepping, write_single, read_single, order, space_velocity, plan, writes,
-                 write_velocity, reads, trig_heading, cos_h, sin_h, turn_at_wall):
+                 write_velocity, reads, trig_heading, cos_h, sin_h, turn_at_wall, nudge,
+                 offset, enough):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
     its pymunk step can change anything (something to write or read, or pymunk not yet clear of
     old contacts: ``idle`` counts the idle steps taken); and the lists the physics loop reads
     (touch_lists). Returns how many runs step."""
+    if nudge and boxes > 0:  # which boxes have all their holders (the authors' Forward)
+        for k in range(pulling.shape[0]):
+            pulling[k] = 0
+        for a in range(attached.shape[0]):
+            if attached[a] >= 0:
+                pulling[(a // agents) * boxes + attached[a]] += 1
+        for k in range(pulling.shape[0]):
+            enough[k] = pulling[k] >= box_size[k % boxes]
     move_agents(heading, turn, forward, attached, position, speed, arena, trig_heading, cos_h,
-                sin_h, turn_at_wall)
+                sin_h, turn_at_wall, nudge, enough, agents, boxes)
     if boxes == 0:
         return 0
     box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
                    box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
-                   contact_margin, dirty, pending, write, read, active)
+                   contact_margin, dirty, pending, write, read, active, nudge, offset)
     count = 0
     for run in range(runs):
         if active[run]:
@@ -596,13 +635,14 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
 @njit(cache=True)
 def finish_step(runs, agents, boxes, attached, position, box_position, new_position, arena,
                 deposit, deposit_radius, arrived, forward, turn, chunk, chunk_used, draw,
-                history, tick, collected, follow, arrive):
+                history, tick, collected, follow, arrive, nudge):
     """The step's second half: holders move with their boxes (``follow``), arrivals are
     marked (``arrive``; the caller collects last tick's arrivals between the two when there
     are any), the metric is recorded, the agents' behaviors are cleared and RandomDraw's next
     numbers taken. Returns how many runs need their chunk of numbers refilled for next tick."""
     if boxes > 0 and follow:
-        follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena)
+        follow_boxes(runs, agents, boxes, attached, position, box_position, new_position, arena,
+                     nudge)
     if boxes > 0 and arrive:
         mark_arrivals(runs, agents, boxes, attached, position, deposit, deposit_radius, arrived)
     if not arrive:
