@@ -53,6 +53,7 @@ PAIRS = [
     ("exp2", "TwoLevel2x5x5", 300, 12),
     ("exp3", "Swarm625", 30, 0),
     ("exp3", "FourLevel625", 30, 156),
+    ("exp3", "ThreeLevel5Roots625", 30, 155),  # the authors' structure (docs/fidelity.md A14)
 ]
 
 
