@@ -15,9 +15,10 @@ NAMES = {"open"}
 METHODS = {"read_text", "read_bytes", "open", "read_table", "read_parquet", "read_csv",
            "read_json", "ParquetFile", "fromfile", "loadtxt", "genfromtxt", "imread",
            "memmap"}
+# (os.read is not listed: its descriptor comes from os.open, which is, or from a pipe.)
 MODULE_CALLS = {("json", "load"), ("tomllib", "load"), ("np", "load"), ("numpy", "load"),
                 ("pickle", "load"), ("marshal", "load"), ("io", "open"), ("os", "open"),
-                ("os", "read"), ("gzip", "open"), ("zipfile", "ZipFile"), ("tarfile", "open"),
+                ("gzip", "open"), ("zipfile", "ZipFile"), ("tarfile", "open"),
                 ("shutil", "copy"), ("shutil", "copy2"), ("shutil", "copyfile"),
                 ("shutil", "copytree")}
 # Reading bytes already read (through the reader) from memory is not reading a file.
