@@ -14,8 +14,9 @@
 #   3. `pip install -e '.[test,notebook]'` (JupyterLab and the widget stack included), redone
 #      only when pyproject.toml changed since the last install (its sha256 is kept in
 #      .venv/.hitab-install-stamp)
-#   4. for `test` and `setup`: Debian's chromium, which the browser test drives (apt-get as
-#      root; otherwise a hint, and that test fails saying so)
+#   4. for `test` and `setup`: Debian's chromium, which the browser test drives, and openssl,
+#      which makes the TLS test's certificates (apt-get as root; otherwise a hint, and that
+#      test fails saying so)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -122,6 +123,19 @@ ensure_chromium() {
     else
         say "Chromium not found at $CHROMIUM; the browser test (tests/test_browser.py) will fail."
         say "  to install it: sudo apt-get install chromium   (or set HITAB_CHROMIUM to a Chromium binary)"
+    fi
+}
+
+# openssl makes the certificates of the TLS cluster test (tests/test_tls.py).
+ensure_openssl() {
+    if command -v openssl >/dev/null 2>&1; then
+        return
+    fi
+    if is_root && command -v apt-get >/dev/null 2>&1; then
+        apt_install openssl || say "apt-get could not install openssl; the TLS test will fail saying so"
+    else
+        say "openssl not found; the TLS cluster test (tests/test_tls.py) will fail."
+        say "  to install it: sudo apt-get install openssl"
     fi
 }
 
@@ -296,11 +310,13 @@ case "$command" in
     test)
         setup
         ensure_chromium
+        ensure_openssl
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
     setup)
         setup
         ensure_chromium
+        ensure_openssl
         say "ready: $VENV"
         ;;
     bench)

@@ -40,7 +40,13 @@ from hitab_dsl.cli.common import print_diagnostics
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="The results folder (default: out/<experiment name>).")
 @click.option("--scheduler", default=None, metavar="ADDR",
-              help="An existing Dask scheduler, tcp://HOST:PORT (default: a local cluster).")
+              help="An existing Dask scheduler: tls://HOST:PORT, or tcp:// on this machine "
+              "(default: a local cluster).")
+@click.option("--security", type=click.Path(dir_okay=False), default=None, metavar="FILE",
+              help="With --scheduler tls://: the certificates (ca_file, cert, key); default: "
+              "Dask's configuration.")
+@click.option("--insecure", is_flag=True,
+              help="With --scheduler: accept plain tcp:// to another machine.")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Workers of the local cluster (default: as many as cores).")
 @click.option("--resume", is_flag=True, help="Continue: skip the runs already stored.")
@@ -53,7 +59,8 @@ from hitab_dsl.cli.common import print_diagnostics
               help="Show the plan (cells, runs, estimated time) and stop.")
 def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
-               redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool) -> int:
+               redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool,
+               security: str | None, insecure: bool) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.experiments.plan import describe_cells, make_plan
@@ -67,6 +74,8 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         raise click.UsageError("give at most one of --resume and --fresh")
     if redo and not resume:
         raise click.UsageError("--redo goes with --resume")
+    if (security or insecure) and not scheduler:
+        raise click.UsageError("--security and --insecure go with --scheduler")
     try:
         spec = load_experiment(file).with_sizes(runs, steps)
     except HitabError as error:
@@ -79,6 +88,14 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         click.echo(f"not run: {len(error.diagnostics)} error(s) in {file}", err=True)
         return 1
     folder = Path(out) if out else Path("out") / spec.name
+    if scheduler is not None:  # before the plan's timing: a refused address runs nothing
+        from hitab_dsl.experiments.cluster import ClusterError, check_address
+
+        try:
+            check_address(scheduler, insecure=insecure)
+        except ClusterError as error:
+            click.echo(f"error: {error}", err=True)
+            return 1
     cells = f"{len(spec.cells)} cells x " if spec.swept else ""
     click.echo(f"{spec.name}: {cells}{len(spec.treatments)} treatments x {spec.runs} runs x "
                f"{spec.steps:,} steps -> {folder}", err=True)
@@ -102,7 +119,8 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
     try:
         summary = run_experiment(spec, folder, scheduler=scheduler, workers=workers,
                                  resume=resume, fresh=fresh, redo=redo, only=only, plan=plan,
-                                 progress=bar, note=lambda text: click.echo(text, err=True))
+                                 progress=bar, note=lambda text: click.echo(text, err=True),
+                                 security=security, insecure=insecure)
     except ExperimentError as error:
         bar.close()
         click.echo(f"error: {error}", err=True)

@@ -372,7 +372,8 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
                    progress: Callable[[Progress], None] | None = None,
                    note: Callable[[str], None] | None = None,
                    progress_every: float = 1.0,
-                   event_every: float = PROGRESS_EVERY) -> Summary:
+                   event_every: float = PROGRESS_EVERY,
+                   security: str | Path | None = None, insecure: bool = False) -> Summary:
     """Run every run of ``experiment`` not stored yet in ``folder`` (see the module doc).
     ``progress(Progress)`` is called as runs advance (run-ticks from inside the tasks), at
     least every ``progress_every`` seconds (each task reports its ticks every
@@ -380,16 +381,20 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
     (a resumed folder, a warning about the scheduler's address). ``only``: run just these
     treatments' or cells' missing runs (:func:`select`; the others stay as stored).
     ``plan`` (:func:`~hitab_dsl.experiments.plan.make_plan`): its timing weighs the tasks
-    and gives the first estimate of the time left."""
+    and gives the first estimate of the time left. ``scheduler``, ``security``,
+    ``insecure``: :func:`hitab_dsl.experiments.cluster.connect`."""
     from hitab_dsl.experiments.progress import Tracker
 
     note = note or (lambda text: None)
     from hitab_dsl.atomic import WriteError
+    from hitab_dsl.experiments.cluster import ClusterError, check_address, connect
     from hitab_dsl.outputs import check_output_folder
 
     try:
         check_output_folder(folder)
-    except WriteError as error:
+        if scheduler is not None:  # an address refused before anything is stored or sent
+            check_address(scheduler, insecure=insecure)
+    except (WriteError, ClusterError) as error:
         raise ExperimentError(str(error)) from None
     store = Store(folder, schema=result_schema(experiment))
     manifest = manifest_of(experiment)
@@ -439,7 +444,11 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
         task["event_every"] = event_every
     total = sum(len(t["runs"]) for t in work)
     failed = finished = 0
-    client, cluster = _client(scheduler, workers, note)
+    try:
+        client, cluster = connect(scheduler, workers, note, security=security,
+                                  insecure=insecure)
+    except ClusterError as error:
+        raise ExperimentError(str(error)) from None
     start = time.perf_counter()  # the work's rate is measured from here, the cluster up
     tracker = Tracker(work, plan)
     lock = threading.Lock()
@@ -525,45 +534,6 @@ def _summary(experiment: Experiment, store: Store, skipped: int, failed: int, se
     return Summary(experiment.name, store.folder,
                    experiment.runs * len(experiment.treatments) * len(experiment.cells),
                    len(rows), failed, skipped, seconds, workers, by_treatment)
-
-
-def _client(scheduler: str | None, workers: int | None, note: Callable[[str], None]):
-    """A Dask client: on an existing scheduler, or on a LocalCluster made here (loopback)."""
-    import logging
-    import os
-
-    from distributed import Client, LocalCluster
-
-    if scheduler is not None:
-        if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
-            raise ExperimentError(f"a scheduler address looks like tcp://HOST:PORT, not "
-                                  f"{scheduler!r}")
-        host = scheduler.split("://", 1)[1].rsplit(":", 1)[0].strip("[]")
-        if not scheduler.startswith("tls://") and host not in ("127.0.0.1", "localhost", "::1"):
-            note(f"warning: {scheduler} is neither loopback nor TLS: tasks (the library's "
-                 "text) travel unencrypted")
-        try:
-            return Client(scheduler, timeout="20s"), None
-        except (OSError, TimeoutError) as error:
-            raise ExperimentError(f"cannot reach the scheduler at {scheduler}: {error}") from None
-    import sys
-    import warnings
-
-    # A command stopped by SIGTERM or Ctrl-C kills its workers at once (cli/main.py); the
-    # resource tracker multiprocessing starts then cleans up their semaphores and warns that
-    # it did, after the command's last line. It takes its -W options from this process's.
-    quiet = "ignore:resource_tracker:UserWarning"
-    if quiet not in sys.warnoptions:
-        sys.warnoptions.append(quiet)
-    count = workers or os.cpu_count() or 1
-    with warnings.catch_warnings():
-        # The scheduler's small HTTP server moves to a free port when 8787 is taken (another
-        # cluster on this machine) and warns: nothing to act on.
-        warnings.filterwarnings("ignore", message="Port .* is already in use")
-        cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
-    return Client(cluster), cluster
 
 
 __all__ = ["ExperimentError", "Selection", "Summary", "failed_rows", "result_schema",
