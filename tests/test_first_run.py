@@ -52,7 +52,9 @@ def test_encoding_an_animation_shows_progress(capsys, tmp_path: Path) -> None:
     start = next(i for i, line in enumerate(lines) if line.startswith("encoding "))
     frames = [line for line in lines[start:] if line.strip().startswith("frame ")]
     assert "21 frames" in lines[start] and 10 <= len(frames) <= 11  # about every tenth
-    assert frames[-1].strip() == "frame 21/21 (100%)" and out_gif.exists()
+    # The file is written after the last frame, all at once: the line says so (no silence).
+    assert frames[-1].strip() == f"frame 21/21 (100%); writing {out_gif} ..."
+    assert out_gif.exists() and lines[-1].startswith(f"wrote {out_gif}")
 
 
 def test_a_short_forage_run_says_what_it_shows(capsys) -> None:
@@ -99,3 +101,26 @@ def test_examples_copies_the_shipped_libraries(capsys, tmp_path: Path) -> None:
     code, _, err = run(capsys, "examples", target)
     assert code == 1 and "not empty" in err
     assert (target / "forage" / "forager.hfa").read_bytes() == before
+
+
+def test_a_first_run_says_it_compiles(capsys, monkeypatch, tmp_path: Path) -> None:
+    """On a machine with no compiled kernels yet, the 15-30 s compile is said, not silent."""
+    from hitab_dsl.engine import fused_sources
+
+    real = fused_sources.kernels_compiled
+    monkeypatch.setattr(fused_sources, "kernels_compiled", lambda: False)
+    code, _, err = run(capsys, "run", LIBRARY / "forage" / "worlds" / "exp1.toml", "--hfa",
+                       "Forage", "--steps", "3")
+    assert code == 0 and "compiling the batched engine's kernels for this machine" in err
+    monkeypatch.setattr(fused_sources, "kernels_compiled", lambda: True)
+    code, _, err = run(capsys, "run", LIBRARY / "forage" / "worlds" / "exp1.toml", "--hfa",
+                       "Forage", "--steps", "3")
+    assert code == 0 and "compiling" not in err
+    # The guess itself: no index newer than fused.py in an empty cache folder means "no".
+    monkeypatch.setattr(fused_sources, "HERE", tmp_path)
+    (tmp_path / "fused.py").write_text("", encoding="utf-8")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    assert real() is False
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "fused.forage_agents-245.py311.nbi").write_bytes(b"")
+    assert real() is True

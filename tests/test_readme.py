@@ -114,3 +114,55 @@ def test_a_python_block_runs_alone_and_leaves_the_library_alone(index: int,
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, f"README block {index} failed:\n{body}\n{result.stderr}"
     assert _snapshot(folder / "library") == before, "a README snippet wrote into library/"
+
+
+# ---- the tour's commands, in order --------------------------------------------------------------
+
+TOUR = README[README.index("## A tour"):README.index("## The notebooks")]
+# Sizes the test runs a paper-sized experiment at: full-size runs are never part of the suite.
+REDUCED = ["--runs", "2", "--steps", "200"]
+
+
+def _tour_commands() -> list[list[str]]:
+    """Every command of the tour's plain code blocks (fences with no language) and of its
+    inline `hitab ...` spans that name a file, in the order they appear."""
+    found: list[list[str]] = []
+    inline = re.compile(r"`(hitab [a-z]+ [^`]*/[^`]*)`")
+    fence: str | None = None  # the language of the block we are in, "" for a plain one
+    pending = ""
+    for line in TOUR.splitlines():
+        if line.startswith("```"):
+            fence = line[3:].strip() if fence is None else None
+            continue
+        if fence is None:
+            found += [shlex.split(m)[1:] for m in inline.findall(line)]
+        elif fence == "":
+            line = pending + line.split("  #")[0].strip()
+            pending = ""
+            if line.endswith("\\"):
+                pending = line[:-1] + " "
+            elif line.startswith(("hitab ", "mkdir ")):
+                found.append(shlex.split(line)[1:] if line.startswith("hitab ")
+                             else shlex.split(line))
+    return found
+
+
+def test_the_tour_s_commands_run_in_order_on_a_fresh_copy(tmp_path) -> None:
+    """As a new user would: each command of the tour, in order, from the top of a fresh copy
+    (library/ only); each succeeds, and everything written lands in out/."""
+    folder = _copy(tmp_path)
+    before = _snapshot(folder / "library")
+    commands = _tour_commands()
+    assert any(c[:2] == ["train", "library/forage"] for c in commands)
+    assert any(c[0] == "render" for c in commands) and any(c[0] == "report" for c in commands)
+    assert commands[0] == ["mkdir", "-p", "out"]
+    for command in commands:
+        if command[0] == "experiment" and "--dry-run" not in command:
+            command = [*command, *REDUCED]
+        argv = command if command[0] == "mkdir" else [*HITAB, *command]
+        result = subprocess.run(argv, cwd=folder, capture_output=True, text=True,
+                                env=_environment(), timeout=900)
+        assert result.returncode == 0, (command, result.stderr[-2000:])
+        assert "Traceback" not in result.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["library", "out"]
+    assert _snapshot(folder / "library") == before

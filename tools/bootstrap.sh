@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The project's one set-up script: everything a fresh Debian machine with Python 3.11 needs.
 #
-#   bash tools/bootstrap.sh demo        validate, compile and render every library under library/
+#   bash tools/bootstrap.sh demo        the main job, a few minutes: validate, compile and render every
+#                                       library; run both worlds briefly (out/*.gif); retrain the forage
+#                                       behaviors; a reduced experiment 1 with its report (out/exp1)
 #   bash tools/bootstrap.sh test [ARGS] run the test suite (ARGS go to pytest unchanged)
 #   bash tools/bootstrap.sh setup       only the set-up steps below
 #   bash tools/bootstrap.sh lab         start JupyterLab on the notebooks (set-up first)
@@ -29,7 +31,8 @@ say() { printf '[bootstrap] %s\n' "$*" >&2; }
 die() { printf '[bootstrap] error: %s\n' "$*" >&2; exit 1; }
 
 usage() {
-    sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//' >&2
+    # The comment block at the top of this file, up to its first line of code.
+    awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "${BASH_SOURCE[0]}" >&2
 }
 
 is_root() { [ "$(id -u)" -eq 0 ]; }
@@ -106,7 +109,11 @@ ensure_installed() {
     if [ "$want" = "$have" ] && [ -x "$VENV/bin/hitab" ]; then
         return
     fi
-    say "pip install -e '.[test,notebook]' (pyproject.toml changed since the last install)"
+    if [ -z "$have" ]; then
+        say "pip install -e '.[test,notebook]': the package, its tests' tools, JupyterLab (about a minute the first time)"
+    else
+        say "pip install -e '.[test,notebook]' (pyproject.toml changed since the last install)"
+    fi
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[test,notebook]"
     printf '%s\n' "$want" >"$STAMP"
 }
@@ -207,10 +214,11 @@ demo() {
     # Both worlds of the paper, briefly: ten Level 1 groups foraging (section 5) and the robot
     # team under its controller (section 4), each printing its metric and drawing a GIF.
     if [ -f library/forage/worlds/exp1.toml ]; then
+        # 3,000 steps, long enough to see boxes delivered (the first comes in near 1,800).
         say "hitab run library/forage/worlds/exp1.toml --layout Groups10x5 -> out/forage.gif"
         "$hitab" run library/forage/worlds/exp1.toml --library library/forage \
-            --layout Groups10x5 --steps 1000 --render "$out/forage.gif"
-        summary+=("out/forage.gif: 50 agents under ten Level 1 controllers, 1,000 steps")
+            --layout Groups10x5 --steps 3000 --every 15 --render "$out/forage.gif"
+        summary+=("out/forage.gif: 50 agents under ten Level 1 controllers, 3,000 steps")
     fi
     if [ -f library/patrol/worlds/patrol.toml ]; then
         say "hitab run library/patrol/worlds/patrol.toml --layout FourRobotsUnderController -> out/patrol.gif"
@@ -231,8 +239,7 @@ demo() {
     if [ -f library/forage/experiments/exp1.toml ]; then
         say "hitab experiment library/forage/experiments/exp1.toml --runs 10 --steps 10000 -> out/exp1"
         "$hitab" experiment library/forage/experiments/exp1.toml --runs 10 --steps 10000 \
-            --out "$out/exp1" --fresh
-        "$hitab" report "$out/exp1" >/dev/null
+            --out "$out/exp1" --fresh --report
         summary+=("out/exp1/: a reduced experiment 1 (10 runs x 10,000 steps): exp1.png, report.md")
         summary+=("the full reproduction (100 runs x 100,000 steps): docs/experiments.md, library/forage/experiments/results/")
     fi

@@ -57,10 +57,12 @@ from hitab_dsl.cli.common import print_diagnostics
               help="Run only these treatments' or grid cells' missing runs (repeatable).")
 @click.option("--dry-run", is_flag=True,
               help="Show the plan (cells, runs, estimated time) and stop.")
+@click.option("--report", "then_report", is_flag=True,
+              help="When the runs are done, write the report into the results folder.")
 def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
                redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool,
-               security: str | None, insecure: bool) -> int:
+               security: str | None, insecure: bool, then_report: bool) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.experiments.plan import describe_cells, make_plan
@@ -137,7 +139,13 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                + f"; {summary.seconds:.0f} s on {summary.workers} worker(s)"
                + (f" (planned: about {plan.wall_seconds(summary.workers):.0f} s)"
                   if plan.runs else ""))
-    click.echo(f"next: hitab report {summary.folder}", err=True)
+    if then_report:
+        from hitab_dsl.experiments.report import summarize, write
+
+        for path in write([summarize(summary.folder, skip_damaged=True)], summary.folder):
+            click.echo(f"wrote {path}", err=True)
+    else:
+        click.echo(f"next: hitab report {summary.folder}", err=True)
     return 1 if summary.failed else 0
 
 

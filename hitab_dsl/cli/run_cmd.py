@@ -169,9 +169,13 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             click.echo(f"error: {error.args[0] if error.args else error}", err=True)
             return 2
 
+    from hitab_dsl.engine.fused_sources import kernels_compiled
     from hitab_dsl.engine.simulation import Simulation
 
     shown_seed = config.seed if seed is None else seed
+    if engine != "reference" and not kernels_compiled():
+        click.echo("compiling the batched engine's kernels for this machine (once: 15-30 s) ...",
+                   err=True)
     try:
         is_patrol = isinstance(config, PatrolConfig)
         with warnings.catch_warnings(record=True) as caught:
@@ -299,7 +303,9 @@ def encoding_progress(path: str, total: int):  # type: ignore[no-untyped-def]
 
     def report(frame: int, frames: int) -> None:
         done = frame + 1
-        if done % tenth == 0 or done == frames:
+        if done == frames:  # the file is written after the last frame, all at once
+            click.echo(f"  frame {done}/{frames} (100%); writing {path} ...", err=True)
+        elif done % tenth == 0:
             click.echo(f"  frame {done}/{frames} ({100 * done // frames}%)", err=True)
 
     return report

@@ -25,3 +25,21 @@ def sources_digest(paths=SOURCES) -> str:
     except OSError:  # no sources to compare (an install without them): never current
         return "unreadable"
     return digest.hexdigest()[:16]
+
+
+def kernels_compiled() -> bool:
+    """Whether numba has this machine's code for the fused pass already (its cache index beside
+    fused.py, newer than fused.py), so a first run can say it compiles (15-30 s) instead of
+    staying silent. A guess for messages only: numba decides for itself."""
+    import os
+
+    fused = HERE / "fused.py"
+    folders = [HERE / "__pycache__"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        folders.append(Path(os.environ["NUMBA_CACHE_DIR"]))
+    try:
+        built = fused.stat().st_mtime
+        return any(index.stat().st_mtime >= built for folder in folders if folder.is_dir()
+                   for index in folder.rglob("fused.forage_agents-*.nbi"))
+    except OSError:
+        return True  # nothing to go by: say nothing

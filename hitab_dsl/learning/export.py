@@ -52,7 +52,7 @@ from hitab_dsl.language.transformer import RESERVED_WORDS
 from hitab_dsl.learning.fit import StateTrees, corrections
 from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
-from hitab_dsl.outputs import TRAINED_HFA, TRAINED_MARKER, check_output
+from hitab_dsl.outputs import TRAINED_HFA, TRAINED_MARKER, check_output, is_trained_hfa
 from hitab_dsl.model.loader import SUPPORTED_FORMAT, display_path
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -484,7 +484,7 @@ def save_trained_hfa(library: m.Library, hfa_name: str, trees: StateTrees,
                 "`hitab train` without -o), or in place (replace=True, `--replace`)")])
         target = Path(out_path)
         name = new_name or f"{hfa.name}Trained"
-        _check_name(library, name, target)
+        _check_name(library, name, target, retraining=None if new_name else hfa.name)
         _check_not_a_library_file(library, name, target)
         # Any other existing file there is replaced only when it is an earlier training
         # output; a symlink is written through (its target is checked and written).
@@ -621,7 +621,13 @@ def _replace_decl(file_ast: ast.FileAst, hfa: m.HfaDef, decl: ast.HfaDecl) -> as
     return ast.FileAst(tuple(items), file_ast.comments)
 
 
-def _check_name(library: m.Library, name: str, target: Path) -> None:
+def _check_name(library: m.Library, name: str, target: Path,
+                retraining: str | None = None) -> None:
+    """Refuse a name the library has already, unless it is the file being overwritten, or
+    (``retraining`` names the source HFA and the default name is kept) the library's own
+    earlier training of that HFA while the new one is written outside the library's folder:
+    a retrained version beside the shipped one, which imports the library and is not one of
+    its files."""
     if not _NAME.match(name) or name in RESERVED_WORDS:
         raise HitabError([Diagnostic("L111", f"`{name}` cannot name an HFA", str(target),
                                      hint="a name is letters, digits and _, not starting with a "
@@ -633,10 +639,18 @@ def _check_name(library: m.Library, name: str, target: Path) -> None:
                 continue
             if Path(definition.path).resolve() == here:
                 continue  # the file being overwritten (an earlier training)
+            if retraining is not None and other == f"{retraining}Trained" and \
+                    _outside_library(library, here) and is_trained_hfa(Path(definition.path)):
+                continue
             raise HitabError([Diagnostic(
                 "L111", f"the library already defines `{other}`; the trained HFA needs a name "
                 "of its own", definition.path, definition.span,
                 hint="give another name (`--name`), or replace the original (`--replace`)")])
+
+
+def _outside_library(library: m.Library, target: Path) -> bool:
+    folders = {Path(path).resolve().parent for path in library.files}
+    return not any(target.is_relative_to(folder) for folder in folders)
 
 
 def _check_not_a_library_file(library: m.Library, name: str, target: Path) -> None:
