@@ -241,7 +241,7 @@ def check_experiment(text: str, path: Path) -> tuple[Experiment | None, list[Dia
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         checker.error("C107", ("seed",), f"must be a non-negative integer, not {seed!r}")
         seed = 0
-    library_path = (path.parent / _string(checker, data, "library", ".")).resolve()
+    library_path = (path.parent / _path(checker, data, "library", ".")).resolve()
     library = load_library(library_path)
     if not library.ok:
         first = library.errors[0]
@@ -373,6 +373,15 @@ def _recode(d: Diagnostic) -> Diagnostic:
     return Diagnostic(code, d.message, d.path, d.span, d.hint)
 
 
+def _path(checker, table: dict, key: str, default: str) -> str:
+    """A string naming a path: no NUL character (the system refuses it)."""
+    value = _string(checker, table, key, default)
+    if "\x00" in value:
+        checker.error("X102", (key,), "a path cannot hold a NUL character")
+        return default
+    return value
+
+
 def _string(checker, table: dict, key: str, default: str, prefix: tuple = ()) -> str:
     value = table.get(key, default)
     if not isinstance(value, str):
@@ -429,6 +438,9 @@ def _treatments(checker, data: dict, path: Path, library: m.Library, *,
             except RuntimeFault as fault:
                 checker.error("X110", (*where, "arguments"), str(fault))
         world_name = entry.get("world")
+        if isinstance(world_name, str) and "\x00" in world_name:
+            checker.error("X110", (*where, "world"), "a path cannot hold a NUL character")
+            continue
         if not isinstance(world_name, str):
             checker.error("X110", (*where, "world"), "needs a world config file",
                           'world = "../worlds/exp1.toml"')

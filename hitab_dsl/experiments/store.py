@@ -78,14 +78,19 @@ def read_part(path: Path) -> list[dict[str, Any]]:
         kind = "truncated or not Parquet" if data[:4] == b"PAR1" else "not a Parquet file"
         raise DamagedPart(path, f"is {kind} ({type(error).__name__}: "
                           f"{str(error).splitlines()[0][:120]})") from None
-    for expected in SCHEMA:
-        if expected.name not in table.schema.names:
-            raise DamagedPart(path, f"has another schema: no column `{expected.name}`")
-        found = table.schema.field(expected.name).type
-        if found != expected.type:
-            raise DamagedPart(path, f"has another schema: column `{expected.name}` is {found}, "
-                              f"not {expected.type}")
-    return table.to_pylist()
+    try:
+        names = table.schema.names
+        for expected in SCHEMA:
+            if expected.name not in names:
+                raise DamagedPart(path, f"has another schema: no column `{expected.name}`")
+            found = table.schema.field(expected.name).type
+            if found != expected.type:
+                raise DamagedPart(path, f"has another schema: column `{expected.name}` is "
+                                  f"{found}, not {expected.type}")
+        return table.to_pylist()
+    except (pa.ArrowException, ValueError) as error:  # names or values that are not text
+        raise DamagedPart(path, f"holds columns or values that cannot be read "
+                          f"({type(error).__name__})") from None
 
 
 class Store:
