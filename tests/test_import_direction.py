@@ -2,9 +2,9 @@
 
 Every ``import`` in ``hitab_dsl/**/*.py`` is read with :mod:`ast` (module level, inside
 functions, under ``TYPE_CHECKING``: a lazy import is still a dependency). A module may import
-its own stage or an earlier one. ``viz``, ``notebook`` and ``cli`` are leaves: no other stage
-imports them (``cli`` and ``notebook`` draw with ``viz``; ``viz`` imports neither). The one
-exception is a Jupyter ``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
+its own stage or an earlier one. ``viz``, ``notebook``, ``lsp`` and ``cli`` are leaves: no
+other stage imports them (``cli`` and ``notebook`` draw with ``viz``, ``cli`` starts ``lsp``).
+The one exception is a Jupyter ``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
 
 A new stage folder must be given its place in ``STAGES`` below; the test says so.
 """
@@ -41,9 +41,10 @@ STAGES: dict[str, int] = {
     "viz": 90,
     "notebook": 92,  # the live panel and the notebooks' studies: draws with viz
     "api": 95,
+    "lsp": 98,  # the language server: checks with model and worlds; only the CLI starts it
     "cli": 100,
 }
-LEAVES = {"viz", "notebook", "cli"}
+LEAVES = {"viz", "notebook", "lsp", "cli"}
 # Methods that may import a leaf lazily, in their body: Jupyter's rich display hooks.
 LAZY_LEAF_IMPORTS = {"_repr_svg_": {"viz"}}
 
@@ -151,8 +152,10 @@ def violations(path: Path, source: str | None = None) -> list[str]:
         if other in LEAVES and other in LAZY_LEAF_IMPORTS.get(item.function or "", set()):
             continue  # e.g. Library._repr_svg_ drawing itself with viz, lazily
         # The CLI and the notebook panel draw with viz; the package facade re-exports viz's
-        # `show`. Nothing imports the notebook stage or the CLI.
-        if other in LEAVES and not (own in ("cli", "api", "notebook") and other == "viz"):
+        # `show`; the CLI starts the language server. Nothing imports the notebook stage or
+        # the CLI.
+        if other in LEAVES and not (own in ("cli", "api", "notebook") and other == "viz"
+                                    or own == "cli" and other == "lsp"):
             out.append(f"{where}:{item.line}: {item.text}  ({own} may not import {other}: "
                        f"{other} is a leaf that nothing imports)")
         elif STAGES[other] > STAGES[own]:

@@ -26,6 +26,7 @@ COMMANDS = {
     "experiment": ("hitab_dsl.cli.experiment_cmd", "experiment"),
     "report": ("hitab_dsl.cli.experiment_cmd", "report"),
     "examples": ("hitab_dsl.cli.examples_cmd", "examples"),
+    "lsp": ("hitab_dsl.cli.lsp_cmd", "lsp"),
 }
 
 

@@ -40,7 +40,7 @@ from hitab_dsl.language.parser import parse_text
 INDENT = "    "
 """One level of indentation in canonical text."""
 
-__all__ = ["INDENT", "call_text", "expr_text", "format_ast", "format_text"]
+__all__ = ["INDENT", "call_text", "declaration_text", "expr_text", "format_ast", "format_text"]
 
 
 def format_text(text: str, path: str = "<text>") -> str:
@@ -292,6 +292,12 @@ def _leaf(leaf: ast.Leaf) -> str:
 
 def _entry(entry: ast.ProvenanceEntry) -> str:
     return f"{entry.key} " + ", ".join(_literal(v) for v in entry.values) + ";"
+
+
+def declaration_text(item: object) -> str:
+    """A one-line item (a top-level declaration, an HFA's ``features`` line or state, a layout
+    item) in canonical form: what the language server shows on hover."""
+    return _declaration(item)
 
 
 def _declaration(item: object) -> str:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 from hitab_dsl.diagnostics import Diagnostic, Span
 from hitab_dsl.language import ast
@@ -82,11 +82,18 @@ def discover(paths: list[str | Path]) -> list[tuple[Path | None, list[Path]]]:
     return groups
 
 
+Parse = Callable[..., ParseResult]
+"""How a file is parsed: called as ``parse(path, text=None or the unsaved text)``, like
+:func:`~hitab_dsl.language.parser.parse_file`."""
+
+
 def load_files(root: Path | None, starts: list[Path],
-               unsaved: Mapping[Path, str] | None = None) -> LoadedFiles:
+               unsaved: Mapping[Path, str] | None = None,
+               parse: Parse = parse_file) -> LoadedFiles:
     """Parse ``starts`` and everything they import. ``unsaved`` maps paths to texts parsed in
     place of the files (a file about to be written is checked this way, with no temporary
-    file in the library)."""
+    file in the library). ``parse`` replaces :func:`parse_file`: the language server passes
+    one that keeps the results of files that did not change."""
     loaded = LoadedFiles(root)
     if root is not None and not starts:
         loaded.diagnostics.append(Diagnostic(
@@ -110,7 +117,7 @@ def load_files(root: Path | None, starts: list[Path],
         shown = display_path(path)
         if shown in loaded.parsed:
             continue
-        result = parse_file(path, text=texts.get(path.resolve()))
+        result = parse(path, text=texts.get(path.resolve()))
         loaded.parsed[shown] = result
         loaded.diagnostics.extend(result.diagnostics)
         loaded.imports[shown] = []

@@ -1,0 +1,364 @@
+"""``hitab lsp``: the language server, over stdio (pygls).
+
+Diagnostics are published on open, on save, on close and, debounced, after each change: for
+every file of the library folder the file is in, so a change in one file re-checks the files
+that import it. Requests (hover, definition...) are answered from the latest check, made
+first when the document changed since. Every handler is guarded: an exception is logged and
+answered with an empty result, so no text and no request can take the server down.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import logging
+import traceback
+from pathlib import Path
+from typing import Any, Callable, TypeVar
+from urllib.parse import quote
+
+from lsprotocol import types as lsp
+from pygls.lsp.server import LanguageServer
+from pygls.uris import from_fs_path, to_fs_path
+
+from hitab_dsl.diagnostics import Diagnostic
+from hitab_dsl.language.parser import ParseResult
+from hitab_dsl.lsp import features
+from hitab_dsl.lsp.index import FileIndex, LibraryIndex, index_file
+from hitab_dsl.lsp.workspace import Checker, Snapshot, absolute, library_of
+
+DEBOUNCE = 0.05
+"""Seconds to wait after a change before checking: a burst of keystrokes is checked once."""
+
+log = logging.getLogger("hitab_dsl.lsp")
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("hitab_dsl")
+    except PackageNotFoundError:
+        return "0"
+
+
+class HitabServer(LanguageServer):
+    def __init__(self) -> None:
+        super().__init__("hitab", _version(),
+                         text_document_sync_kind=lsp.TextDocumentSyncKind.Incremental)
+        self.checker = Checker()
+        self.snapshots: dict[Path, Snapshot] = {}
+        self.checked_versions: dict[Path, dict[str, int | None]] = {}
+        self.published: dict[Path, set[str]] = {}
+        self.pending: dict[Path, asyncio.Task[None]] = {}
+        self.file_indexes: dict[Path, tuple[ParseResult, FileIndex]] = {}
+        self.library_indexes: dict[Path, tuple[Snapshot, LibraryIndex]] = {}
+        self.check_count = 0
+
+    # ---- documents and paths -----------------------------------------------------------------
+
+    def path_of(self, uri: str) -> Path:
+        """The file behind ``uri``; a document that is not a file (an editor's untitled buffer)
+        gets a name of its own that no library folder holds, so it is checked alone."""
+        if uri.startswith("file:"):
+            path = to_fs_path(uri)
+            if path:
+                return absolute(path)
+        return absolute(Path.cwd() / "<unsaved>" / (quote(uri, safe="") + ".untitled"))
+
+    def documents(self) -> dict[str, Any]:
+        return dict(self.workspace.text_documents)
+
+    def uri_of(self, path: Path) -> str:
+        for uri in self.documents():
+            if self.path_of(uri) == path:
+                return uri
+        resolved = _resolved(path)
+        for uri in self.documents():
+            if _resolved(self.path_of(uri)) == resolved:
+                return uri
+        return from_fs_path(str(path)) or path.as_uri()
+
+    def key_of(self, uri: str) -> Path:
+        return library_of(self.path_of(uri))[1]
+
+    # ---- checking ----------------------------------------------------------------------------
+
+    def schedule(self, uri: str, delay: float) -> None:
+        key = self.key_of(uri)
+        previous = self.pending.pop(key, None)
+        if previous is not None:
+            previous.cancel()
+        self.pending[key] = asyncio.get_running_loop().create_task(self._later(key, uri, delay))
+
+    async def _later(self, key: Path, uri: str, delay: float) -> None:
+        try:
+            await asyncio.sleep(delay)
+        except asyncio.CancelledError:
+            return
+        if self.pending.get(key) is asyncio.current_task():
+            del self.pending[key]
+        self.check(uri)
+
+    def check(self, uri: str) -> Snapshot | None:
+        """Check the library of ``uri`` now and publish its diagnostics."""
+        docs = self.documents()
+        try:
+            path = self.path_of(uri)
+            buffers = {self.path_of(u): d.source for u, d in docs.items()}
+            snapshot = self.checker.check(path, buffers)
+        except Exception:  # a bug of ours: say so on the file, never die
+            log.error("checking %s failed:\n%s", uri, traceback.format_exc())
+            self._internal_error(uri)
+            return None
+        self.check_count += 1
+        self.snapshots[snapshot.key] = snapshot
+        self.checked_versions[snapshot.key] = {u: d.version for u, d in docs.items()}
+        try:
+            self.publish(snapshot)
+        except Exception:
+            log.error("publishing diagnostics for %s failed:\n%s", uri, traceback.format_exc())
+        return snapshot
+
+    def publish(self, snapshot: Snapshot) -> None:
+        docs = self.documents()
+        uris: dict[str, tuple[Path, list[Diagnostic]]] = {}
+        for path in snapshot.files():
+            uris[self.uri_of(path)] = (path, snapshot.diagnostics.get(path, []))
+        for stale in self.published.get(snapshot.key, set()) - set(uris):
+            self.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(stale, []))
+        for uri, (path, found) in uris.items():
+            lines = self.lines_of(path, snapshot)
+            converted = [features.to_lsp_diagnostic(
+                d, lines, lambda p: self.uri_of(absolute(p)),
+                lambda p: self.lines_of(absolute(p), snapshot)) for d in found]
+            version = docs[uri].version if uri in docs else None
+            self.text_document_publish_diagnostics(
+                lsp.PublishDiagnosticsParams(uri, converted, version=version))
+        self.published[snapshot.key] = set(uris)
+
+    def _internal_error(self, uri: str) -> None:
+        self.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(uri, [lsp.Diagnostic(
+            lsp.Range(lsp.Position(0, 0), lsp.Position(0, 0)),
+            "hitab could not check this file (an internal error, logged by the server); "
+            "`hitab validate` on the folder shows the same check", source=features.SOURCE,
+            severity=lsp.DiagnosticSeverity.Error)]))
+
+    def lines_of(self, path: Path, snapshot: Snapshot | None) -> list[str]:
+        if snapshot is not None and path in snapshot.texts:
+            return snapshot.texts[path].split("\n")
+        for uri, doc in self.documents().items():
+            if self.path_of(uri) == path:
+                return list(doc.source.split("\n"))
+        return []
+
+    def fresh(self, uri: str) -> Snapshot | None:
+        """The check of ``uri``'s library, redone first if a document changed since."""
+        key = self.key_of(uri)
+        snapshot = self.snapshots.get(key)
+        versions = {u: d.version for u, d in self.documents().items()}
+        if snapshot is None or self.checked_versions.get(key) != versions:
+            pending = self.pending.pop(key, None)
+            if pending is not None:
+                pending.cancel()
+            snapshot = self.check(uri)
+        return snapshot
+
+    def index(self, snapshot: Snapshot) -> LibraryIndex:
+        cached = self.library_indexes.get(snapshot.key)
+        if cached is not None and cached[0] is snapshot:
+            return cached[1]
+        files: dict[Path, FileIndex] = {}
+        for path in snapshot.parsed:
+            result = self.checker.syntax_tree(path, snapshot)
+            if result is None or result.ast is None:
+                continue
+            known = self.file_indexes.get(path)
+            if known is None or known[0] is not result:
+                known = (result, index_file(path, result.ast, result.text))
+                self.file_indexes[path] = known
+            files[path] = known[1]
+        built = LibraryIndex(files)
+        self.library_indexes[snapshot.key] = (snapshot, built)
+        return built
+
+    def at(self, uri: str, position: lsp.Position) -> tuple[
+            Snapshot | None, LibraryIndex | None, FileIndex | None, int, int]:
+        """The check, the index, the file's index and the 1-based (line, column) of ``position``."""
+        snapshot = self.fresh(uri)
+        doc = self.workspace.get_text_document(uri)
+        lines = doc.source.split("\n")
+        line = position.line + 1
+        text = lines[position.line] if 0 <= position.line < len(lines) else ""
+        column = features.to_column(text, position.character)
+        if snapshot is None:
+            return None, None, None, line, column
+        index = self.index(snapshot)
+        return snapshot, index, index.files.get(self.path_of(uri)), line, column
+
+
+def _resolved(path: Path) -> Path:
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):
+        return path
+
+
+def guarded(default: Callable[[], Any]) -> Callable[[F], F]:
+    """Run a handler; on any exception log it and answer ``default()`` (an empty result)."""
+
+    def wrap(handler: F) -> F:
+        @functools.wraps(handler)
+        def run(params: Any) -> Any:
+            try:
+                return handler(params)
+            except Exception:
+                log.error("%s failed:\n%s", handler.__name__, traceback.format_exc())
+                return default()
+
+        return run  # type: ignore[return-value]
+
+    return wrap
+
+
+def make_server() -> HitabServer:
+    server = HitabServer()
+
+    @server.feature(lsp.TEXT_DOCUMENT_DID_OPEN)
+    @guarded(lambda: None)
+    def did_open(params: lsp.DidOpenTextDocumentParams) -> None:
+        server.check(params.text_document.uri)
+
+    @server.feature(lsp.TEXT_DOCUMENT_DID_CHANGE)
+    @guarded(lambda: None)
+    def did_change(params: lsp.DidChangeTextDocumentParams) -> None:
+        server.schedule(params.text_document.uri, DEBOUNCE)
+
+    @server.feature(lsp.TEXT_DOCUMENT_DID_SAVE)
+    @guarded(lambda: None)
+    def did_save(params: lsp.DidSaveTextDocumentParams) -> None:
+        server.schedule(params.text_document.uri, 0)
+
+    @server.feature(lsp.TEXT_DOCUMENT_DID_CLOSE)
+    @guarded(lambda: None)
+    def did_close(params: lsp.DidCloseTextDocumentParams) -> None:
+        # Closed, the file is read from disk again (its unsaved edits are gone).
+        uri = params.text_document.uri
+        path = server.path_of(uri)
+        if path.is_file():
+            server.schedule(uri, 0)
+        else:
+            server.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(uri, []))
+
+    @server.feature(lsp.WORKSPACE_DID_CHANGE_WATCHED_FILES)
+    @guarded(lambda: None)
+    def watched(params: lsp.DidChangeWatchedFilesParams) -> None:
+        for key, snapshot in list(server.snapshots.items()):
+            changed = {server.path_of(c.uri) for c in params.changes}
+            if any(p.parent == snapshot.root or p in snapshot.parsed for p in changed):
+                server.check(server.uri_of(min(snapshot.parsed) if snapshot.parsed else key))
+
+    @server.feature(lsp.TEXT_DOCUMENT_HOVER)
+    @guarded(lambda: None)
+    def hover(params: lsp.HoverParams) -> lsp.Hover | None:
+        snapshot, index, file_index, line, column = server.at(
+            params.text_document.uri, params.position)
+        if index is None or file_index is None or snapshot is None:
+            return None
+        occurrence = file_index.at(line, column)
+        symbol = index.resolve(occurrence) if occurrence is not None else None
+        if symbol is None or occurrence is None:
+            return None
+        lines = server.lines_of(server.path_of(params.text_document.uri), snapshot)
+        return lsp.Hover(lsp.MarkupContent(lsp.MarkupKind.Markdown, features.hover_text(
+            symbol, snapshot.library, snapshot.root)), features.span_range(occurrence.span, lines))
+
+    @server.feature(lsp.TEXT_DOCUMENT_DEFINITION)
+    @guarded(lambda: None)
+    def definition(params: lsp.DefinitionParams) -> list[lsp.Location] | None:
+        snapshot, index, file_index, line, column = server.at(
+            params.text_document.uri, params.position)
+        if index is None or file_index is None:
+            return None
+        written = file_index.import_at(line, column)
+        if written is not None:  # an import's path: the file it names
+            target = absolute(server.path_of(params.text_document.uri).parent / written)
+            if target.is_file() or target in (snapshot.parsed if snapshot else {}):
+                return [lsp.Location(server.uri_of(target), lsp.Range(lsp.Position(0, 0),
+                                                                      lsp.Position(0, 0)))]
+            return None
+        occurrence = file_index.at(line, column)
+        symbol = index.resolve(occurrence) if occurrence is not None else None
+        if symbol is None:
+            return None
+        return [lsp.Location(server.uri_of(symbol.path), features.span_range(
+            symbol.span, server.lines_of(symbol.path, snapshot)))]
+
+    @server.feature(lsp.TEXT_DOCUMENT_REFERENCES)
+    @guarded(lambda: None)
+    def references(params: lsp.ReferenceParams) -> list[lsp.Location] | None:
+        snapshot, index, file_index, line, column = server.at(
+            params.text_document.uri, params.position)
+        if index is None or file_index is None:
+            return None
+        occurrence = file_index.at(line, column)
+        symbol = index.resolve(occurrence) if occurrence is not None else None
+        if symbol is None:
+            return None
+        found = []
+        for path, use in index.references(symbol):
+            if use.role == "declaration" and not params.context.include_declaration:
+                continue
+            found.append(lsp.Location(server.uri_of(path), features.span_range(
+                use.span, server.lines_of(path, snapshot))))
+        return found
+
+    @server.feature(lsp.TEXT_DOCUMENT_COMPLETION,
+                    lsp.CompletionOptions(trigger_characters=[":", "(", ",", ">", '"', " "]))
+    @guarded(lambda: None)
+    def completion(params: lsp.CompletionParams) -> lsp.CompletionList | None:
+        uri = params.text_document.uri
+        snapshot, index, file_index, line, column = server.at(uri, params.position)
+        doc = server.workspace.get_text_document(uri)
+        path = server.path_of(uri)
+        folder = path.parent if path.parent.is_dir() else None
+        items = features.completions(doc.source, line, column, index, file_index, folder)
+        return lsp.CompletionList(is_incomplete=False, items=items)
+
+    @server.feature(lsp.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
+    @guarded(lambda: [])
+    def outline(params: lsp.DocumentSymbolParams) -> list[lsp.DocumentSymbol]:
+        snapshot = server.fresh(params.text_document.uri)
+        if snapshot is None:
+            return []
+        path = server.path_of(params.text_document.uri)
+        file_index = server.index(snapshot).files.get(path)
+        if file_index is None:
+            return []
+        result = server.checker.syntax_tree(path, snapshot)
+        lines = result.text.split("\n") if result is not None else []
+        return features.document_symbols(file_index, lines)
+
+    @server.feature(lsp.TEXT_DOCUMENT_FORMATTING)
+    @guarded(lambda: [])
+    def formatting(params: lsp.DocumentFormattingParams) -> list[lsp.TextEdit]:
+        doc = server.workspace.get_text_document(params.text_document.uri)
+        return features.formatting(doc.source)
+
+    @server.feature(lsp.TEXT_DOCUMENT_CODE_ACTION,
+                    lsp.CodeActionOptions(code_action_kinds=[lsp.CodeActionKind.QuickFix]))
+    @guarded(lambda: [])
+    def code_action(params: lsp.CodeActionParams) -> list[lsp.CodeAction]:
+        doc = server.workspace.get_text_document(params.text_document.uri)
+        return features.code_actions(params.text_document.uri, doc.source,
+                                     params.context.diagnostics)
+
+    return server
+
+
+def main() -> None:
+    """Serve over stdio until the editor says exit (or closes stdin)."""
+    logging.basicConfig(level=logging.WARNING, format="hitab lsp: %(levelname)s: %(message)s")
+    make_server().start_io()
