@@ -269,9 +269,12 @@ def completions(text: str, line: int, column: int, index: LibraryIndex | None,
     if context == "condition":
         for word in _CONDITION_KEYWORDS:
             keyword(word)
+    kinds = CONTEXT_KINDS.get(context, CONTEXT_KINDS["any"])
+    for name, kind in _typed_names(text, blocks, line, column):
+        if kind in kinds:
+            items.setdefault(name, lsp.CompletionItem(name, kind=_COMPLETION_KIND.get(kind)))
     if index is None:
         return list(items.values())
-    kinds = CONTEXT_KINDS.get(context, CONTEXT_KINDS["any"])
     hfa, controller = _enclosing(blocks, file_index, line)
     for symbol in _visible(index, hfa, controller):
         if symbol.kind in kinds and symbol.name not in items:
@@ -279,6 +282,26 @@ def completions(text: str, line: int, column: int, index: LibraryIndex | None,
                 symbol.name, kind=_COMPLETION_KIND.get(symbol.kind),
                 detail=symbol.detail, documentation=symbol.doc or None)
     return list(items.values())
+
+
+def _typed_names(text: str, blocks: list[tuple[str, str, int]], line: int,
+                 column: int) -> list[tuple[str, str]]:
+    """(name, kind) of the states, aliases and parameters of the HFA open at the cursor, read
+    off the text as typed so far: while a file is half typed it does not parse, and these are
+    the names it is declaring."""
+    opened = [number for kind, _, number in blocks if kind == "hfa"]
+    if not opened:
+        return []
+    lines = text.split("\n")
+    body = "\n".join(lines[opened[-1] - 1: line - 1] + [lines[line - 1][: column - 1]
+                                                      if 0 < line <= len(lines) else ""])
+    found = [(n, "state") for n in re.findall(r"\bstate\s+(\w+)\s*:", body)]
+    for features in re.findall(r"\bfeatures\s+([^;]*)", body):
+        found += [(n, "alias") for n in re.findall(r"(?:^|,)\s*(\w+)\s*=", features)]
+    header = re.match(r"\s*hfa\s+\w+\s*\(([^)]*)\)", body)
+    if header is not None:
+        found += [(n, "param") for n in re.findall(r"(\w+)\s*:", header.group(1))]
+    return found
 
 
 def _enclosing(blocks: list[tuple[str, str, int]], file_index: FileIndex | None,

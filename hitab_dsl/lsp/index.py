@@ -21,6 +21,7 @@ from hitab_dsl.language.fmt import call_text, declaration_text
 #: Roles of a written name, and the symbol kinds each may refer to, in the order tried.
 ROLE_KINDS: dict[str, tuple[str, ...]] = {
     "behavior": ("hfa", "behavior"),
+    "direct": ("hfa", "behavior"),  # a subordinate's: resolved through the controller's kinds
     "feature": ("alias", "feature"),
     "world_feature": ("feature",),  # a `features` line names features, never aliases
     "value": ("param", "target", "alias"),  # call arguments and compared values
@@ -65,6 +66,7 @@ class FileIndex:
     symbols: list[Symbol]
     occurrences: list[Occurrence]
     imports: list[tuple[str, Span]]  # (path as written, span of the string)
+    subordinates: dict[str, tuple[str, ...]] = field(default_factory=dict)  # controller -> kinds
 
     def at(self, line: int, column: int) -> Occurrence | None:
         """The name under the 1-based (line, column); a cursor just after a name is on it."""
@@ -96,11 +98,13 @@ class _Indexer:
         self.symbols: list[Symbol] = []
         self.occurrences: list[Occurrence] = []
         self.imports: list[tuple[str, Span]] = []
+        self.subordinates: dict[str, tuple[str, ...]] = {}
 
     def run(self) -> FileIndex:
         for item in self.file_ast.items:
             self.item(item, None)
-        return FileIndex(self.path, self.symbols, self.occurrences, self.imports)
+        return FileIndex(self.path, self.symbols, self.occurrences, self.imports,
+                         self.subordinates)
 
     # ---- recording ---------------------------------------------------------------------------
 
@@ -179,6 +183,7 @@ class _Indexer:
         elif isinstance(item, ast.ControllerDecl):
             header = f"controller {item.name} over " + " | ".join(str(n) for n in item.subordinates)
             self.declare(item.name, "controller", None, item, header)
+            self.subordinates[item.name.text] = tuple(n.text for n in item.subordinates)
             for kind in item.subordinates:
                 self.use(kind, "kind", None, None)
             for inner in item.items:
@@ -211,7 +216,8 @@ class _Indexer:
                     self.call(use.call, "feature", key, controller, own=False)
             elif isinstance(item, ast.StateDecl):
                 self.declare(item.name, "state", key, item, declaration_text(item), key, controller)
-                self.call(item.binding.call, "behavior", key, controller)
+                self.call(item.binding.call, "direct" if item.binding.direct else "behavior",
+                          key, controller)
                 for flag in item.raises:
                     self.use(flag, "flag", key, controller)
             elif isinstance(item, (ast.AnyBlock, ast.RulesBlock)):
@@ -270,9 +276,11 @@ class LibraryIndex:
     files: dict[Path, FileIndex]
     library: dict[str, list[Symbol]] = field(default_factory=dict)  # top level, by name
     scoped: dict[str, dict[str, list[Symbol]]] = field(default_factory=dict)  # container -> name
+    subordinates: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for file_index in self.files.values():
+            self.subordinates.update(file_index.subordinates)
             for symbol in file_index.symbols:
                 if symbol.container is None:
                     self.library.setdefault(symbol.name, []).append(symbol)
@@ -289,6 +297,15 @@ class LibraryIndex:
         if occurrence.symbol is not None:
             return occurrence.symbol
         kinds = ROLE_KINDS.get(occurrence.role, ())
+        if occurrence.role == "direct":
+            # What a controller directs is a behavior of its subordinates: an agent kind's are
+            # the library's, a controller's are its own HFAs.
+            for kind in self.subordinates.get(occurrence.controller or "", ()):
+                names = self.scoped.get(kind, {}) if kind in self.subordinates else self.library
+                for symbol in names.get(occurrence.name, ()):
+                    if symbol.kind in kinds:
+                        return symbol
+            return None
         scopes: list[dict[str, list[Symbol]]] = []
         if occurrence.hfa is not None:
             scopes.append(self.scoped.get(occurrence.hfa, {}))

@@ -52,6 +52,9 @@ class HitabServer(LanguageServer):
         self.snapshots: dict[Path, Snapshot] = {}
         self.checked_versions: dict[Path, dict[str, int | None]] = {}
         self.published: dict[Path, set[str]] = {}
+        # What was last sent for each URI: a file whose diagnostics did not change is not sent
+        # again (in a large library most files do not change with one edit).
+        self.sent: dict[str, tuple[int | None, list[Diagnostic]]] = {}
         self.pending: dict[Path, asyncio.Task[None]] = {}
         self.file_indexes: dict[Path, tuple[ParseResult, FileIndex]] = {}
         self.library_indexes: dict[Path, tuple[Snapshot, LibraryIndex]] = {}
@@ -110,8 +113,8 @@ class HitabServer(LanguageServer):
             buffers = {self.path_of(u): d.source for u, d in docs.items()}
             snapshot = self.checker.check(path, buffers)
         except Exception:  # a bug of ours: say so on the file, never die
-            log.error("checking %s failed:\n%s", uri, traceback.format_exc())
-            self._internal_error(uri)
+            self.internal_error(f"checking {uri} failed")
+            self.unchecked(uri)
             return None
         self.check_count += 1
         self.snapshots[snapshot.key] = snapshot
@@ -119,8 +122,18 @@ class HitabServer(LanguageServer):
         try:
             self.publish(snapshot)
         except Exception:
-            log.error("publishing diagnostics for %s failed:\n%s", uri, traceback.format_exc())
+            self.internal_error(f"publishing diagnostics for {uri} failed")
         return snapshot
+
+    def internal_error(self, what: str) -> None:
+        """Log the exception being handled, on stderr and in the editor's log (an Error
+        message: the tests look for them)."""
+        text = f"{what}:\n{traceback.format_exc()}"
+        log.error("%s", text)
+        try:
+            self.window_log_message(lsp.LogMessageParams(lsp.MessageType.Error, text))
+        except Exception:  # the connection itself is gone: stderr has it
+            pass
 
     def publish(self, snapshot: Snapshot) -> None:
         docs = self.documents()
@@ -128,18 +141,22 @@ class HitabServer(LanguageServer):
         for path in snapshot.files():
             uris[self.uri_of(path)] = (path, snapshot.diagnostics.get(path, []))
         for stale in self.published.get(snapshot.key, set()) - set(uris):
+            self.sent.pop(stale, None)
             self.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(stale, []))
         for uri, (path, found) in uris.items():
+            version = docs[uri].version if uri in docs else None
+            if self.sent.get(uri) == (version, found):
+                continue
+            self.sent[uri] = (version, found)
             lines = self.lines_of(path, snapshot)
             converted = [features.to_lsp_diagnostic(
                 d, lines, lambda p: self.uri_of(absolute(p)),
                 lambda p: self.lines_of(absolute(p), snapshot)) for d in found]
-            version = docs[uri].version if uri in docs else None
             self.text_document_publish_diagnostics(
                 lsp.PublishDiagnosticsParams(uri, converted, version=version))
         self.published[snapshot.key] = set(uris)
 
-    def _internal_error(self, uri: str) -> None:
+    def unchecked(self, uri: str) -> None:
         self.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(uri, [lsp.Diagnostic(
             lsp.Range(lsp.Position(0, 0), lsp.Position(0, 0)),
             "hitab could not check this file (an internal error, logged by the server); "
@@ -206,25 +223,25 @@ def _resolved(path: Path) -> Path:
         return path
 
 
-def guarded(default: Callable[[], Any]) -> Callable[[F], F]:
-    """Run a handler; on any exception log it and answer ``default()`` (an empty result)."""
-
-    def wrap(handler: F) -> F:
-        @functools.wraps(handler)
-        def run(params: Any) -> Any:
-            try:
-                return handler(params)
-            except Exception:
-                log.error("%s failed:\n%s", handler.__name__, traceback.format_exc())
-                return default()
-
-        return run  # type: ignore[return-value]
-
-    return wrap
-
-
 def make_server() -> HitabServer:
     server = HitabServer()
+
+    def guarded(default: Callable[[], Any]) -> Callable[[F], F]:
+        """Run a handler; on any exception log it (to stderr and to the editor's log) and
+        answer ``default()``, an empty result."""
+
+        def wrap(handler: F) -> F:
+            @functools.wraps(handler)
+            def run(params: Any) -> Any:
+                try:
+                    return handler(params)
+                except Exception:
+                    server.internal_error(f"{handler.__name__} failed")
+                    return default()
+
+            return run  # type: ignore[return-value]
+
+        return wrap
 
     @server.feature(lsp.TEXT_DOCUMENT_DID_OPEN)
     @guarded(lambda: None)
