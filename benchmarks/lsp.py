@@ -36,8 +36,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import validate_library  # noqa: E402  (the generator, beside this file)
 from lsprotocol import types as t  # noqa: E402
-from pytest_lsp import client_capabilities  # noqa: E402
-from pytest_lsp.client import make_test_lsp_client  # noqa: E402
+from pygls.protocol import default_converter  # noqa: E402
+from pytest_lsp import LanguageClient, client_capabilities  # noqa: E402
+from pytest_lsp.client import DEFAULT_CLIENT_FEATURES, register_lsp_features  # noqa: E402
 
 from hitab_dsl.lsp.server import DEBOUNCE  # noqa: E402
 
@@ -54,17 +55,34 @@ def generate(folder: Path, lines: int) -> tuple[Path, int]:
     return (middle[len(middle) // 2] if middle else files[0]), total
 
 
-async def wait_for(client, uri: str, before: object, timeout: float = 60.0) -> float:
+def make_client() -> LanguageClient:
+    """pytest-lsp's client, noting when each publication arrives and which version it checked
+    (an empty diagnostics list is always the same object, so identity cannot tell them apart)."""
+    client = LanguageClient(converter_factory=default_converter)
+    client.arrived = {}  # type: ignore[attr-defined]  # uri -> (version, time)
+
+    def publish(client: LanguageClient, params: t.PublishDiagnosticsParams) -> None:
+        client.diagnostics[params.uri] = params.diagnostics
+        client.arrived[params.uri] = (params.version, time.perf_counter())  # type: ignore[attr-defined]
+
+    register_lsp_features(client, {**DEFAULT_CLIENT_FEATURES,
+                                   t.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS: publish})
+    return client
+
+
+async def wait_for(client: LanguageClient, uri: str, version: int,
+                   timeout: float = 120.0) -> float:
+    """When diagnostics for ``version`` of ``uri`` arrived."""
     start = time.perf_counter()
-    while client.diagnostics.get(uri) is before:
+    while client.arrived.get(uri, (None, 0.0))[0] != version:  # type: ignore[attr-defined]
         if time.perf_counter() - start > timeout:
             raise TimeoutError(f"no diagnostics for {uri} within {timeout} s")
         await asyncio.sleep(0.001)
-    return time.perf_counter()
+    return client.arrived[uri][1]  # type: ignore[attr-defined,no-any-return]
 
 
 async def measure(path: Path, edits: int) -> tuple[float, list[float], int]:
-    client = make_test_lsp_client()
+    client = make_client()
     await client.start_io(*SERVER)
     try:
         await client.initialize_session(t.InitializeParams(
@@ -74,17 +92,16 @@ async def measure(path: Path, edits: int) -> tuple[float, list[float], int]:
         sent = time.perf_counter()
         client.text_document_did_open(t.DidOpenTextDocumentParams(
             t.TextDocumentItem(uri=uri, language_id="hfa", version=1, text=text)))
-        first = await wait_for(client, uri, None) - sent
+        first = await wait_for(client, uri, 1) - sent
         errors = sum(d.severity == t.DiagnosticSeverity.Error for d in client.diagnostics[uri])
         times = []
         for number in range(edits):
-            before = client.diagnostics.get(uri)
             edited = text + f"// edit {number}\n"  # a new text each time: no cache can answer
             sent = time.perf_counter()
             client.text_document_did_change(t.DidChangeTextDocumentParams(
                 text_document=t.VersionedTextDocumentIdentifier(version=number + 2, uri=uri),
                 content_changes=[t.TextDocumentContentChangeWholeDocument(text=edited)]))
-            times.append(await wait_for(client, uri, before) - sent)
+            times.append(await wait_for(client, uri, number + 2) - sent)
             await asyncio.sleep(0.02)  # let the other files' notifications drain
         await client.shutdown_session()
         return first, times, errors

@@ -47,10 +47,12 @@ def make_client() -> LanguageClient:
     client = LanguageClient(converter_factory=default_converter)
     client.checked = {}  # type: ignore[attr-defined]  # uri -> version of the last publication
     client.sent = {}  # type: ignore[attr-defined]  # uri -> version of the last open or change
+    client.arrivals = {}  # type: ignore[attr-defined]  # uri -> publications received
 
     def publish(client: LanguageClient, params: t.PublishDiagnosticsParams) -> None:
         client.diagnostics[params.uri] = params.diagnostics
         client.checked[params.uri] = params.version  # type: ignore[attr-defined]
+        client.arrivals[params.uri] = client.arrivals.get(params.uri, 0) + 1  # type: ignore[attr-defined]
 
     register_lsp_features(client, {**DEFAULT_CLIENT_FEATURES,
                                    t.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS: publish})
@@ -72,9 +74,13 @@ async def current(client: LanguageClient, uri: str) -> list[t.Diagnostic]:
     return list(client.diagnostics[uri])
 
 
-async def published(client: LanguageClient, uri: str, before: object = None) -> list[t.Diagnostic]:
-    """Diagnostics of a file that is not open, newer than ``before`` (the list held before)."""
-    await _until(lambda: client.diagnostics.get(uri) is not before, f"diagnostics for {uri}")
+def arrivals(client: LanguageClient, uri: str) -> int:
+    return client.arrivals.get(uri, 0)  # type: ignore[attr-defined,no-any-return]
+
+
+async def published(client: LanguageClient, uri: str, before: int = 0) -> list[t.Diagnostic]:
+    """Diagnostics of a file that is not open, after the ``before``-th publication for it."""
+    await _until(lambda: arrivals(client, uri) > before, f"diagnostics for {uri}")
     return list(client.diagnostics[uri])
 
 
@@ -197,12 +203,12 @@ async def test_a_change_rechecks_the_files_that_import_it(client: LanguageClient
     uri = open_doc(client, world, text)
     await current(client, uri)
     forager = (library / "forager.hfa").as_uri()  # not open: it imports world.hfa
-    before = client.diagnostics.get(forager)
+    before = arrivals(client, forager)
     change(client, uri, text.replace("behavior RotateLeft;", "behavior TurnLeft;"))
     got = await published(client, forager, before)
     assert got and {d.code for d in got} == {"E202"}
     assert all("RotateLeft" in d.message for d in got)
-    before = client.diagnostics[forager]
+    before = arrivals(client, forager)
     change(client, uri, text)
     assert await published(client, forager, before) == []
     close(client, uri)

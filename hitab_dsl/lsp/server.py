@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import gc
 import logging
 import traceback
 from pathlib import Path
@@ -29,6 +30,9 @@ from hitab_dsl.lsp.workspace import Checker, Snapshot, absolute, library_of
 
 DEBOUNCE = 0.05
 """Seconds to wait after a change before checking: a burst of keystrokes is checked once."""
+
+IDLE_COLLECT = 2.0
+"""Seconds without a check after which the cyclic garbage collector runs (see ``collected``)."""
 
 log = logging.getLogger("hitab_dsl.lsp")
 
@@ -59,6 +63,7 @@ class HitabServer(LanguageServer):
         self.file_indexes: dict[Path, tuple[ParseResult, FileIndex]] = {}
         self.library_indexes: dict[Path, tuple[Snapshot, LibraryIndex]] = {}
         self.check_count = 0
+        self.collector: asyncio.Task[None] | None = None
 
     # ---- documents and paths -----------------------------------------------------------------
 
@@ -118,12 +123,35 @@ class HitabServer(LanguageServer):
             return None
         self.check_count += 1
         self.snapshots[snapshot.key] = snapshot
-        self.checked_versions[snapshot.key] = {u: d.version for u, d in docs.items()}
+        self.checked_versions[snapshot.key] = self.versions(snapshot.key)
         try:
             self.publish(snapshot)
         except Exception:
             self.internal_error(f"publishing diagnostics for {uri} failed")
+        self.collect_when_idle()
         return snapshot
+
+    def collect_when_idle(self) -> None:
+        """The server keeps every file's syntax tree: a full collection rescans them all (0.6 s
+        for 20,000 lines, measured), and one falling into a check doubled its time. So what a
+        check leaves is frozen (never rescanned), and the cyclic garbage of old checks is
+        collected once no check has run for ``IDLE_COLLECT`` seconds: while nobody types."""
+        gc.freeze()
+        if self.collector is not None:
+            self.collector.cancel()
+        try:
+            self.collector = asyncio.get_running_loop().create_task(self._collect_later())
+        except RuntimeError:  # no event loop (checked outside the server): collect as usual
+            gc.unfreeze()
+
+    async def _collect_later(self) -> None:
+        try:
+            await asyncio.sleep(IDLE_COLLECT)
+        except asyncio.CancelledError:
+            return
+        gc.unfreeze()
+        gc.collect()
+        gc.freeze()
 
     def internal_error(self, what: str) -> None:
         """Log the exception being handled, on stderr and in the editor's log (an Error
@@ -171,12 +199,15 @@ class HitabServer(LanguageServer):
                 return list(doc.source.split("\n"))
         return []
 
+    def versions(self, key: Path) -> dict[str, int | None]:
+        """The versions of the open documents of the library ``key``."""
+        return {u: d.version for u, d in self.documents().items() if self.key_of(u) == key}
+
     def fresh(self, uri: str) -> Snapshot | None:
         """The check of ``uri``'s library, redone first if a document changed since."""
         key = self.key_of(uri)
         snapshot = self.snapshots.get(key)
-        versions = {u: d.version for u, d in self.documents().items()}
-        if snapshot is None or self.checked_versions.get(key) != versions:
+        if snapshot is None or self.versions(key) != self.checked_versions.get(key):
             pending = self.pending.pop(key, None)
             if pending is not None:
                 pending.cancel()
@@ -266,8 +297,14 @@ def make_server() -> HitabServer:
         path = server.path_of(uri)
         if path.is_file():
             server.schedule(uri, 0)
-        else:
-            server.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(uri, []))
+            return
+        # Never saved: it is gone, and the files of its library are checked without it.
+        server.sent.pop(uri, None)
+        server.text_document_publish_diagnostics(lsp.PublishDiagnosticsParams(uri, []))
+        snapshot = server.snapshots.get(server.key_of(uri))
+        others = [p for p in snapshot.parsed if p != path and p.is_file()] if snapshot else []
+        if others:
+            server.schedule(server.uri_of(min(others)), 0)
 
     @server.feature(lsp.WORKSPACE_DID_CHANGE_WATCHED_FILES)
     @guarded(lambda: None)

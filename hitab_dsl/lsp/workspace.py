@@ -11,11 +11,13 @@ its parse, so one edit costs one file's parse plus the resolution of the library
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Iterator, Mapping
 
 from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.language.parser import ParseResult, parse_file
@@ -107,7 +109,10 @@ class Checker:
 
     def check(self, path: Path, buffers: Mapping[Path, str]) -> Snapshot:
         """Check the library that holds ``path``; ``buffers`` are the open files' texts."""
-        path = absolute(path)
+        with _collector_paused():
+            return self._check(absolute(path), buffers)
+
+    def _check(self, path: Path, buffers: Mapping[Path, str]) -> Snapshot:
         root, key = library_of(path)
         unsaved = {p: checkable_text(t) for p, t in buffers.items()}
         if root is not None:
@@ -138,3 +143,17 @@ class Checker:
             if result is not None and result.ast is not None:
                 return result
         return self.last_good.get(path)
+
+
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """A check allocates much and frees little until it is done, as a load does
+    (:func:`hitab_dsl.model.load_library` pauses the collector too); in a server that keeps
+    every file's syntax tree, each full collection would also rescan all of them."""
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
