@@ -47,7 +47,8 @@ SERVER = [sys.executable, "-m", "hitab_dsl.cli.main", "lsp"]
 
 def generate(folder: Path, lines: int) -> tuple[Path, int]:
     """A library of about ``lines`` lines in ``folder``; (the file to edit, lines written)."""
-    hfas = max(10, round((lines - 500) / 30.6))  # ~500 lines of world, controllers, layouts; ~30.6 an HFA
+    # About 500 lines of world, controllers and layouts, then about 30.6 lines per HFA.
+    hfas = max(10, round((lines - 500) / 30.6))
     validate_library.generate(folder, hfas=hfas, files=10)
     files = sorted(folder.glob("*.hfa"))
     total = sum(len(p.read_text(encoding="utf-8").splitlines()) for p in files)
@@ -55,30 +56,35 @@ def generate(folder: Path, lines: int) -> tuple[Path, int]:
     return (middle[len(middle) // 2] if middle else files[0]), total
 
 
-def make_client() -> LanguageClient:
+class Client(LanguageClient):
     """pytest-lsp's client, noting when each publication arrives and which version it checked
     (an empty diagnostics list is always the same object, so identity cannot tell them apart)."""
-    client = LanguageClient(converter_factory=default_converter)
-    client.arrived = {}  # type: ignore[attr-defined]  # uri -> (version, time)
 
-    def publish(client: LanguageClient, params: t.PublishDiagnosticsParams) -> None:
+    def __init__(self) -> None:
+        super().__init__(converter_factory=default_converter)
+        self.arrived: dict[str, tuple[int | None, float]] = {}  # uri -> (version, time)
+
+
+def make_client() -> Client:
+    client = Client()
+
+    def publish(client: Client, params: t.PublishDiagnosticsParams) -> None:
         client.diagnostics[params.uri] = params.diagnostics
-        client.arrived[params.uri] = (params.version, time.perf_counter())  # type: ignore[attr-defined]
+        client.arrived[params.uri] = (params.version, time.perf_counter())
 
     register_lsp_features(client, {**DEFAULT_CLIENT_FEATURES,
                                    t.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS: publish})
     return client
 
 
-async def wait_for(client: LanguageClient, uri: str, version: int,
-                   timeout: float = 120.0) -> float:
+async def wait_for(client: Client, uri: str, version: int, timeout: float = 120.0) -> float:
     """When diagnostics for ``version`` of ``uri`` arrived."""
     start = time.perf_counter()
-    while client.arrived.get(uri, (None, 0.0))[0] != version:  # type: ignore[attr-defined]
+    while client.arrived.get(uri, (None, 0.0))[0] != version:
         if time.perf_counter() - start > timeout:
             raise TimeoutError(f"no diagnostics for {uri} within {timeout} s")
         await asyncio.sleep(0.001)
-    return client.arrived[uri][1]  # type: ignore[attr-defined,no-any-return]
+    return client.arrived[uri][1]
 
 
 async def measure(path: Path, edits: int) -> tuple[float, list[float], int]:

@@ -16,6 +16,7 @@ import os
 import random
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -42,17 +43,23 @@ VERSIONS = itertools.count(1)
 """Document versions, unique across the module: a publication names the version it checked."""
 
 
-def make_client() -> LanguageClient:
-    """pytest-lsp's client, keeping the version each publication of diagnostics names."""
-    client = LanguageClient(converter_factory=default_converter)
-    client.checked = {}  # type: ignore[attr-defined]  # uri -> version of the last publication
-    client.sent = {}  # type: ignore[attr-defined]  # uri -> version of the last open or change
-    client.arrivals = {}  # type: ignore[attr-defined]  # uri -> publications received
+class Client(LanguageClient):
+    """pytest-lsp's client, keeping which version each publication of diagnostics checked."""
 
-    def publish(client: LanguageClient, params: t.PublishDiagnosticsParams) -> None:
+    def __init__(self) -> None:
+        super().__init__(converter_factory=default_converter)
+        self.checked: dict[str, int | None] = {}  # uri -> version of the last publication
+        self.sent: dict[str, int] = {}  # uri -> version of the last open or change
+        self.arrivals: dict[str, int] = {}  # uri -> publications received
+
+
+def make_client() -> Client:
+    client = Client()
+
+    def publish(client: Client, params: t.PublishDiagnosticsParams) -> None:
         client.diagnostics[params.uri] = params.diagnostics
-        client.checked[params.uri] = params.version  # type: ignore[attr-defined]
-        client.arrivals[params.uri] = client.arrivals.get(params.uri, 0) + 1  # type: ignore[attr-defined]
+        client.checked[params.uri] = params.version
+        client.arrivals[params.uri] = client.arrivals.get(params.uri, 0) + 1
 
     register_lsp_features(client, {**DEFAULT_CLIENT_FEATURES,
                                    t.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS: publish})
@@ -67,33 +74,33 @@ async def _until(test, what: str, timeout: float = 15.0) -> None:
         await asyncio.sleep(0.005)
 
 
-async def current(client: LanguageClient, uri: str) -> list[t.Diagnostic]:
+async def current(client: Client, uri: str) -> list[t.Diagnostic]:
     """The diagnostics of the open document ``uri`` as last opened or changed."""
-    await _until(lambda: client.checked.get(uri, -1) == client.sent[uri],  # type: ignore[attr-defined]
-                 f"diagnostics for version {client.sent[uri]} of {uri}")  # type: ignore[attr-defined]
+    await _until(lambda: client.checked.get(uri, -1) == client.sent[uri],
+                 f"diagnostics for version {client.sent[uri]} of {uri}")
     return list(client.diagnostics[uri])
 
 
-def arrivals(client: LanguageClient, uri: str) -> int:
-    return client.arrivals.get(uri, 0)  # type: ignore[attr-defined,no-any-return]
+def arrivals(client: Client, uri: str) -> int:
+    return client.arrivals.get(uri, 0)
 
 
-async def published(client: LanguageClient, uri: str, before: int = 0) -> list[t.Diagnostic]:
+async def published(client: Client, uri: str, before: int = 0) -> list[t.Diagnostic]:
     """Diagnostics of a file that is not open, after the ``before``-th publication for it."""
     await _until(lambda: arrivals(client, uri) > before, f"diagnostics for {uri}")
     return list(client.diagnostics[uri])
 
 
-def open_doc(client: LanguageClient, path: Path, text: str) -> str:
+def open_doc(client: Client, path: Path, text: str) -> str:
     uri = path.as_uri()
-    client.sent[uri] = version = next(VERSIONS)  # type: ignore[attr-defined]
+    client.sent[uri] = version = next(VERSIONS)
     client.text_document_did_open(t.DidOpenTextDocumentParams(
         t.TextDocumentItem(uri=uri, language_id="hfa", version=version, text=text)))
     return uri
 
 
-def change(client: LanguageClient, uri: str, text: str) -> None:
-    client.sent[uri] = version = next(VERSIONS)  # type: ignore[attr-defined]
+def change(client: Client, uri: str, text: str) -> None:
+    client.sent[uri] = version = next(VERSIONS)
     client.text_document_did_change(t.DidChangeTextDocumentParams(
         text_document=t.VersionedTextDocumentIdentifier(version=version, uri=uri),
         content_changes=[t.TextDocumentContentChangeWholeDocument(text=text)]))
@@ -110,7 +117,7 @@ def library(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest_lsp.fixture(scope="module", config=ClientServerConfig(
     server_command=[sys.executable, "-m", "hitab_dsl.cli.main", "lsp"],
     client_factory=make_client))
-async def client(lsp_client: LanguageClient, library: Path):
+async def client(lsp_client: Client, library: Path):
     await lsp_client.initialize_session(t.InitializeParams(
         capabilities=client_capabilities("visual-studio-code"), root_uri=library.as_uri()))
     yield
@@ -118,7 +125,7 @@ async def client(lsp_client: LanguageClient, library: Path):
 
 
 @pytest.fixture(autouse=True)
-def no_internal_errors(client: LanguageClient):
+def no_internal_errors(client: Client):
     """Fail any test during which the server logged an internal error."""
     seen = len(client.log_messages)
     yield
@@ -129,7 +136,7 @@ def no_internal_errors(client: LanguageClient):
 # ---- helpers ---------------------------------------------------------------------------------
 
 
-def close(client: LanguageClient, uri: str) -> None:
+def close(client: Client, uri: str) -> None:
     client.text_document_did_close(t.DidCloseTextDocumentParams(t.TextDocumentIdentifier(uri)))
 
 
@@ -166,7 +173,7 @@ def from_json(found: dict) -> tuple:
 
 
 async def test_open_and_change_give_the_validators_diagnostics(
-        client: LanguageClient, library: Path, tmp_path: Path,
+        client: Client, library: Path, tmp_path: Path,
         capsys: pytest.CaptureFixture[str]) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -196,7 +203,7 @@ async def test_open_and_change_give_the_validators_diagnostics(
     close(client, uri)
 
 
-async def test_a_change_rechecks_the_files_that_import_it(client: LanguageClient,
+async def test_a_change_rechecks_the_files_that_import_it(client: Client,
                                                           library: Path) -> None:
     world = library / "world.hfa"
     text = world.read_text(encoding="utf-8")
@@ -217,7 +224,7 @@ async def test_a_change_rechecks_the_files_that_import_it(client: LanguageClient
 # ---- navigation ------------------------------------------------------------------------------
 
 
-async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: LanguageClient,
+async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: Client,
                                                                     library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -242,7 +249,7 @@ async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: Lang
     close(client, uri)
 
 
-async def test_definition_across_files_and_of_an_import(client: LanguageClient,
+async def test_definition_across_files_and_of_an_import(client: Client,
                                                         library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -264,7 +271,7 @@ async def test_definition_across_files_and_of_an_import(client: LanguageClient,
     close(client, uri)
 
 
-async def references(client: LanguageClient, uri: str, at: t.Position) -> list[tuple[str, int]]:
+async def references(client: Client, uri: str, at: t.Position) -> list[tuple[str, int]]:
     found = await client.text_document_references_async(t.ReferenceParams(
         text_document=t.TextDocumentIdentifier(uri), position=at,
         context=t.ReferenceContext(include_declaration=True)))
@@ -272,7 +279,7 @@ async def references(client: LanguageClient, uri: str, at: t.Position) -> list[t
     return sorted((Path(loc.uri[len("file://"):]).name, loc.range.start.line) for loc in found)
 
 
-async def test_references_find_every_use_across_the_library(client: LanguageClient,
+async def test_references_find_every_use_across_the_library(client: Client,
                                                             library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -288,7 +295,7 @@ async def test_references_find_every_use_across_the_library(client: LanguageClie
     close(client, uri)
 
 
-async def test_references_follow_the_scopes(client: LanguageClient, library: Path) -> None:
+async def test_references_follow_the_scopes(client: Client, library: Path) -> None:
     """A controller's own `Goto` is not the agents' `Goto`; what a controller directs is its
     subordinates' behavior."""
     path = library / "controllers.hfa"
@@ -310,7 +317,7 @@ async def test_references_follow_the_scopes(client: LanguageClient, library: Pat
     close(client, uri)
 
 
-async def test_document_symbols_outline_the_file(client: LanguageClient, library: Path) -> None:
+async def test_document_symbols_outline_the_file(client: Client, library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
     uri = open_doc(client, path, text)
@@ -328,7 +335,7 @@ async def test_document_symbols_outline_the_file(client: LanguageClient, library
 # ---- completion --------------------------------------------------------------------------------
 
 
-async def completion_labels(client: LanguageClient, uri: str, at: t.Position) -> set[str]:
+async def completion_labels(client: Client, uri: str, at: t.Position) -> set[str]:
     result = await client.text_document_completion_async(t.CompletionParams(
         t.TextDocumentIdentifier(uri), at))
     assert result is not None
@@ -336,7 +343,7 @@ async def completion_labels(client: LanguageClient, uri: str, at: t.Position) ->
     return {item.label for item in items}
 
 
-async def test_completion_offers_the_names_valid_at_the_cursor(client: LanguageClient,
+async def test_completion_offers_the_names_valid_at_the_cursor(client: Client,
                                                                library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -359,7 +366,7 @@ async def test_completion_offers_the_names_valid_at_the_cursor(client: LanguageC
     close(client, uri)
 
 
-async def test_completion_in_a_half_typed_file(client: LanguageClient, library: Path) -> None:
+async def test_completion_in_a_half_typed_file(client: Client, library: Path) -> None:
     path = library / "scratch.hfa"
     text = 'import "world.hfa";\n\nhfa Fetch(T: target) {\n    features d = DistanceTo(T);\n'
     uri = open_doc(client, path, text)
@@ -383,7 +390,7 @@ async def test_completion_in_a_half_typed_file(client: LanguageClient, library: 
 # ---- formatting and quick fixes ----------------------------------------------------------------
 
 
-async def test_formatting_is_hitab_fmt(client: LanguageClient, library: Path) -> None:
+async def test_formatting_is_hitab_fmt(client: Client, library: Path) -> None:
     path = library / "messy.hfa"
     messy = 'import "world.hfa";\nhfa   Spin{start state S:RotateLeft;   // turn\n}\n'
     uri = open_doc(client, path, messy)
@@ -400,7 +407,7 @@ async def test_formatting_is_hitab_fmt(client: LanguageClient, library: Path) ->
     close(client, uri)
 
 
-async def test_code_action_applies_the_one_fix_a_hint_names(client: LanguageClient,
+async def test_code_action_applies_the_one_fix_a_hint_names(client: Client,
                                                              library: Path) -> None:
     path = library / "forager.hfa"
     text = path.read_text(encoding="utf-8")
@@ -435,7 +442,7 @@ async def test_code_action_applies_the_one_fix_a_hint_names(client: LanguageClie
     close(client, uri)
 
 
-async def test_code_action_adds_a_missing_import(client: LanguageClient, library: Path) -> None:
+async def test_code_action_adds_a_missing_import(client: Client, library: Path) -> None:
     path = library / "noimport.hfa"
     text = "hfa Spin {\n    start state S: RotateLeft;\n}\n"
     uri = open_doc(client, path, text)
@@ -477,7 +484,7 @@ def _bad_inputs() -> list[tuple[str, object, str, str, str | None]]:
     return out
 
 
-async def test_every_bad_input_gives_its_diagnostic(client: LanguageClient,
+async def test_every_bad_input_gives_its_diagnostic(client: Client,
                                                     tmp_path: Path) -> None:
     cases = _bad_inputs()
     assert len(cases) > 100
@@ -521,7 +528,7 @@ async def test_every_bad_input_gives_its_diagnostic(client: LanguageClient,
     assert not failures, "\n".join(failures)
 
 
-async def test_random_edits_never_kill_the_server(client: LanguageClient, library: Path,
+async def test_random_edits_never_kill_the_server(client: Client, library: Path,
                                                   capsys: pytest.CaptureFixture[str],
                                                   tmp_path: Path) -> None:
     path = library / "forager.hfa"
@@ -572,11 +579,17 @@ async def test_hitab_lsp_is_in_the_cli() -> None:
 
     result = CliRunner().invoke(cli, ["lsp", "--help"])
     assert result.exit_code == 0 and "language server" in result.output
+    # Without pygls: one line saying what to install, exit 1, no traceback.
+    missing = subprocess.run([sys.executable, "-c", "import sys; sys.modules['pygls'] = None; "
+                              "from hitab_dsl.cli.main import main; sys.exit(main(['lsp']))"],
+                             capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    assert missing.returncode == 1, missing.stderr
+    assert "hitab_dsl[lsp]" in missing.stderr and "Traceback" not in missing.stderr
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
 async def test_a_fifo_in_the_library_folder_does_not_hang_the_server(
-        client: LanguageClient, tmp_path: Path) -> None:
+        client: Client, tmp_path: Path) -> None:
     os.mkfifo(tmp_path / "pipe.hfa")
     uri = open_doc(client, tmp_path / "a.hfa", "behavior F;\n")
     await current(client, uri)

@@ -126,3 +126,12 @@ def test_wheel_installs_and_validates_the_library_outside_the_tree(tmp_path: Pat
     _check(_run([hitab, "validate", copied], tmp_path), "hitab validate the copied examples")
     refused = _run([hitab, "examples", copied], tmp_path)
     assert refused.returncode == 1 and "not empty" in refused.stderr
+
+    # The wheel registers the .hfa lexer with Pygments (the `pygments.lexers` entry point),
+    # and the installed `hitab lsp` starts (it answers --help; the server itself: test_lsp.py).
+    lexer = _run([python, "-c", "from pygments.lexers import get_lexer_by_name; "
+                  "import sys; lexer = get_lexer_by_name('hfa'); "
+                  "print(sys.modules[type(lexer).__module__].__file__)"], tmp_path)
+    _check(lexer, "get_lexer_by_name('hfa') in the new venv")
+    assert Path(lexer.stdout.strip()).resolve().is_relative_to(site_packages[0].resolve())
+    _check(_run([hitab, "lsp", "--help"], tmp_path), "hitab lsp --help (installed wheel)")

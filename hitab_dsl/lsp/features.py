@@ -17,6 +17,8 @@ from lsprotocol import types as lsp
 from hitab_dsl.diagnostics import Diagnostic, Span
 from hitab_dsl.language import ast
 from hitab_dsl.language.fmt import format_ast
+# The parser's own reckoning of the blocks open at a place (what "file ended inside hfa `X`"
+# uses): the completion context of half-typed text, without a second parser.
 from hitab_dsl.language.parser import _open_blocks, parse_text
 from hitab_dsl.lsp.index import FileIndex, LibraryIndex, Symbol
 from hitab_dsl.model import model as m
@@ -239,7 +241,7 @@ CONTEXT_KINDS: dict[str, tuple[str, ...]] = {
 
 
 def completions(text: str, line: int, column: int, index: LibraryIndex | None,
-                file_index: FileIndex | None, folder: Path | None) -> list[lsp.CompletionItem]:
+                folder: Path | None) -> list[lsp.CompletionItem]:
     """Names (and keywords) that fit at 1-based (line, column)."""
     context, blocks = completion_context(text, line, column)
     items: dict[str, lsp.CompletionItem] = {}
@@ -275,7 +277,7 @@ def completions(text: str, line: int, column: int, index: LibraryIndex | None,
             items.setdefault(name, lsp.CompletionItem(name, kind=_COMPLETION_KIND.get(kind)))
     if index is None:
         return list(items.values())
-    hfa, controller = _enclosing(blocks, file_index, line)
+    hfa, controller = _enclosing(blocks)
     for symbol in _visible(index, hfa, controller):
         if symbol.kind in kinds and symbol.name not in items:
             items[symbol.name] = lsp.CompletionItem(
@@ -304,8 +306,7 @@ def _typed_names(text: str, blocks: list[tuple[str, str, int]], line: int,
     return found
 
 
-def _enclosing(blocks: list[tuple[str, str, int]], file_index: FileIndex | None,
-               line: int) -> tuple[str | None, str | None]:
+def _enclosing(blocks: list[tuple[str, str, int]]) -> tuple[str | None, str | None]:
     """The container keys of the HFA and controller open at the cursor."""
     controller = next((name for kind, name, _ in blocks if kind == "controller" and name), None)
     hfa = next((name for kind, name, _ in blocks if kind == "hfa" and name), None)
@@ -347,8 +348,9 @@ def document_symbols(file_index: FileIndex, lines: Sequence[str]) -> list[lsp.Do
         name = span_range(symbol.span, lines)
         if not _contains(whole, name):
             whole = name
-        entry = lsp.DocumentSymbol(symbol.name, _SYMBOL_KIND.get(symbol.kind, lsp.SymbolKind.Object),
-                                   whole, name, detail=symbol.detail, children=[])
+        kind = _SYMBOL_KIND.get(symbol.kind, lsp.SymbolKind.Object)
+        entry = lsp.DocumentSymbol(symbol.name, kind, whole, name, detail=symbol.detail,
+                                   children=[])
         made.append((symbol, entry))
         key = symbol.qualified if symbol.kind in ("hfa", "controller") else None
         if key is not None:

@@ -306,14 +306,6 @@ def make_server() -> HitabServer:
         if others:
             server.schedule(server.uri_of(min(others)), 0)
 
-    @server.feature(lsp.WORKSPACE_DID_CHANGE_WATCHED_FILES)
-    @guarded(lambda: None)
-    def watched(params: lsp.DidChangeWatchedFilesParams) -> None:
-        for key, snapshot in list(server.snapshots.items()):
-            changed = {server.path_of(c.uri) for c in params.changes}
-            if any(p.parent == snapshot.root or p in snapshot.parsed for p in changed):
-                server.check(server.uri_of(min(snapshot.parsed) if snapshot.parsed else key))
-
     @server.feature(lsp.TEXT_DOCUMENT_HOVER)
     @guarded(lambda: None)
     def hover(params: lsp.HoverParams) -> lsp.Hover | None:
@@ -370,15 +362,15 @@ def make_server() -> HitabServer:
         return found
 
     @server.feature(lsp.TEXT_DOCUMENT_COMPLETION,
-                    lsp.CompletionOptions(trigger_characters=[":", "(", ",", ">", '"', " "]))
+                    lsp.CompletionOptions(trigger_characters=[":", "(", ",", ">", '"']))
     @guarded(lambda: None)
     def completion(params: lsp.CompletionParams) -> lsp.CompletionList | None:
         uri = params.text_document.uri
-        snapshot, index, file_index, line, column = server.at(uri, params.position)
+        _, index, _, line, column = server.at(uri, params.position)
         doc = server.workspace.get_text_document(uri)
         path = server.path_of(uri)
         folder = path.parent if path.parent.is_dir() else None
-        items = features.completions(doc.source, line, column, index, file_index, folder)
+        items = features.completions(doc.source, line, column, index, folder)
         return lsp.CompletionList(is_incomplete=False, items=items)
 
     @server.feature(lsp.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
