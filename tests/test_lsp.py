@@ -249,6 +249,69 @@ async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: Clie
     close(client, uri)
 
 
+async def test_hover_on_a_target_shows_the_comment_after_it(client: Client,
+                                                            library: Path) -> None:
+    path = library / "forager.hfa"
+    text = path.read_text(encoding="utf-8")
+    uri = open_doc(client, path, text)
+    hover = await client.text_document_hover_async(t.HoverParams(
+        t.TextDocumentIdentifier(uri), position(text, "Goto(Deposit)", 6)))
+    assert hover is not None
+    assert "target Deposit;" in hover.contents.value
+    assert "the known collection point" in hover.contents.value  # `target Deposit;  // ...`
+    close(client, uri)
+
+
+async def test_positions_count_utf16_code_units(client: Client, library: Path) -> None:
+    """LSP's default encoding: an emoji before a name is two code units, not one character."""
+    path = library / "emoji.hfa"
+    prefix = 'import "world.hfa";\nhfa Smile {\n    start state S: /* 😀😀 */ '
+    text = prefix + "Forwrd;\n}\n"
+    uri = open_doc(client, path, text)
+    (diagnostic,) = await current(client, uri)
+    before = prefix.split("\n")[-1]
+    start = len(before.encode("utf-16-le")) // 2
+    assert len(before) == start - 2  # the two emoji count twice
+    assert diagnostic.range.start == t.Position(2, start)
+    assert diagnostic.range.end == t.Position(2, start + len("Forwrd"))
+    change(client, uri, prefix + "Forward;\n}\n")
+    assert await current(client, uri) == []
+    hover = await client.text_document_hover_async(t.HoverParams(
+        t.TextDocumentIdentifier(uri), t.Position(2, start + 3)))
+    assert hover is not None and "behavior Forward;" in hover.contents.value
+    assert hover.range == t.Range(t.Position(2, start), t.Position(2, start + len("Forward")))
+    close(client, uri)
+
+
+async def test_a_client_that_counts_utf8_gets_utf8_positions(library: Path) -> None:
+    """A client may offer UTF-8 positions (Neovim does); the server then counts bytes."""
+    other = make_client()
+    await other.start_io(sys.executable, "-m", "hitab_dsl.cli.main", "lsp")
+    try:
+        capabilities = client_capabilities("visual-studio-code")
+        capabilities.general = t.GeneralClientCapabilities(
+            position_encodings=[t.PositionEncodingKind.Utf8])
+        reply = await other.initialize_session(t.InitializeParams(
+            capabilities=capabilities, root_uri=library.as_uri()))
+        assert reply.capabilities.position_encoding == t.PositionEncodingKind.Utf8
+        prefix = 'import "world.hfa";\nhfa Smile {\n    start state S: /* é😀 */ '
+        uri = open_doc(other, library / "emoji8.hfa", prefix + "Forwrd;\n}\n")
+        (diagnostic,) = await current(other, uri)
+        start = len(prefix.split("\n")[-1].encode("utf-8"))
+        assert diagnostic.range.start == t.Position(2, start)
+        change(other, uri, prefix + "Forward;\n}\n")
+        assert await current(other, uri) == []
+        hover = await other.text_document_hover_async(t.HoverParams(
+            t.TextDocumentIdentifier(uri), t.Position(2, start + 2)))
+        assert hover is not None and "behavior Forward;" in hover.contents.value
+        assert hover.range == t.Range(t.Position(2, start), t.Position(2, start + 7))
+        errors = [m for m in other.log_messages if m.type == t.MessageType.Error]
+        assert not errors
+        await other.shutdown_session()
+    finally:
+        await other.stop()
+
+
 async def test_definition_across_files_and_of_an_import(client: Client,
                                                         library: Path) -> None:
     path = library / "forager.hfa"
@@ -363,6 +426,19 @@ async def test_completion_offers_the_names_valid_at_the_cursor(client: Client,
     # After `->`: the HFA's states only.
     labels = await completion_labels(client, uri, position(text, "-> TurnLeft", 3))
     assert labels == {"Ahead", "TurnLeft", "TurnRight"}
+    close(client, uri)
+
+
+async def test_completion_in_a_layout(client: Client, library: Path) -> None:
+    path = library / "layouts.hfa"
+    text = path.read_text(encoding="utf-8")
+    uri = open_doc(client, path, text)
+    # `level N: ` names an agent kind or a controller.
+    labels = await completion_labels(client, uri, position(text, "level 1: ForageL1", 9))
+    assert {"Forager", "ForageL1", "ForageLN"} <= labels and "Forage" not in labels
+    # A controller's level runs one of the controller's own HFAs.
+    labels = await completion_labels(client, uri, position(text, "runs ControlForage", 5))
+    assert {"ControlForage", "ControlForageTrained"} <= labels
     close(client, uri)
 
 

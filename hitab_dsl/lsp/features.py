@@ -1,9 +1,11 @@
 """What the editor asks, answered from a checked library: diagnostics as LSP sees them, hover,
 definition, references, completion, the outline, formatting and quick fixes.
 
-Positions: LSP counts lines from 0 and characters in UTF-16 code units; spans count both from
-1, characters in code points. :func:`to_column` and :func:`to_position` convert with the line's
-text, so a comment with an emoji before a name does not shift what is found.
+Positions: LSP counts lines from 0 and characters in the code units the client and server
+agreed on (UTF-16 unless the client offered another); spans count both from 1, characters in
+code points. :func:`to_column` and :func:`to_character` convert with the line's text and a
+``units`` function (how many code units a string takes), so a comment with an emoji before a
+name does not shift what is found.
 """
 
 from __future__ import annotations
@@ -25,34 +27,43 @@ from hitab_dsl.model import model as m
 
 SOURCE = "hitab"
 
+Units = Callable[[str], int]
+"""How many of the position encoding's code units a string takes."""
+
+
+def utf16_units(text: str) -> int:
+    """LSP's default encoding: characters beyond the Basic Multilingual Plane take two."""
+    return len(text) + sum(1 for c in text if ord(c) > 0xFFFF)
+
+
 # ---- positions -----------------------------------------------------------------------------
 
 
-def to_column(line_text: str, character: int) -> int:
-    """The 1-based code-point column of a UTF-16 ``character`` offset into ``line_text``."""
-    units = 0
+def to_column(line_text: str, character: int, units: Units = utf16_units) -> int:
+    """The 1-based code-point column of the ``character``-th code unit of ``line_text``."""
+    count = 0
     for index, char in enumerate(line_text):
-        if units >= character:
+        if count >= character:
             return index + 1
-        units += 2 if ord(char) > 0xFFFF else 1
+        count += units(char)
     return len(line_text) + 1
 
 
-def to_character(line_text: str, column: int) -> int:
-    """The UTF-16 offset of a 1-based code-point ``column`` of ``line_text``."""
+def to_character(line_text: str, column: int, units: Units = utf16_units) -> int:
+    """The code-unit offset of the 1-based code-point ``column`` of ``line_text`` (a column
+    past the end counts one unit a column, as for the end of a span at the line's end)."""
     before = line_text[: max(0, column - 1)]
-    return len(before) + sum(1 for c in before if ord(c) > 0xFFFF) + max(
-        0, column - 1 - len(line_text))
+    return units(before) + max(0, column - 1 - len(line_text))
 
 
-def span_range(span: Span, lines: Sequence[str]) -> lsp.Range:
+def span_range(span: Span, lines: Sequence[str], units: Units = utf16_units) -> lsp.Range:
     """The LSP range of ``span`` (a span of line 0, a whole-file diagnostic: the first line)."""
     if span.line <= 0:
         return lsp.Range(lsp.Position(0, 0), lsp.Position(0, 0))
 
     def position(line: int, column: int) -> lsp.Position:
         text = lines[line - 1] if 0 < line <= len(lines) else ""
-        return lsp.Position(line - 1, to_character(text, column))
+        return lsp.Position(line - 1, to_character(text, column, units))
 
     start = position(span.line, span.column)
     end_line, end_column = (span.end_line, span.end_column) if span.end_line else (
@@ -67,16 +78,16 @@ def span_range(span: Span, lines: Sequence[str]) -> lsp.Range:
 
 
 def to_lsp_diagnostic(diagnostic: Diagnostic, lines: Sequence[str],
-                      uri_of: Callable[[str], str], lines_of: Callable[[str], Sequence[str]]
-                      ) -> lsp.Diagnostic:
+                      uri_of: Callable[[str], str], lines_of: Callable[[str], Sequence[str]],
+                      units: Units = utf16_units) -> lsp.Diagnostic:
     """The validator's diagnostic as the editor shows it: same code, range and message, the
     hint on a line of its own (and in ``data``, for the quick fix), related notes linked."""
     message = diagnostic.message + (f"\nhint: {diagnostic.hint}" if diagnostic.hint else "")
     related = [lsp.DiagnosticRelatedInformation(
-        lsp.Location(uri_of(r.path), span_range(r.span, lines_of(r.path))), r.message)
+        lsp.Location(uri_of(r.path), span_range(r.span, lines_of(r.path), units)), r.message)
         for r in diagnostic.related]
     return lsp.Diagnostic(
-        range=span_range(diagnostic.span, lines), message=message,
+        range=span_range(diagnostic.span, lines, units), message=message,
         severity=lsp.DiagnosticSeverity.Error if diagnostic.is_error
         else lsp.DiagnosticSeverity.Warning,
         code=diagnostic.code, source=SOURCE, related_information=related or None,
@@ -182,17 +193,18 @@ _COMPLETION_KIND = {"behavior": lsp.CompletionItemKind.Function,
                     "layout": lsp.CompletionItemKind.Module}
 
 
-def completion_context(text: str, line: int, column: int) -> tuple[str, list[tuple[str, str, int]]]:
+Blocks = list[tuple[str, str, int]]
+"""Blocks open at a place, outermost first: (keyword, name, line)."""
+
+
+def completion_context(text: str, line: int, column: int) -> tuple[str, Blocks]:
     """What kind of name belongs at 1-based (line, column): a key of :data:`CONTEXT_KINDS`, and
     the blocks open there (the parser's own reckoning for "file ended inside ...")."""
     lines = text.split("\n")
     current = lines[line - 1][: column - 1] if 0 < line <= len(lines) else ""
     offset = sum(len(x) + 1 for x in lines[: line - 1]) + len(current)
     blocks = _open_blocks(text, offset)
-    # The statement so far: from the last `;`, `{` or `}` before the cursor.
-    before = text[:offset]
-    cut = max(before.rfind(";"), before.rfind("{"), before.rfind("}"))
-    statement = re.sub(r"\s+", " ", before[cut + 1:]).lstrip()
+    statement = _statement(text, line, column)
     opened = blocks[-1][0] if blocks else None
     if re.search(r'\bimport\s+"[^"]*$', current):
         return "import", blocks
@@ -226,6 +238,15 @@ def completion_context(text: str, line: int, column: int) -> tuple[str, list[tup
     if opened is None:
         return "top", blocks
     return "any", blocks
+
+
+def _statement(text: str, line: int, column: int) -> str:
+    """The statement so far: from the last `;`, `{` or `}` before the cursor, spaces folded."""
+    lines = text.split("\n")
+    current = lines[line - 1][: column - 1] if 0 < line <= len(lines) else ""
+    before = "\n".join(lines[: line - 1] + [current])
+    cut = max(before.rfind(";"), before.rfind("{"), before.rfind("}"))
+    return re.sub(r"\s+", " ", before[cut + 1:]).lstrip()
 
 
 CONTEXT_KINDS: dict[str, tuple[str, ...]] = {
@@ -278,6 +299,9 @@ def completions(text: str, line: int, column: int, index: LibraryIndex | None,
     if index is None:
         return list(items.values())
     hfa, controller = _enclosing(blocks)
+    runs = re.search(r"\blevel\s+\d+\s*:\s*(\w+)\s+runs\s+\w*$", _statement(text, line, column))
+    if context == "behavior" and runs is not None and runs.group(1) in index.subordinates:
+        controller = runs.group(1)  # a controller's level runs one of its own HFAs
     for symbol in _visible(index, hfa, controller):
         if symbol.kind in kinds and symbol.name not in items:
             items[symbol.name] = lsp.CompletionItem(
@@ -286,8 +310,7 @@ def completions(text: str, line: int, column: int, index: LibraryIndex | None,
     return list(items.values())
 
 
-def _typed_names(text: str, blocks: list[tuple[str, str, int]], line: int,
-                 column: int) -> list[tuple[str, str]]:
+def _typed_names(text: str, blocks: Blocks, line: int, column: int) -> list[tuple[str, str]]:
     """(name, kind) of the states, aliases and parameters of the HFA open at the cursor, read
     off the text as typed so far: while a file is half typed it does not parse, and these are
     the names it is declaring."""
@@ -306,7 +329,7 @@ def _typed_names(text: str, blocks: list[tuple[str, str, int]], line: int,
     return found
 
 
-def _enclosing(blocks: list[tuple[str, str, int]]) -> tuple[str | None, str | None]:
+def _enclosing(blocks: Blocks) -> tuple[str | None, str | None]:
     """The container keys of the HFA and controller open at the cursor."""
     controller = next((name for kind, name, _ in blocks if kind == "controller" and name), None)
     hfa = next((name for kind, name, _ in blocks if kind == "hfa" and name), None)
@@ -336,7 +359,8 @@ _SYMBOL_KIND = {"behavior": lsp.SymbolKind.Function, "hfa": lsp.SymbolKind.Class
                 "alias": lsp.SymbolKind.Variable}
 
 
-def document_symbols(file_index: FileIndex, lines: Sequence[str]) -> list[lsp.DocumentSymbol]:
+def document_symbols(file_index: FileIndex, lines: Sequence[str],
+                     units: Units = utf16_units) -> list[lsp.DocumentSymbol]:
     """The outline: top-level declarations, an HFA's parameters, aliases and states under it,
     a controller's features, targets and HFAs under it."""
     out: list[lsp.DocumentSymbol] = []
@@ -344,8 +368,8 @@ def document_symbols(file_index: FileIndex, lines: Sequence[str]) -> list[lsp.Do
     made: list[tuple[Symbol, lsp.DocumentSymbol]] = []
     for symbol in file_index.symbols:
         node_span = getattr(symbol.node, "span", symbol.span)
-        whole = span_range(node_span if node_span.line else symbol.span, lines)
-        name = span_range(symbol.span, lines)
+        whole = span_range(node_span if node_span.line else symbol.span, lines, units)
+        name = span_range(symbol.span, lines, units)
         if not _contains(whole, name):
             whole = name
         kind = _SYMBOL_KIND.get(symbol.kind, lsp.SymbolKind.Object)
@@ -371,7 +395,7 @@ def _contains(outer: lsp.Range, inner: lsp.Range) -> bool:
 # ---- formatting and quick fixes ------------------------------------------------------------
 
 
-def formatting(text: str) -> list[lsp.TextEdit]:
+def formatting(text: str, units: Units = utf16_units) -> list[lsp.TextEdit]:
     """One edit that replaces the text by its canonical form (``hitab fmt``); none when the text
     does not parse (a formatter never guesses at broken code) or is already canonical."""
     result = parse_text(text)
@@ -381,7 +405,7 @@ def formatting(text: str) -> list[lsp.TextEdit]:
     if formatted == text:
         return []
     lines = text.split("\n")
-    end = lsp.Position(len(lines) - 1, to_character(lines[-1], len(lines[-1]) + 1))
+    end = lsp.Position(len(lines) - 1, units(lines[-1]))
     return [lsp.TextEdit(lsp.Range(lsp.Position(0, 0), end), formatted)]
 
 
@@ -430,4 +454,5 @@ def _import_line(text: str) -> int:
 
 
 __all__ = ["code_actions", "completions", "document_symbols", "formatting",
-           "hover_text", "span_range", "to_column", "to_character", "to_lsp_diagnostic"]
+           "hover_text", "span_range", "to_column", "to_character", "to_lsp_diagnostic",
+           "utf16_units"]

@@ -89,6 +89,10 @@ class HitabServer(LanguageServer):
                 return uri
         return from_fs_path(str(path)) or path.as_uri()
 
+    def units(self, text: str) -> int:
+        """Code units of ``text`` in the position encoding agreed with the client."""
+        return int(self.workspace.position_codec.client_num_units(text))
+
     def key_of(self, uri: str) -> Path:
         return library_of(self.path_of(uri))[1]
 
@@ -179,7 +183,7 @@ class HitabServer(LanguageServer):
             lines = self.lines_of(path, snapshot)
             converted = [features.to_lsp_diagnostic(
                 d, lines, lambda p: self.uri_of(absolute(p)),
-                lambda p: self.lines_of(absolute(p), snapshot)) for d in found]
+                lambda p: self.lines_of(absolute(p), snapshot), self.units) for d in found]
             self.text_document_publish_diagnostics(
                 lsp.PublishDiagnosticsParams(uri, converted, version=version))
         self.published[snapshot.key] = set(uris)
@@ -240,7 +244,7 @@ class HitabServer(LanguageServer):
         lines = doc.source.split("\n")
         line = position.line + 1
         text = lines[position.line] if 0 <= position.line < len(lines) else ""
-        column = features.to_column(text, position.character)
+        column = features.to_column(text, position.character, self.units)
         if snapshot is None:
             return None, None, None, line, column
         index = self.index(snapshot)
@@ -318,8 +322,9 @@ def make_server() -> HitabServer:
         if symbol is None or occurrence is None:
             return None
         lines = server.lines_of(server.path_of(params.text_document.uri), snapshot)
-        return lsp.Hover(lsp.MarkupContent(lsp.MarkupKind.Markdown, features.hover_text(
-            symbol, snapshot.library, snapshot.root)), features.span_range(occurrence.span, lines))
+        text = features.hover_text(symbol, snapshot.library, snapshot.root)
+        return lsp.Hover(lsp.MarkupContent(lsp.MarkupKind.Markdown, text),
+                         features.span_range(occurrence.span, lines, server.units))
 
     @server.feature(lsp.TEXT_DOCUMENT_DEFINITION)
     @guarded(lambda: None)
@@ -340,7 +345,7 @@ def make_server() -> HitabServer:
         if symbol is None:
             return None
         return [lsp.Location(server.uri_of(symbol.path), features.span_range(
-            symbol.span, server.lines_of(symbol.path, snapshot)))]
+            symbol.span, server.lines_of(symbol.path, snapshot), server.units))]
 
     @server.feature(lsp.TEXT_DOCUMENT_REFERENCES)
     @guarded(lambda: None)
@@ -358,7 +363,7 @@ def make_server() -> HitabServer:
             if use.role == "declaration" and not params.context.include_declaration:
                 continue
             found.append(lsp.Location(server.uri_of(path), features.span_range(
-                use.span, server.lines_of(path, snapshot))))
+                use.span, server.lines_of(path, snapshot), server.units)))
         return found
 
     @server.feature(lsp.TEXT_DOCUMENT_COMPLETION,
@@ -385,13 +390,13 @@ def make_server() -> HitabServer:
             return []
         result = server.checker.syntax_tree(path, snapshot)
         lines = result.text.split("\n") if result is not None else []
-        return features.document_symbols(file_index, lines)
+        return features.document_symbols(file_index, lines, server.units)
 
     @server.feature(lsp.TEXT_DOCUMENT_FORMATTING)
     @guarded(lambda: [])
     def formatting(params: lsp.DocumentFormattingParams) -> list[lsp.TextEdit]:
         doc = server.workspace.get_text_document(params.text_document.uri)
-        return features.formatting(doc.source)
+        return features.formatting(doc.source, server.units)
 
     @server.feature(lsp.TEXT_DOCUMENT_CODE_ACTION,
                     lsp.CodeActionOptions(code_action_kinds=[lsp.CodeActionKind.QuickFix]))
