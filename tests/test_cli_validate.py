@@ -167,6 +167,16 @@ def test_hostile_files_exit_1_without_traceback(tmp_path: Path,
             json.loads(out)["diagnostics"][0]["code"] == code
 
 
+def test_a_symlink_loop_inside_a_library_folder_is_e401_not_a_traceback(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Found by the language server's tests: naming the folder (not the loop) crashed.
+    write(tmp_path, "a.hfa", b"behavior F;\n")
+    (tmp_path / "loop.hfa").symlink_to(tmp_path / "loop.hfa")
+    status, out, err = run(capsys, str(tmp_path))
+    assert status == 1 and "Traceback" not in out + err
+    assert "loop.hfa: error[E401]: cannot read file: it is a symlink loop" in err
+
+
 def test_library_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "lib").mkdir()
     write(tmp_path / "lib", "a.hfa", "behavior Go;\n")

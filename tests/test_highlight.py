@@ -78,3 +78,17 @@ def test_the_lexer_imports_nothing_heavy() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True)
     assert result.stdout.strip() == "[]"
+
+
+def test_a_notebook_markdown_cell_highlights_hfa_when_exported() -> None:
+    """nbconvert (HTML export, and the site builders built on it) highlights ```hfa blocks of
+    Markdown cells with this lexer."""
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    notebook = nbformat.v4.new_notebook()
+    notebook.cells.append(nbformat.v4.new_markdown_cell(
+        "```hfa\nhfa Wander { start state S: Forward; }\n```\n"))
+    html, _ = HTMLExporter().from_notebook_node(notebook)
+    assert '<span class="kd">hfa</span><span class="w"> </span><span class="nc">Wander</span>' \
+        in html

@@ -664,11 +664,17 @@ async def test_hitab_lsp_is_in_the_cli() -> None:
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
-async def test_a_fifo_in_the_library_folder_does_not_hang_the_server(
+async def test_a_fifo_or_a_symlink_loop_in_the_folder_does_not_hang_the_server(
         client: Client, tmp_path: Path) -> None:
     os.mkfifo(tmp_path / "pipe.hfa")
+    (tmp_path / "loop.hfa").symlink_to(tmp_path / "loop.hfa")
+    (tmp_path / "folder.hfa").mkdir()
     uri = open_doc(client, tmp_path / "a.hfa", "behavior F;\n")
     await current(client, uri)
     pipe = await published(client, (tmp_path / "pipe.hfa").as_uri())
     assert [d.code for d in pipe] == ["E401"] and "FIFO" in pipe[0].message
+    loop = await published(client, (tmp_path / "loop.hfa").as_uri())
+    assert [d.code for d in loop] == ["E401"] and "symlink loop" in loop[0].message
+    folder = await published(client, (tmp_path / "folder.hfa").as_uri())
+    assert [d.code for d in folder] == ["E401"] and "directory" in folder[0].message
     close(client, uri)

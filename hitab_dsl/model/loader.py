@@ -48,12 +48,21 @@ class LoadedFiles:
 
 def display_path(path: Path) -> str:
     """Paths in diagnostics: relative to the working directory when below it."""
-    resolved = path.resolve()
+    resolved = _real(path)
     try:
         return os.path.relpath(resolved, Path.cwd()) if resolved.is_relative_to(Path.cwd()) \
             else str(resolved)
     except ValueError:
         return str(resolved)
+
+
+def _real(path: Path) -> Path:
+    """``path`` with symlinks resolved; a symlink loop is kept as written (absolute), and
+    reading it then says what it is (E401), rather than ``resolve`` raising."""
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):
+        return Path(os.path.abspath(path))
 
 
 def _hidden(path: Path, below: Path) -> bool:
@@ -100,7 +109,7 @@ def load_files(root: Path | None, starts: list[Path],
             "E408", "no .hfa files in this directory", display_path(root),
             hint="a library is a directory of .hfa files"))
         return loaded
-    texts = {Path(p).resolve(): t for p, t in (unsaved or {}).items()}
+    texts = {_real(Path(p)): t for p, t in (unsaved or {}).items()}
     real_root = root.resolve() if root is not None else None
     if root is not None:
         _refuse_unsafe_files(root, loaded.diagnostics)
@@ -117,7 +126,7 @@ def load_files(root: Path | None, starts: list[Path],
         shown = display_path(path)
         if shown in loaded.parsed:
             continue
-        result = parse(path, text=texts.get(path.resolve()))
+        result = parse(path, text=texts.get(_real(path)))
         loaded.parsed[shown] = result
         loaded.diagnostics.extend(result.diagnostics)
         loaded.imports[shown] = []
@@ -133,7 +142,7 @@ def load_files(root: Path | None, starts: list[Path],
                                                      refusal[1]))
                 continue
             target = (path.parent / item.path)
-            if not target.is_file() and target.resolve() not in texts:
+            if not target.is_file() and _real(target) not in texts:
                 near = [p.name for p in hfa_files(path.parent)]
                 hint = "imports are paths relative to the importing file"
                 if near:
