@@ -678,3 +678,39 @@ async def test_a_fifo_or_a_symlink_loop_in_the_folder_does_not_hang_the_server(
     folder = await published(client, (tmp_path / "folder.hfa").as_uri())
     assert [d.code for d in folder] == ["E401"] and "directory" in folder[0].message
     close(client, uri)
+
+
+async def test_ctrl_c_sigterm_and_a_closed_stdin_end_the_server_cleanly() -> None:
+    """As every command (BAD-INPUTS 54): Ctrl-C exits 130, SIGTERM 143, within a second or two,
+    one line and no traceback; the editor closing stdin ends it with 0."""
+    import signal
+
+    started = [subprocess.Popen([sys.executable, "-m", "hitab_dsl.cli.main", "lsp"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE) for _ in range(3)]
+    for process in started:  # serving: it answered `initialize` (a signal in start-up is the CLI's)
+        assert process.stdin is not None and process.stdout is not None
+        body = json.dumps({"jsonrpc": "2.0", "id": 1, "method": "initialize",
+                           "params": {"processId": None, "rootUri": None, "capabilities": {}}})
+        process.stdin.write(f"Content-Length: {len(body)}\r\n\r\n{body}".encode())
+        process.stdin.flush()
+        length = 0
+        while (header := process.stdout.readline().strip()):
+            if header.lower().startswith(b"content-length:"):
+                length = int(header.split(b":")[1])
+        assert json.loads(process.stdout.read(length))["id"] == 1
+    interrupted, terminated, closed = started
+    interrupted.send_signal(signal.SIGINT)
+    terminated.send_signal(signal.SIGTERM)
+    assert closed.stdin is not None
+    closed.stdin.close()
+    for process, code, line in ((interrupted, 130, "interrupted"),
+                                (terminated, 143, "terminated"), (closed, 0, "")):
+        try:
+            process.wait(timeout=5)
+        finally:
+            process.kill()
+        assert process.stderr is not None
+        stderr = process.stderr.read().decode()
+        assert process.returncode == code, stderr
+        assert stderr.strip() == line

@@ -13,6 +13,10 @@ import asyncio
 import functools
 import gc
 import logging
+import os
+import signal
+import sys
+import threading
 import traceback
 from pathlib import Path
 from typing import Any, Callable, TypeVar
@@ -64,6 +68,16 @@ class HitabServer(LanguageServer):
         self.library_indexes: dict[Path, tuple[Snapshot, LibraryIndex]] = {}
         self.check_count = 0
         self.collector: asyncio.Task[None] | None = None
+        self.leaving = False  # a signal is ending the process: shut down without waiting
+
+    def shutdown(self) -> None:
+        if not self.leaving:
+            super().shutdown()
+            return
+        if self._stop_event is not None:
+            self._stop_event.set()
+        if self._thread_pool is not None:  # its stdin reader may be blocked: do not wait
+            self._thread_pool.shutdown(wait=False, cancel_futures=True)
 
     # ---- documents and paths -----------------------------------------------------------------
 
@@ -410,6 +424,35 @@ def make_server() -> HitabServer:
 
 
 def main() -> None:
-    """Serve over stdio until the editor says exit (or closes stdin)."""
+    """Serve over stdio until the editor says exit (or closes stdin).
+
+    Ctrl-C and SIGTERM end it as they end every command: one line ("interrupted",
+    "terminated") and exit 130 or 143, at once. pygls alone would swallow the interrupt and
+    exit 0, and then wait for its stdin reader thread, which waits for input that an editor
+    that was not asked to stop never sends; the server writes no files, so it leaves at once.
+    """
     logging.basicConfig(level=logging.WARNING, format="hitab lsp: %(levelname)s: %(message)s")
-    make_server().start_io()
+    leaving: list[tuple[str, int]] = []
+    server = make_server()
+
+    def stop(signum: int, frame: object) -> None:
+        leaving.append(("interrupted", 130) if signum == signal.SIGINT else ("terminated", 143))
+        server.leaving = True
+        raise KeyboardInterrupt  # pygls ends its loop on it
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for number in (signal.SIGINT, signal.SIGTERM):
+            previous[number] = signal.signal(number, stop)
+    try:
+        server.start_io()
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    if leaving:
+        line, code = leaving[0]
+        try:
+            sys.stderr.write(line + "\n")
+            sys.stderr.flush()
+        finally:
+            os._exit(code)  # not sys.exit: that would join the reader thread blocked on stdin
