@@ -714,3 +714,24 @@ async def test_ctrl_c_sigterm_and_a_closed_stdin_end_the_server_cleanly() -> Non
         stderr = process.stderr.read().decode()
         assert process.returncode == code, stderr
         assert stderr.strip() == line
+
+
+async def test_a_replaced_check_leaves_no_cyclic_garbage() -> None:
+    """The server freezes what checks leave and collects only when idle, so an old check must
+    be freed by reference counting alone: `release` breaks the HFA -> library back-reference,
+    the one cycle a check makes (without it: hundreds of objects a check, megabytes at 20,000
+    lines, until a full collection)."""
+    import gc
+
+    from hitab_dsl.lsp.workspace import Checker, absolute, release
+
+    checker = Checker()
+    path = absolute(FORAGE / "forager.hfa")
+    text = path.read_text(encoding="utf-8")
+    old = checker.check(path, {path: text})
+    gc.collect()
+    new = checker.check(path, {path: text + "// edited\n"})
+    assert new.library.hfa("Goto").library is new.library  # notebooks draw HFAs through it
+    release(old)
+    del old
+    assert gc.collect() == 0

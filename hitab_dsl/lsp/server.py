@@ -30,13 +30,16 @@ from hitab_dsl.diagnostics import Diagnostic
 from hitab_dsl.language.parser import ParseResult
 from hitab_dsl.lsp import features
 from hitab_dsl.lsp.index import FileIndex, LibraryIndex, index_file
-from hitab_dsl.lsp.workspace import Checker, Snapshot, absolute, library_of
+from hitab_dsl.lsp.workspace import Checker, Snapshot, absolute, library_of, release
 
 DEBOUNCE = 0.05
 """Seconds to wait after a change before checking: a burst of keystrokes is checked once."""
 
 IDLE_COLLECT = 2.0
-"""Seconds without a check after which the cyclic garbage collector runs (see ``collected``)."""
+"""Seconds without a check after which the cyclic garbage collector runs (``collect_when_idle``)."""
+
+COLLECT_EVERY = 500
+"""Checks after which it runs anyway, should someone type for minutes without a pause."""
 
 log = logging.getLogger("hitab_dsl.lsp")
 
@@ -68,6 +71,7 @@ class HitabServer(LanguageServer):
         self.library_indexes: dict[Path, tuple[Snapshot, LibraryIndex]] = {}
         self.check_count = 0
         self.collector: asyncio.Task[None] | None = None
+        self.uncollected = 0  # checks since the last full collection
         self.leaving = False  # a signal is ending the process: shut down without waiting
 
     def shutdown(self) -> None:
@@ -140,20 +144,29 @@ class HitabServer(LanguageServer):
             self.unchecked(uri)
             return None
         self.check_count += 1
+        # Held until the diagnostics are out: freeing a large old check takes a while.
+        replaced = self.snapshots.get(snapshot.key)
         self.snapshots[snapshot.key] = snapshot
         self.checked_versions[snapshot.key] = self.versions(snapshot.key)
         try:
             self.publish(snapshot)
         except Exception:
             self.internal_error(f"publishing diagnostics for {uri} failed")
+        if replaced is not None and replaced is not snapshot:
+            release(replaced)
+        del replaced
         self.collect_when_idle()
         return snapshot
 
     def collect_when_idle(self) -> None:
         """The server keeps every file's syntax tree: a full collection rescans them all (0.6 s
         for 20,000 lines, measured), and one falling into a check doubled its time. So what a
-        check leaves is frozen (never rescanned), and the cyclic garbage of old checks is
-        collected once no check has run for ``IDLE_COLLECT`` seconds: while nobody types."""
+        check leaves is frozen (never rescanned); an old check leaves no cycles (``release``),
+        and whatever cyclic garbage is left anyway is collected once no check has run for
+        ``IDLE_COLLECT`` seconds, while nobody types, or after ``COLLECT_EVERY`` checks."""
+        self.uncollected += 1
+        if self.uncollected >= COLLECT_EVERY:
+            self.collect()
         gc.freeze()
         if self.collector is not None:
             self.collector.cancel()
@@ -167,9 +180,13 @@ class HitabServer(LanguageServer):
             await asyncio.sleep(IDLE_COLLECT)
         except asyncio.CancelledError:
             return
+        self.collect()
+
+    def collect(self) -> None:
         gc.unfreeze()
         gc.collect()
         gc.freeze()
+        self.uncollected = 0
 
     def internal_error(self, what: str) -> None:
         """Log the exception being handled, on stderr and in the editor's log (an Error
