@@ -249,6 +249,23 @@ async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: Clie
     close(client, uri)
 
 
+async def test_a_library_opened_through_a_symlinked_folder(client: Client, library: Path,
+                                                           tmp_path: Path) -> None:
+    """Diagnostics and answers go to the URIs the editor used, whatever the loader resolves."""
+    link = tmp_path / "linked"
+    link.symlink_to(library, target_is_directory=True)
+    path = link / "forager.hfa"
+    text = path.read_text(encoding="utf-8")
+    uri = open_doc(client, path, text.replace("start state Cruise: Forward;",
+                                              "start state Cruise: Forwrd;"))
+    (diagnostic,) = await current(client, uri)
+    assert diagnostic.code == "E202"
+    hover = await client.text_document_hover_async(t.HoverParams(
+        t.TextDocumentIdentifier(uri), position(text, "DirectionTo(X)", 3)))
+    assert hover is not None and "feature DirectionTo" in hover.contents.value
+    close(client, uri)
+
+
 async def test_hover_on_a_target_shows_the_comment_after_it(client: Client,
                                                             library: Path) -> None:
     path = library / "forager.hfa"

@@ -91,7 +91,10 @@ class HitabServer(LanguageServer):
         if uri.startswith("file:"):
             path = to_fs_path(uri)
             if path:
-                return absolute(path)
+                # The folder as the loader names it (symlinks resolved: /tmp -> /private/tmp),
+                # the file's own name kept.
+                named = absolute(path)
+                return Path(os.path.realpath(named.parent)) / named.name
         return absolute(Path.cwd() / "<unsaved>" / (quote(uri, safe="") + ".untitled"))
 
     def documents(self) -> dict[str, Any]:
