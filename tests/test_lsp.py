@@ -246,6 +246,18 @@ async def test_hover_shows_the_declaration_its_type_and_doc_comment(client: Clie
     assert "Rotate until X is within 0.3 rad" in shown
     nothing = await client.text_document_hover_async(t.HoverParams(doc, t.Position(0, 0)))
     assert nothing is None  # a comment
+    flag = await client.text_document_hover_async(t.HoverParams(
+        doc, position(text, "raises failed", 8)))
+    assert flag is not None and "built-in flag" in flag.contents.value
+    close(client, uri)
+    world_path = library / "world.hfa"
+    world_text = world_path.read_text(encoding="utf-8")
+    uri = open_doc(client, world_path, world_text)
+    world = await client.text_document_hover_async(t.HoverParams(
+        t.TextDocumentIdentifier(uri), position(world_text, "world forage", 7)))
+    assert world is not None
+    assert "`ReleaseBoxAndFinish`" in world.contents.value  # what the world implements
+    assert "`NearestVisibleBox`" in world.contents.value
     close(client, uri)
 
 
@@ -752,3 +764,45 @@ async def test_a_replaced_check_leaves_no_cyclic_garbage() -> None:
     release(old)
     del old
     assert gc.collect() == 0
+
+
+def apply(text: str, edit: t.TextEdit) -> str:
+    """``text`` with one single-line edit applied (positions in UTF-16, as the tests' texts are
+    ASCII on the edited lines)."""
+    lines = text.split("\n")
+    start, end = edit.range.start, edit.range.end
+    assert start.line == end.line
+    row = lines[start.line]
+    lines[start.line] = row[: start.character] + edit.new_text + row[end.character:]
+    return "\n".join(lines)
+
+
+async def test_every_one_fix_hint_of_the_bad_inputs_is_a_quick_fix_that_fixes_it(
+        client: Client, tmp_path: Path) -> None:
+    """Each bad input whose hint names one fix gets a quick fix; applied, that mistake is gone."""
+    fixed = 0
+    for number, param in enumerate(GRAMMAR + SEMANTICS + LAYOUTS):
+        source, code = param.values[0], param.values[1]
+        if not isinstance(source, str):
+            continue
+        folder = tmp_path / f"case{number:03d}"
+        folder.mkdir()
+        uri = open_doc(client, folder / "t.hfa", source)
+        diagnostics = await current(client, uri)
+        for diagnostic in diagnostics:
+            hint = (diagnostic.data or {}).get("hint") or ""
+            if not re.fullmatch(r"(names are case-sensitive: )?did you mean `[^`]+`\?", hint):
+                continue
+            actions = await client.text_document_code_action_async(t.CodeActionParams(
+                t.TextDocumentIdentifier(uri), diagnostic.range,
+                t.CodeActionContext(diagnostics=[diagnostic])))
+            assert actions and len(actions) == 1, (param.id, hint)
+            (edit,) = actions[0].edit.changes[uri]  # type: ignore[union-attr]
+            change(client, uri, apply(source, edit))
+            after = await current(client, uri)
+            assert not [d for d in after if d.code == diagnostic.code
+                        and d.range.start == diagnostic.range.start], (param.id, after)
+            fixed += 1
+            break
+        close(client, uri)
+    assert fixed >= 15

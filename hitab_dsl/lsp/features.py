@@ -24,6 +24,7 @@ from hitab_dsl.language.fmt import format_ast
 from hitab_dsl.language.parser import _open_blocks, parse_text
 from hitab_dsl.lsp.index import FileIndex, LibraryIndex, Symbol
 from hitab_dsl.model import model as m
+from hitab_dsl.worlds.registry import WORLDS
 
 SOURCE = "hitab"
 
@@ -139,6 +140,25 @@ def hover_text(symbol: Symbol, library: m.Library | None, root: Path | None) -> 
     if symbol.doc:
         parts.append(symbol.doc)
     return "\n\n".join(parts)
+
+
+def hover_builtin(name: str, role: str) -> str | None:
+    """Markdown for a name no file declares: a built-in flag, or the world a library names."""
+    if role == "flag" and name in m.BUILTIN_FLAGS:
+        return (f"```hfa\nflag {name};\n```\n\nbuilt-in flag: every HFA may raise "
+                f"`{name}`, and its parent reads it with `raised({name})`")
+    if role == "world":
+        spec = WORLDS.get(name)
+        if spec is None:
+            return f"world `{name}`: not a world this hitab_dsl implements (known: " + \
+                ", ".join(f"`{w}`" for w in sorted(WORLDS)) + ")"
+        return "\n\n".join([
+            f"```hfa\nworld {name};\n```",
+            f"world `{name}`: the library is checked against what it implements",
+            "behaviors: " + ", ".join(f"`{b}`" for b in sorted(spec.behaviors)),
+            "features: " + ", ".join(f"`{f}`" for f in sorted(spec.features)),
+            "targets: " + ", ".join(f"`{t}`" for t in sorted(spec.targets))])
+    return None
 
 
 def _feature_def(symbol: Symbol, library: m.Library | None) -> m.FeatureDef | None:
@@ -454,5 +474,5 @@ def _import_line(text: str) -> int:
 
 
 __all__ = ["code_actions", "completions", "document_symbols", "formatting",
-           "hover_text", "span_range", "to_column", "to_character", "to_lsp_diagnostic",
+           "hover_builtin", "hover_text", "span_range", "to_column", "to_character", "to_lsp_diagnostic",
            "utf16_units"]

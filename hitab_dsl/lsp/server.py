@@ -352,11 +352,14 @@ def make_server() -> HitabServer:
         if index is None or file_index is None or snapshot is None:
             return None
         occurrence = file_index.at(line, column)
-        symbol = index.resolve(occurrence) if occurrence is not None else None
-        if symbol is None or occurrence is None:
+        if occurrence is None:
+            return None
+        symbol = index.resolve(occurrence)
+        text = features.hover_text(symbol, snapshot.library, snapshot.root) if symbol else \
+            features.hover_builtin(occurrence.name, occurrence.role)
+        if text is None:
             return None
         lines = server.lines_of(server.path_of(params.text_document.uri), snapshot)
-        text = features.hover_text(symbol, snapshot.library, snapshot.root)
         return lsp.Hover(lsp.MarkupContent(lsp.MarkupKind.Markdown, text),
                          features.span_range(occurrence.span, lines, server.units))
 
