@@ -456,6 +456,13 @@ async def test_completion_offers_the_names_valid_at_the_cursor(client: Client,
     labels = await completion_labels(client, uri, position(text, "-> TurnLeft", 3))
     assert labels == {"Ahead", "TurnLeft", "TurnRight"}
     close(client, uri)
+    # A learned tree's test, nested in an `else`: the HFA's features again.
+    trained = library / "goto_trained.hfa"
+    text = trained.read_text(encoding="utf-8")
+    uri = open_doc(client, trained, text)
+    labels = await completion_labels(client, uri, position(text, "if bearing <= 0.2", 3))
+    assert {"bearing", "DirectionTo"} <= labels and "Forward" not in labels
+    close(client, uri)
 
 
 async def test_completion_in_a_layout(client: Client, library: Path) -> None:

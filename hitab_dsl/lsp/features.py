@@ -247,8 +247,8 @@ def completion_context(text: str, line: int, column: int) -> tuple[str, Blocks]:
         return "world_feature", blocks
     if re.search(r"(<=|>=|==|!=|<|>)\s*\w*$", statement):
         return "value", blocks
-    if opened in ("from", "any", "block") and blocks and any(b[0] == "hfa" for b in blocks):
-        return "condition", blocks
+    if opened in ("from", "any", "block", "if", "else") and any(b[0] == "hfa" for b in blocks):
+        return "condition", blocks  # a rule's condition, or a learned tree's test
     if opened == "hfa":
         return "hfa_item", blocks
     if opened == "controller":
