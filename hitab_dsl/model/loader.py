@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping
+from typing import Callable, Mapping
 
 from hitab_dsl.diagnostics import Diagnostic, Span
 from hitab_dsl.language import ast
@@ -46,23 +46,23 @@ class LoadedFiles:
         return list(seen)
 
 
-def resolved(path: Path) -> Path:
-    """``path.resolve()``, or the absolute path when it cannot be resolved (a symlink loop
-    raises RuntimeError there; reading the file then reports the loop with its place)."""
-    try:
-        return path.resolve()
-    except (OSError, RuntimeError):
-        return Path(os.path.abspath(path))
-
-
 def display_path(path: Path) -> str:
     """Paths in diagnostics: relative to the working directory when below it."""
-    real = resolved(path)
+    real = _real(path)
     try:
         return os.path.relpath(real, Path.cwd()) if real.is_relative_to(Path.cwd()) \
             else str(real)
     except ValueError:
         return str(real)
+
+
+def _real(path: Path) -> Path:
+    """``path`` with symlinks resolved; a symlink loop is kept as written (absolute), and
+    reading it then says what it is (E401), rather than ``resolve`` raising."""
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):
+        return Path(os.path.abspath(path))
 
 
 def _hidden(path: Path, below: Path) -> bool:
@@ -91,18 +91,25 @@ def discover(paths: list[str | Path]) -> list[tuple[Path | None, list[Path]]]:
     return groups
 
 
+Parse = Callable[..., ParseResult]
+"""How a file is parsed: called as ``parse(path, text=None or the unsaved text)``, like
+:func:`~hitab_dsl.language.parser.parse_file`."""
+
+
 def load_files(root: Path | None, starts: list[Path],
-               unsaved: Mapping[Path, str] | None = None) -> LoadedFiles:
+               unsaved: Mapping[Path, str] | None = None,
+               parse: Parse = parse_file) -> LoadedFiles:
     """Parse ``starts`` and everything they import. ``unsaved`` maps paths to texts parsed in
     place of the files (a file about to be written is checked this way, with no temporary
-    file in the library)."""
+    file in the library). ``parse`` replaces :func:`parse_file`: the language server passes
+    one that keeps the results of files that did not change."""
     loaded = LoadedFiles(root)
     if root is not None and not starts:
         loaded.diagnostics.append(Diagnostic(
             "E408", "no .hfa files in this directory", display_path(root),
             hint="a library is a directory of .hfa files"))
         return loaded
-    texts = {Path(p).resolve(): t for p, t in (unsaved or {}).items()}
+    texts = {_real(Path(p)): t for p, t in (unsaved or {}).items()}
     real_root = root.resolve() if root is not None else None
     if root is not None:
         _refuse_unsafe_files(root, loaded.diagnostics)
@@ -119,7 +126,7 @@ def load_files(root: Path | None, starts: list[Path],
         shown = display_path(path)
         if shown in loaded.parsed:
             continue
-        result = parse_file(path, text=texts.get(resolved(path)))
+        result = parse(path, text=texts.get(_real(path)))
         loaded.parsed[shown] = result
         loaded.diagnostics.extend(result.diagnostics)
         loaded.imports[shown] = []
@@ -135,7 +142,7 @@ def load_files(root: Path | None, starts: list[Path],
                                                      refusal[1]))
                 continue
             target = (path.parent / item.path)
-            if not target.is_file() and resolved(target) not in texts:
+            if not target.is_file() and _real(target) not in texts:
                 near = [p.name for p in hfa_files(path.parent)]
                 hint = "imports are paths relative to the importing file"
                 if near:
