@@ -357,3 +357,32 @@ def test_the_docs_grid_example_loads_on_experiment_3(tmp_path) -> None:
     cell = experiment.cells[-1]
     assert cell.treatment("four-level-hand").layout == "Swarm625"
     assert [k.count for k in cell.treatment("swarm-hand").config.boxes] == [50, 2]
+
+
+# Every [mechanics] option of the forage world (docs/fidelity.md), each swept over its default
+# and the authors' code's value: the grid sets it, the cells run, and the rows say which.
+MECHANICS = [("box_geometry", ["grows", "fixed"]), ("box_reference", ["edge", "corner"]),
+             ("full_boxes_visible", [True, False]), ("collection", ["arrival", "release"]),
+             ("start", ["uniform", "deposit"]), ("placement", ["clear", "anywhere"]),
+             ("wall", ["slide", "turn"]), ("pulling", ["straight", "nudge"])]
+
+
+def test_every_mechanics_option_sweeps_end_to_end(tmp_path) -> None:
+    from hitab_dsl.worlds.config import Mechanics
+
+    assert {key for key, _ in MECHANICS} >= {k for k in Mechanics.__dataclass_fields__
+                                             if not k.endswith(("_diameter", "_radius"))}
+    # One grid per option (crossing all eight would be 256 cells), each run end to end.
+    for key, values in MECHANICS:
+        assert getattr(Mechanics(), key) == values[0]  # the default first
+        folder = tmp_path / key
+        folder.mkdir()
+        grid = f'[grid.world]\n"mechanics.{key}" = {json.dumps(values)}\n'
+        path = grid_file(folder, runs=1, steps=60, batch=1, grid=grid)
+        experiment = load_experiment(path)
+        assert [cell.treatments[0].config.mechanics.__dict__[key]
+                for cell in experiment.cells] == values
+        summary = run_experiment(experiment, path.parent / "out", workers=1)
+        assert summary.failed == 0 and summary.stored == 4, key
+        rows = Store(path.parent / "out").rows()
+        assert {r[f"world.mechanics.{key}"] for r in rows} == set(values), key
