@@ -33,6 +33,7 @@ hand-coded library with the same seeds.
         --lessons ControlForageL1 ControlForageLN CollectivePatrol CollectivePatrolAndDefer
     .venv/bin/python benchmarks/learning_curves.py --from-json benchmarks/results/learning_curves.json
     .venv/bin/python benchmarks/learning_curves.py --explore       # rule variants, training only
+    .venv/bin/python benchmarks/learning_curves.py --corrections   # an external Moore machine
 
 Results go to ``--out`` (JSON, written after each lesson; ``--resume`` keeps lessons already
 there), figures to ``--figures`` (one PNG per task), and the markdown table of docs/training.md
@@ -438,10 +439,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="ticks per held-out run (0: the lesson's)")
     parser.add_argument("--uniform", type=int, default=UNIFORM_COUNT,
                         help="uniform held-out vectors per state")
+    parser.add_argument("--corrections", action="store_true",
+                        help="only the corrections study against an external Moore machine "
+                             "(benchmarks/corrections_study.py)")
     parser.add_argument("--quick", action="store_true",
                         help="a check that runs in seconds: Goto, N = 5 and 10, one seed, "
                              "short held-out runs, no task (tests/test_learning_curves.py)")
     args = parser.parse_args(argv)
+    if args.corrections:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from corrections_study import table as corrections_table
+
+        print(corrections_table(args.seeds if args.seeds != 2 else 6))
+        return 0
     if args.quick:
         args.lessons, args.seeds, args.held, args.grid = ["Goto"], 1, 1, (5, 10)
         args.held_ticks, args.uniform, args.task = 600, 100, False

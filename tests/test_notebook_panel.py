@@ -156,7 +156,8 @@ def test_modes_correct_and_unlearn(lib):
     panel.click_testing()
     panel.click("TurnLeft")  # a choice in testing mode is a correction ...
     panel.click_step()
-    assert panel.session.examples[-2].kind.value == "correction"
+    # TurnLeft has shown a stay already: the correction is recorded alone (recording.py).
+    assert panel.session.examples[-1].kind.value == "correction"
     assert panel.session.mode is Mode.TRAINING  # ... and ends testing
     assert panel.mode.value == "training"
     last_tick = panel.session.examples[-1].tick
@@ -259,7 +260,7 @@ def test_saving_writes_a_library_copy_and_never_over_what_it_did_not_write(lib, 
     panel.click_step()
     again = panel.click_save(folder)
     assert again is not None and again.name == "GotoTrained2"
-    assert again.examples == saved.examples + 2
+    assert again.examples == saved.examples + 1  # the correction (TurnLeft has stays: no default)
     # A file it did not write is never replaced ...
     saved.trace.write_text("mine\n")
     assert panel.click_save(folder) is None

@@ -149,6 +149,12 @@ def test_stays_rule_first_moved_cap_before_and_corrections() -> None:
     assert follow.decide(10, "C", "C", {"x": 0.3}, once=True) == []
     assert [(s, t, k.value) for s, t, k, _, _ in follow.decide(
         11, "C", "C", {"x": 0.3}, once=False, correction=True)] == [("C", "C", "correction")]
+    # Into a state that has shown stays (A), or has its default already (C), a correction
+    # records itself alone: a default there would say "stay" where the teacher just left.
+    for tick, (source, target) in enumerate((("C", "A"), ("A", "C")), start=13):
+        assert [(s, t, k.value) for s, t, k, _, _ in follow.decide(
+            tick, source, target, {"x": 0.4}, once=False, correction=True)] == [
+            (source, target, "correction")]
 
 
 def tr_range():

@@ -244,10 +244,12 @@ def test_a_correction_records_switches_back_and_relearns_only_its_states(library
     assert s.mode is Mode.TRAINING
     fixes = [e for e in s.examples if e.kind is ExampleKind.CORRECTION]
     assert [(e.source, e.target) for e in fixes] == [("Ahead", "Right")]
-    assert s.examples[-1].kind is ExampleKind.DEFAULT and s.examples[-1].source == "Right"
+    # Right has shown stays in the demonstration: no default "stay in Right" at the features
+    # where the teacher left Ahead (it would contradict a teacher who leaves Right there too).
+    assert s.examples[-1].kind is ExampleKind.CORRECTION
     s.testing()
-    assert s.trees_["Left"] is trees["Left"]
-    assert s.trees_["Ahead"] is not trees["Ahead"] and s.trees_["Right"] is not trees["Right"]
+    assert s.trees_["Left"] is trees["Left"] and s.trees_["Right"] is trees["Right"]
+    assert s.trees_["Ahead"] is not trees["Ahead"]
     # A correction to the current state ("stay") is one correction example.
     s.step(s.state)
     assert s.examples[-1].kind is ExampleKind.CORRECTION

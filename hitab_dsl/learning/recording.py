@@ -18,7 +18,12 @@ examples ⟨S, f, S'⟩ (docs/training.md, section 2 "Recording rules"):
     last one recorded (:mod:`hitab_dsl.learning.ranges`), or ``every`` kept ticks, at most
     ``cap`` per stay, so a long stay does not swamp the switches; and with ``before``, the last
     tick kept before a switch (it pins the threshold to where the demonstrator switched). A
-    correction, after which the demonstrator hands back at once, keeps the paper's default.
+    correction, after which the demonstrator hands back at once, keeps the paper's default
+    only for a state that has shown no stay yet (without it, a state entered by corrections
+    alone would learn to leave at once); otherwise the default would teach "stay here" at the
+    very features where the teacher left the previous state, which in a world whose features
+    move smoothly contradicts the teacher most of the time (measured: 63% of such defaults,
+    benchmarks/learning_curves.py --corrections).
 ``custom``
     A trace written by another program, which records its own way (``hitab traces header
     --recording custom``); its parameters are whatever it says, and are compared, not used.
@@ -253,6 +258,9 @@ class RuleState:
     _recorded: dict[str, float] | None = None  # features of the last stay example
     _recorded_tick: int | None = None
     _kept: tuple[int, dict[str, float]] | None = None  # the last kept tick of this stay
+    # States with a stay (or default) example recorded: a correction into one of these gets
+    # no default (see the module doc).
+    _stayed: set[str] = field(default_factory=set)
 
     def decide(self, tick: int, previous: str, chosen: str, features: Mapping[str, float], *,
                once: bool, correction: bool = False) -> list[Decision]:
@@ -275,12 +283,14 @@ class RuleState:
             if self.rule.before and self._kept is not None and self._kept[0] != self._recorded_tick:
                 kept_tick, kept = self._kept
                 out.append((previous, previous, ExampleKind.STAY, kept_tick, kept))
+                self._stayed.add(previous)
             out.append((previous, chosen, kind, tick, f))
-            if correction and not once:
+            if correction and not once and chosen not in self._stayed:
                 # The demonstrator hands back at once: no stay will show what to keep doing
-                # in the corrected state, so it gets the paper's default (a state entered by
-                # corrections alone would otherwise learn to leave at once).
+                # in the corrected state; one that has shown none yet gets the paper's default
+                # (entered by corrections alone, it would otherwise learn to leave at once).
                 out.append((chosen, chosen, ExampleKind.DEFAULT, tick, f))
+                self._stayed.add(chosen)
         else:
             out.append((previous, chosen, kind, tick, f))
             if not once:
@@ -315,6 +325,7 @@ class RuleState:
         self._since = 0
         self._recorded = f
         self._recorded_tick = tick
+        self._stayed.add(state)
         return [(state, state, ExampleKind.STAY, tick, f)]
 
     def _moved(self, f: Mapping[str, float]) -> float:
