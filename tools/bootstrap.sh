@@ -118,33 +118,27 @@ ensure_installed() {
     printf '%s\n' "$want" >"$STAMP"
 }
 
-# The system browser the browser test drives (tests/test_browser.py); Playwright is told its
-# path, so no browser is ever downloaded.
-CHROMIUM="${HITAB_CHROMIUM:-/usr/bin/chromium}"
-ensure_chromium() {
-    if [ -x "$CHROMIUM" ]; then
+# ensure_debian PROGRAM PACKAGE WHAT: the Debian package a test needs (apt-get as root; else a
+# hint, and WHAT fails saying so).
+ensure_debian() {
+    local program="$1" package="$2" what="$3"
+    if [ -x "$program" ] || command -v "$program" >/dev/null 2>&1; then
         return
     fi
     if is_root && command -v apt-get >/dev/null 2>&1; then
-        apt_install chromium || say "apt-get could not install chromium; the browser test will fail saying so"
+        apt_install "$package" || say "apt-get could not install $package; $what will fail saying so"
     else
-        say "Chromium not found at $CHROMIUM; the browser test (tests/test_browser.py) will fail."
-        say "  to install it: sudo apt-get install chromium   (or set HITAB_CHROMIUM to a Chromium binary)"
+        say "$package not found ($program); $what will fail."
+        say "  to install it: sudo apt-get install $package"
     fi
 }
 
-# openssl makes the certificates of the TLS cluster test (tests/test_tls.py).
-ensure_openssl() {
-    if command -v openssl >/dev/null 2>&1; then
-        return
-    fi
-    if is_root && command -v apt-get >/dev/null 2>&1; then
-        apt_install openssl || say "apt-get could not install openssl; the TLS test will fail saying so"
-    else
-        say "openssl not found; the TLS cluster test (tests/test_tls.py) will fail."
-        say "  to install it: sudo apt-get install openssl"
-    fi
-}
+# The system browser the browser test drives (tests/test_browser.py); Playwright is told its
+# path, so no browser is ever downloaded (HITAB_CHROMIUM: another Chromium binary).
+CHROMIUM="${HITAB_CHROMIUM:-/usr/bin/chromium}"
+ensure_chromium() { ensure_debian "$CHROMIUM" chromium "the browser test (tests/test_browser.py)"; }
+# openssl makes the certificates of the TLS cluster test.
+ensure_openssl() { ensure_debian openssl openssl "the TLS cluster test (tests/test_tls.py)"; }
 
 setup() {
     ensure_dot

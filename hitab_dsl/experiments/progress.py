@@ -4,12 +4,12 @@ Each task tells the client how many ticks its runs have done (run.py sends Dask 
 few seconds), so progress moves while a long task runs, not only when one ends. The work of a
 task is weighed by its plan's timing (:mod:`hitab_dsl.experiments.plan`: seconds per run-tick
 of its treatment in its cell), else by its agent-steps, so the rate stays steady whichever
-treatments are running. The time left is the work left over the rate measured so far, from
-1% of the work on (the plan's estimate is printed before the run). It is shown as one figure
-that only comes down: a new estimate replaces it only when lower than the last one less the
-time since (a slow start — compiling, loading — makes early rates pessimistic, and a figure
-that jumps up and down cannot be trusted). Only if the work outlasts the figure is it
-estimated afresh.
+treatments are running. The time left is the work left over the rate measured since 1% of
+the work was done (the start — the cluster, loading, compiling the passes — is left out of the
+rate; the plan's estimate is printed before the run). It is shown as one figure that only
+comes down: a new estimate replaces it only when lower than the last one less the time since,
+so the figure does not jump up and down. Only if the work outlasts the figure is it estimated
+afresh.
 
 :class:`Report` prints it: a bar on a terminal or in a notebook (tqdm), otherwise a plain line
 at least every ``every`` seconds (10 by default).
@@ -58,6 +58,7 @@ class Tracker:
         self.finished: set[str] = set()
         self._shown: float | None = None
         self._shown_at = 0.0
+        self._anchor: tuple[float, float] | None = None  # (elapsed, fraction) at 1% done
 
     def advance(self, key: str, tick: int) -> None:
         if key in self.weight and key not in self.finished:
@@ -78,7 +79,11 @@ class Tracker:
         if fraction >= 1.0:
             estimate = 0.0
         elif fraction >= MIN_MEASURED and elapsed > 0:
-            estimate = elapsed / fraction * (1.0 - fraction)
+            if self._anchor is None:
+                self._anchor = (elapsed, fraction)
+            since, done = elapsed - self._anchor[0], fraction - self._anchor[1]
+            if since > 0 and done > 0:
+                estimate = since / done * (1.0 - fraction)
         if estimate is not None:
             left = None if self._shown is None else self._shown - (elapsed - self._shown_at)
             if left is None or left <= 0 < estimate:  # nothing shown yet, or overdue

@@ -475,13 +475,18 @@ def grid_markdown(r: GridReport) -> list[str]:
     return lines
 
 
+def _cells_of(r: ExperimentReport | GridReport) -> list[CellReport]:
+    """A grid's cells, or an experiment without one as its single unnamed cell."""
+    if isinstance(r, GridReport):
+        return r.cells
+    return [CellReport("", 0, "", {}, r.series, r.tests, r.pending)]
+
+
 def runs_table(reports: list[ExperimentReport | GridReport]) -> list[dict[str, Any]]:
     """The tidy table of runs: one row per run, the cell's values as columns."""
     out = []
     for r in reports:
-        cells = r.cells if isinstance(r, GridReport) else [
-            CellReport("", 0, "", {}, r.series, r.tests, r.pending)]
-        for cell in cells:
+        for cell in _cells_of(r):
             for s in cell.series:
                 for run, final in zip(s.run_numbers, s.finals):
                     out.append({"experiment": r.experiment, "cell": cell.id, **cell.values,
@@ -494,10 +499,8 @@ def tests_table(reports: list[ExperimentReport | GridReport]) -> list[dict[str, 
     """The tidy table of comparisons: one row per comparison and cell."""
     out = []
     for r in reports:
-        cells = r.cells if isinstance(r, GridReport) else [
-            CellReport("", 0, "", {}, r.series, r.tests, r.pending)]
         m = r.corrected_for if isinstance(r, GridReport) else len(r.tests) + len(r.pending)
-        for cell in cells:
+        for cell in _cells_of(r):
             for t in cell.tests:
                 out.append({"experiment": r.experiment, "cell": cell.id, **cell.values,
                             **asdict(t), "m": m, "steps": r.steps})
