@@ -709,3 +709,63 @@ def test_expanded_labels_do_not_overlap(path: Path, name: str) -> None:
                if "edge" in (p[0], q[0]) and p[2] < q[4] and q[2] < p[4] and p[3] < q[5]
                and q[3] < p[5]]
     assert not clashes, clashes
+
+
+def _edge_lines(svg: str) -> dict[str, list[tuple[float, float]]]:
+    """Points along each edge's drawn line and arrowhead, sampled here (not by the renderer's
+    own check): {edge group id: points}."""
+    out: dict[str, list[tuple[float, float]]] = {}
+    for group in re.finditer(r'<g id="(edge\d+)" class="edge">(.*?)</g>', svg, re.S):
+        points = []
+        for path in re.finditer(r' d="([^"]*)"', group.group(2)):
+            values = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", path.group(1))]
+            xy = list(zip(values[0::2], values[1::2]))
+            for i in range(0, len(xy) - 3, 3):
+                p0, p1, p2, p3 = xy[i:i + 4]
+                for k in range(21):
+                    t = k / 20
+                    w = ((1 - t) ** 3, 3 * t * (1 - t) ** 2, 3 * t * t * (1 - t), t ** 3)
+                    points.append((sum(c * p[0] for c, p in zip(w, (p0, p1, p2, p3))),
+                                   sum(c * p[1] for c, p in zip(w, (p0, p1, p2, p3)))))
+        for polygon in re.finditer(r'<polygon[^>]* points="([^"]*)"', group.group(2)):
+            points += [tuple(float(v) for v in pair.split(","))
+                       for pair in polygon.group(1).split()]
+        out[group.group(1)] = points
+    return out
+
+
+@needs_dot
+@pytest.mark.parametrize("expand", [False, True], ids=["flat", "expanded"])
+def test_no_edge_is_drawn_across_a_label(expand: bool) -> None:
+    """The README's promise, for edges too: no line or arrowhead crosses an edge's label (once
+    drawn through IAmAttachedToABox's label in ReturnWithBox --expand)."""
+    library = load_library(ROOT / "library" / "forage")
+    crossed = []
+    for name in sorted(library.hfas):
+        svg = hfa_svg(library, name, expand=expand)
+        assert svg is not None
+        ids = re.findall(r'<g id="(edge\d+)" class="edge">', svg)
+        boxes = [b for b in _label_boxes_by_id(svg) if b[0].startswith("edge")]
+        lines = _edge_lines(svg)
+        for group, text, x0, y0, x1, y1 in boxes:
+            if any(x0 < x < x1 and y0 < y < y1 for other in ids if other != group
+                   for x, y in lines.get(other, [])):
+                crossed.append((name, text))
+    assert not crossed, crossed
+
+
+def _label_boxes_by_id(svg: str) -> list[tuple[str, str, float, float, float, float]]:
+    import html
+
+    out = []
+    for group in re.finditer(r'<g id="([^"]*)" class="(?:node|edge|cluster)">(.*?)</g>', svg,
+                             re.S):
+        for t in re.finditer(r'<text text-anchor="(\w+)" x="([-\d.]+)" y="([-\d.]+)"[^>]*'
+                             r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.group(2)):
+            anchor, x, y, size = t.group(1), float(t.group(2)), float(t.group(3)), \
+                float(t.group(4))
+            text = html.unescape(t.group(5))
+            width = 0.6 * size * len(text)
+            x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
+            out.append((group.group(1), text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
+    return out

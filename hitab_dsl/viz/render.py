@@ -262,8 +262,38 @@ def _text_boxes(svg: str) -> list[tuple[str, float, float, float, float]]:
     return out
 
 
+def _edge_points(svg: str) -> dict[str, list[tuple[float, float]]]:
+    """{edge group id: points along its line and its arrowhead}: the cubic Béziers of each
+    edge's path sampled (Graphviz writes ``M x,y C x1,y1 x2,y2 x3,y3 ...``) and the corners
+    and middle of its arrowhead's polygon."""
+    out: dict[str, list[tuple[float, float]]] = {}
+    for group in re.finditer(r'<g id="(edge\d+)" class="edge">(.*?)</g>', svg, re.S):
+        points: list[tuple[float, float]] = []
+        for path in re.finditer(r'<path[^>]* d="([^"]*)"', group.group(2)):
+            numbers = [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", path.group(1))]
+            xy = list(zip(numbers[0::2], numbers[1::2]))
+            for start in range(0, len(xy) - 3, 3):
+                (x0, y0), (x1, y1), (x2, y2), (x3, y3) = xy[start:start + 4]
+                for step in range(25):
+                    t = step / 24
+                    a, b, c, d = (1 - t) ** 3, 3 * t * (1 - t) ** 2, 3 * t * t * (1 - t), t ** 3
+                    points.append((a * x0 + b * x1 + c * x2 + d * x3,
+                                   a * y0 + b * y1 + c * y2 + d * y3))
+        for polygon in re.finditer(r'<polygon[^>]* points="([^"]*)"', group.group(2)):
+            corners = [tuple(float(v) for v in pair.split(","))
+                       for pair in polygon.group(1).split()]
+            for (ax, ay), (bx, by) in zip(corners, corners[1:] + corners[:1]):
+                points += [(ax + (bx - ax) * k / 4, ay + (by - ay) * k / 4) for k in range(4)]
+            if corners:
+                points.append((sum(x for x, _ in corners) / len(corners),
+                               sum(y for _, y in corners) / len(corners)))
+        out[group.group(1)] = points
+    return out
+
+
 def clashing_labels(svg: str) -> set[int]:
-    """The edges (1-based, in the order of the DOT text) whose label overlaps another text."""
+    """The edges (1-based, in the order of the DOT text) whose label overlaps another text, or
+    has another edge's line or arrowhead drawn across it."""
     boxes = _text_boxes(svg)
     out: set[int] = set()
     for i, (a, ax0, ay0, ax1, ay1) in enumerate(boxes):
@@ -273,6 +303,15 @@ def clashing_labels(svg: str) -> set[int]:
             for group in (a, b):
                 if group.startswith("edge"):
                     out.add(int(group[4:]))
+    lines = _edge_points(svg)
+    for group, x0, y0, x1, y1 in boxes:
+        if not group.startswith("edge"):
+            continue
+        # Inside the text itself (the margin left out): an edge may pass close by.
+        inner = (x0 + 1.5, y0 + 1.5, x1 - 1.5, y1 - 1.5)
+        if any(inner[0] < x < inner[2] and inner[1] < y < inner[3]
+               for other, points in lines.items() if other != group for x, y in points):
+            out.add(int(group[4:]))
     return out
 
 
