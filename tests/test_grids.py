@@ -386,3 +386,35 @@ def test_every_mechanics_option_sweeps_end_to_end(tmp_path) -> None:
         assert summary.failed == 0 and summary.stored == 4, key
         rows = Store(path.parent / "out").rows()
         assert {r[f"world.mechanics.{key}"] for r in rows} == set(values), key
+
+
+def test_report_after_the_runs_instead_of_a_next_line(tmp_path, capsys) -> None:
+    """`--report` (what the demo uses): the report is written when the runs are done, and no
+    "next: hitab report" line asks for what is then already done."""
+    path = grid_file(tmp_path, runs=1, steps=50, grid="[grid.world]\nsight = [10.0, 20.0]\n")
+    out = tmp_path / "out"
+    assert main(["experiment", str(path), "--out", str(out), "--workers", "1",
+                 "--report"]) == 0
+    err = capsys.readouterr().err
+    assert "next: hitab report" not in err and f"wrote {out / 'report.md'}" in err
+    assert (out / "sweep-effect-1.png").exists()  # one factor: the effect as a line
+
+
+def test_the_demo_s_animation_shows_boxes_delivered() -> None:
+    """The demo's headline run (tools/bootstrap.sh, out/forage.gif) is long enough that boxes
+    come in: run as the demo runs it, without drawing."""
+    import re
+    import subprocess
+
+    script = (ROOT / "tools" / "bootstrap.sh").read_text(encoding="utf-8")
+    line = next(l for l in script.splitlines() if "--layout Groups10x5 --steps" in l)
+    steps = int(re.search(r"--steps (\d+)", line).group(1))
+    result = subprocess.run([sys.executable, "-m", "hitab_dsl.cli.entry", "run",
+                             str(LIBRARY / "worlds" / "exp1.toml"), "--library", str(LIBRARY),
+                             "--layout", "Groups10x5", "--steps", str(steps)],
+                            capture_output=True, text=True, timeout=300, cwd=ROOT)
+    collected = int(re.search(r"collected: (\d+) box", result.stdout).group(1))
+    assert result.returncode == 0 and collected > 0, result.stdout[-500:]
+    help_text = subprocess.run(["bash", str(ROOT / "tools" / "bootstrap.sh"), "--help"],
+                               capture_output=True, text=True, timeout=30).stderr
+    assert "retrain" in help_text and "experiment 1" in help_text  # --help says what demo does

@@ -769,3 +769,39 @@ def _label_boxes_by_id(svg: str) -> list[tuple[str, str, float, float, float, fl
             x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
             out.append((group.group(1), text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
     return out
+
+
+def test_a_diagram_too_large_is_refused_before_it_is_built(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    """A layout of 2.4 million units (or an HFA past --max-nodes) is refused at once, with its
+    size and a hint; --summary draws any layout as one node per level, from the counts."""
+    import shutil
+    import time
+
+    from hitab_dsl.cli.main import main
+
+    folder = tmp_path / "huge"
+    shutil.copytree(ROOT / "library" / "forage", folder,
+                    ignore=shutil.ignore_patterns("experiments", "traces"))
+    levels = "".join(f"    level {n}: ForageLN runs ControlForage over 5;\n"
+                     for n in range(9, 1, -1))
+    with open(folder / "layouts.hfa", "a", encoding="utf-8") as handle:
+        handle.write("\nlayout Huge {\n    roots 1;\n    agents 1953125;\n    controllers "
+                     f"488281;\n{levels}    level 1: ForageL1 runs ControlForage over 5;\n"
+                     "    level 0: Forager runs Forage;\n}\n")
+    out = tmp_path / "huge.svg"
+    start = time.monotonic()
+    assert main(["render", str(folder), "--layout", "Huge", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert time.monotonic() - start < 20 and not out.exists()
+    assert "layout Huge has 2,441,406 nodes to draw, more than the limit of 20,000" in err
+    assert "--summary" in err and "--max-nodes" in err and "Traceback" not in err
+    assert main(["render", str(folder), "--layout", "Huge", "--summary", "-o", str(out)]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "Level 0: Forager ×1953125" in text and "Forager #" not in text  # no unit drawn
+    assert main(["render", str(folder), "--hfa", "ReturnWithBox", "--expand",
+                 "--max-nodes", "5", "-o", str(tmp_path / "r.svg")]) == 1
+    err = capsys.readouterr().err
+    assert "more than the limit of 5" in err and "without --expand" in err
+    assert main(["render", str(folder), "--hfa", "Goto", "--summary", "-o",
+                 str(tmp_path / "g.svg")]) == 2  # --summary is for layouts

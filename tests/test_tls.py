@@ -176,6 +176,15 @@ def test_a_tls_cluster_with_a_worker_killed_gives_the_embedded_cluster_s_rows(tm
         assert main(["experiment", str(path), "--out", str(out), "--scheduler", address,
                      "--security", str(security), "--resume"]) == 0
         assert "6 run(s) already stored" in capsys.readouterr().err
+        # Certificates from Dask's configuration instead of a security file.
+        import dask
+
+        with dask.config.set({"distributed.comm.tls.ca-file": str(certs["cert"]),
+                              "distributed.comm.tls.client.cert": str(certs["cert"]),
+                              "distributed.comm.tls.client.key": str(certs["key"])}):
+            again = run_experiment(load_experiment(path), tmp_path / "configured",
+                                   scheduler=address)
+        assert again.failed == 0 and _rows(tmp_path / "configured") == _rows(embedded)
     finally:
         for process in [*workers, scheduler]:
             process.kill()

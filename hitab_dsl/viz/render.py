@@ -108,10 +108,12 @@ def diagram_size(library: m.Library, *, hfa: str | None = None, layout: str | No
         if definition is None:
             return 1
         total = 0
-        for state in definition.states:
+        for state in definition.states.values():
             total += 1
-            runs = getattr(state, "runs", None)
-            if expand and depth < MAX_DEPTH and isinstance(runs, str) and runs in hfas:
+            runs = next(iter(state.directs.values()), state.behavior) \
+                if state.behavior_kind == "direct" else state.behavior
+            if expand and depth < MAX_DEPTH and state.behavior_kind in ("hfa", "direct") \
+                    and runs in hfas:
                 total += count(runs, depth + 1, budget - total)
             if total > budget:
                 break
