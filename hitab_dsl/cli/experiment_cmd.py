@@ -55,6 +55,9 @@ from hitab_dsl.cli.common import print_diagnostics
               help="With --resume: run this treatment's runs again (repeatable).")
 @click.option("--only", multiple=True, metavar="TREATMENT|FACTOR=VALUE|CELL",
               help="Run only these treatments' or grid cells' missing runs (repeatable).")
+@click.option("--preset", default=None, metavar="NAME",
+              help="The reading of the world for every treatment that names none: paper "
+              "(the defaults) or authors (the authors' code; docs/fidelity.md).")
 @click.option("--dry-run", is_flag=True,
               help="Show the plan (cells, runs, estimated time) and stop.")
 @click.option("--report", "then_report", is_flag=True,
@@ -62,7 +65,8 @@ from hitab_dsl.cli.common import print_diagnostics
 def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
                redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool,
-               security: str | None, insecure: bool, then_report: bool) -> int:
+               security: str | None, insecure: bool, then_report: bool,
+               preset: str | None) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.experiments.plan import describe_cells, make_plan
@@ -79,7 +83,7 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
     if (security or insecure) and not scheduler:
         raise click.UsageError("--security and --insecure go with --scheduler")
     try:
-        spec = load_experiment(file).with_sizes(runs, steps)
+        spec = load_experiment(file, preset=preset).with_sizes(runs, steps)
     except HitabError as error:
         texts = {}
         try:  # the file's lines, to show beside each diagnostic (when it is text at all)

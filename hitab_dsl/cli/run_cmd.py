@@ -77,6 +77,9 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
 @click.option("--every", type=click.IntRange(min=1), default=10, show_default=True,
               help="With an animation: record a frame every K ticks.")
 @click.option("--rays", is_flag=True, help="Draw each agent's sight in the render.")
+@click.option("--preset", default=None, metavar="NAME",
+              help="The reading of the foraging world over the config: paper (the defaults) "
+              "or authors (the authors' code; docs/fidelity.md).")
 @click.option("--engine", type=click.Choice(["batched", "reference"]), default=None,
               help="The batched engine (the default, where it can run the library) or the "
                    "reference interpreter; both give the same run.")
@@ -88,7 +91,7 @@ def metric_ticks(steps: int, points: int = 10) -> list[int]:
                    "compiled already.")
 def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: str | None,
         steps: int, seed: int | None, render_path: str | None, every: int, rays: bool,
-        engine: str | None, specialize: str) -> int:
+        preset: str | None, engine: str | None, specialize: str) -> int:
     """Run an agent HFA or a hierarchy layout in a world; report its metric.
 
     With --hfa every agent runs its own copy of the HFA, independently. With --layout the
@@ -104,7 +107,8 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
     from hitab_dsl.runtime.protocol import UnknownPrimitive
     from hitab_dsl.worlds import patrol
     from hitab_dsl.reading import read_capped
-    from hitab_dsl.worlds.config import MAX_CONFIG_BYTES, PatrolConfig, load_world_config
+    from hitab_dsl.worlds.config import (MAX_CONFIG_BYTES, PatrolConfig, load_world_config,
+                                         preset_keys)
     from hitab_dsl.worlds.forage import PlacementError
 
     if (hfa_name is None) == (layout_name is None):
@@ -127,7 +131,12 @@ def run(config_path: str, library_path: str, hfa_name: str | None, layout_name: 
             return 1
 
     try:
-        config = load_world_config(config_path)
+        overrides = preset_keys(preset) if preset else None
+    except KeyError as error:
+        click.echo(f"error: --preset: {error.args[0]}", err=True)
+        return 2
+    try:
+        config = load_world_config(config_path, overrides)
     except HitabError as error:
         try:  # the text, to show the lines in error: never a FIFO's or a device's
             text = read_capped(config_path, MAX_CONFIG_BYTES).decode("utf-8")

@@ -45,7 +45,7 @@ MAX_CELLS = 256
 multiplies the runs; the cap makes that an error before anything runs)."""
 CELL_LIMIT = 100_000
 """The most ``max_cells`` may say."""
-TREATMENT_FIELDS = ("world", "layout", "hfa", "arguments", "behaviors")
+TREATMENT_FIELDS = ("world", "layout", "hfa", "arguments", "behaviors", "preset")
 """Treatment fields a grid may vary (``name`` and ``label`` say which treatment it is)."""
 
 

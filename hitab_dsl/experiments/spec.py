@@ -58,11 +58,11 @@ from hitab_dsl.model import load_library
 from hitab_dsl.model import model as m
 from hitab_dsl.reading import EXPERIMENT_BYTES, UnreadableInput, read_text
 from hitab_dsl.worlds.config import (MAX_CONFIG_BYTES, PatrolConfig, TomlChecker, WorldConfig,
-                                     check_world_config, parse_toml)
+                                     check_world_config, parse_toml, preset_keys)
 
 _TOP = ("name", "title", "library", "runs", "steps", "seed", "sample_every", "batch", "metric",
         "treatments", "comparisons", "grid")
-_TREATMENT = ("name", "label", "world", "layout", "hfa", "arguments", "behaviors")
+_TREATMENT = ("name", "label", "world", "layout", "hfa", "arguments", "behaviors", "preset")
 _COMPARISON = ("a", "b", "claim")
 BEHAVIORS = ("hand-coded", "trained")
 METRICS = {"forage": "collected", "patrol": "captured"}
@@ -207,8 +207,10 @@ def library_texts(library: m.Library, root: Path) -> dict[str, str]:
     return out
 
 
-def load_experiment(path: str | Path) -> Experiment:
-    """Read and check an experiment file; raises HitabError carrying every diagnostic."""
+def load_experiment(path: str | Path, *, preset: str | None = None) -> Experiment:
+    """Read and check an experiment file; raises HitabError carrying every diagnostic.
+    ``preset``: the reading of the world (``hitab experiment --preset``) for every treatment
+    that names none."""
     path = Path(path)
     try:
         text = read_text(path, EXPERIMENT_BYTES)
@@ -219,16 +221,21 @@ def load_experiment(path: str | Path) -> Experiment:
     except OSError as error:
         raise HitabError([Diagnostic("X100", f"cannot read the experiment file: "
                                      f"{error.strerror or error}", str(path))]) from None
-    experiment, diagnostics = check_experiment(text, path)
+    experiment, diagnostics = check_experiment(text, path, preset=preset)
     if experiment is None:
         raise HitabError(diagnostics)
     return experiment
 
 
-def check_experiment(text: str, path: Path) -> tuple[Experiment | None, list[Diagnostic]]:
+def check_experiment(text: str, path: Path, *, preset: str | None = None
+                     ) -> tuple[Experiment | None, list[Diagnostic]]:
     data, diagnostics = parse_toml(text, str(path))
     if data is None:
         return None, [Diagnostic("X100", d.message, d.path, d.span, d.hint) for d in diagnostics]
+    if preset is not None and isinstance(data.get("treatments"), list):
+        for entry in data["treatments"]:
+            if isinstance(entry, dict):
+                entry.setdefault("preset", preset)
     checker = TomlChecker(text, str(path))
     checker.unknown(data, _TOP, ())
     name = _string(checker, data, "name", path.stem)
@@ -418,6 +425,13 @@ def _treatments(checker, data: dict, path: Path, library: m.Library, *,
         if behaviors not in BEHAVIORS:
             checker.error("X110", (*where, "behaviors"), f"must be one of {', '.join(BEHAVIORS)}"
                           f", not {behaviors!r}", did_you_mean(behaviors, BEHAVIORS))
+        preset = entry.get("preset")
+        cell_overrides = overrides
+        if preset is not None:  # the reading of the world: over the file, under a grid cell
+            try:
+                cell_overrides = {**preset_keys(str(preset)), **(overrides or {})}
+            except KeyError as error:
+                checker.error("X110", (*where, "preset"), str(error.args[0]))
         layout, hfa = entry.get("layout"), entry.get("hfa")
         if (layout is None) == (hfa is None):
             checker.error("X110", where, "give exactly one of `layout` and `hfa`")
@@ -456,8 +470,8 @@ def _treatments(checker, data: dict, path: Path, library: m.Library, *,
             checker.error("X114", (*where, "world"), f"cannot read {world}: "
                           f"{error.strerror or error}")
             continue
-        config, problems = check_world_config(world_text, str(world), overrides)
-        if config is None and overrides:  # a grid cell's keys over a world that checks
+        config, problems = check_world_config(world_text, str(world), cell_overrides)
+        if config is None and cell_overrides:  # a cell's or preset's keys over a world
             for problem in problems:
                 checker.error("X114", (*where, "world"), f"{world.name}: {problem.message}",
                               problem.hint)
@@ -475,8 +489,8 @@ def _treatments(checker, data: dict, path: Path, library: m.Library, *,
         treatment = Treatment(name, _string(checker, entry, "label", name, where), world,
                               world_text, config, layout if isinstance(layout, str) else None,
                               hfa if isinstance(hfa, str) else None, dict(arguments), behaviors,
-                              world_overrides=json.dumps(overrides, sort_keys=True)
-                              if overrides else "")
+                              world_overrides=json.dumps(cell_overrides, sort_keys=True)
+                              if cell_overrides else "")
         if not checker.items and library.ok:
             key = (treatment.layout, treatment.hfa, json.dumps(treatment.arguments,
                                                                sort_keys=True),

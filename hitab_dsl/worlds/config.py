@@ -152,7 +152,32 @@ class ForageConfig:
 
 
 _TOP_KEYS = ("world", "name", "arena", "agents", "speed", "turn_rate", "dt", "sight", "grab",
-             "box_radius_scale", "seed", "deposit", "boxes", "experiment", "mechanics")
+             "box_radius_scale", "seed", "deposit", "boxes", "experiment", "mechanics",
+             "preset")
+
+#: Named readings of the foraging world (docs/fidelity.md, "Presets"): each the world keys it
+#: sets, every one backed by a row of the mechanics table. A config that names a preset gets
+#: its keys unless it gives them itself (the file's, and a grid cell's, win).
+PRESETS: dict[str, dict[str, Any]] = {
+    # The paper as its text reads: this package's defaults, unchanged.
+    "paper": {},
+    # The authors' Java/MASON code (horde/sim/app/horde/scenarios/forage).
+    "authors": {
+        "turn_rate": 0.0349,  # 2 degrees a step (behaviors/Rotate.java L17)
+        "sight": 10.0,  # agent/Forager.java L33 (RANGE)
+        "grab": 14.0,  # behaviors/Grab.java L13 (SLOP), to the corner point
+        "mechanics.box_geometry": "fixed",  # Box.java L32: diameter 5 whatever the size
+        "mechanics.box_reference": "corner",  # Box.java L54-57: Box.loc
+        "mechanics.full_boxes_visible": False,  # features/CanSeeBox.java L41
+        "mechanics.collection": "release",  # Box.java L68-109: let go within 10 of home
+        "mechanics.placement": "anywhere",  # Box.java L43-52
+        "mechanics.wall": "turn",  # behaviors/Forward.java L37-50
+        "mechanics.pulling": "nudge",  # SimAgent.java L339-359
+    },
+}
+"""What a preset leaves to the world file: the arena, the home's place and the box mix differ
+between the authors' arenas (75, 75 in 200 x 200; 125, 125 in 300 x 300), and where agents
+start depends on the treatment (hand-coded agents start at home there: ``start``)."""
 _DEPOSIT_KEYS = ("x", "y", "radius")
 _BOX_KEYS = ("size", "count")
 _EXPERIMENT_KEYS = ("steps", "runs")
@@ -795,6 +820,13 @@ def check_world_config(text: str, path: str = "<config>",
             return None, [Diagnostic("C102", f"`{key}`: {why}", path,
                                      hint="a grid's world key names a key of the config")
                           for key, why in problems]
+    if "preset" in data:
+        data, problems = _with_preset(data)
+        if problems:
+            checker = _Checker(text, path)
+            for message, hint in problems:
+                checker.error("C109", ("preset",), message, hint)
+            return None, checker.items
     checker = _Checker(text, path)
     world = data.get("world", "forage")
     check = WORLD_CONFIGS.get(world) if isinstance(world, str) else None
@@ -804,6 +836,43 @@ def check_world_config(text: str, path: str = "<config>",
                       "known worlds: " + ", ".join(WORLD_CONFIGS))
         return None, checker.items
     return check(data, checker)
+
+
+def preset_keys(name: str) -> dict[str, Any]:
+    """The world keys of preset ``name``, to set over a config (a treatment's or ``--preset``:
+    over the file's own keys; a grid cell's keys then go over these). KeyError, with the
+    presets there are, for an unknown name."""
+    if name not in PRESETS:
+        hint = did_you_mean(name, PRESETS)
+        raise KeyError(f"no preset {name!r}" + (f"; {hint}" if hint else "")
+                       + " (presets: " + ", ".join(PRESETS) + ")")
+    return {**PRESETS[name], "preset": name}
+
+
+def _with_preset(data: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+    """``data`` with its preset's keys filled in where the config does not give them."""
+    name = data["preset"]
+    if data.get("world", "forage") != "forage":
+        if name == "paper":  # the defaults: every world reads the paper by default
+            return {k: v for k, v in data.items() if k != "preset"}, []
+        return data, [(f"the {data.get('world')} world has no preset but `paper`",
+                       "leave `preset` out")]
+    if not isinstance(name, str) or name not in PRESETS:
+        return data, [(f"no preset {name!r}", did_you_mean(str(name), PRESETS)
+                       or "presets: " + ", ".join(PRESETS))]
+    given = {key for key, _ in _dotted(data)}
+    missing = {key: value for key, value in PRESETS[name].items() if key not in given}
+    out, problems = apply_overrides(data, missing)
+    return out, [(f"`{key}`: {why}", "") for key, why in problems]
+
+
+def _dotted(table: dict[str, Any], prefix: str = ""):
+    """(dotted key, value) of every value below ``table`` (tables walked, arrays not)."""
+    for key, value in table.items():
+        if isinstance(value, dict):
+            yield from _dotted(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
 
 
 def apply_overrides(data: dict[str, Any], overrides: Mapping[str, Any]
@@ -871,9 +940,11 @@ def load_patrol_config(path: str | Path) -> PatrolConfig:
     return _read(Path(path), check_patrol_config)
 
 
-def load_world_config(path: str | Path) -> WorldConfig:
-    """Read a config of any world (its ``world`` key, default forage); raises HitabError."""
-    return _read(Path(path), check_world_config)
+def load_world_config(path: str | Path,
+                      overrides: Mapping[str, Any] | None = None) -> WorldConfig:
+    """Read a config of any world (its ``world`` key, default forage), with ``overrides`` set
+    over it (:func:`check_world_config`); raises HitabError."""
+    return _read(Path(path), lambda text, where: check_world_config(text, where, overrides))
 
 
 # For other TOML files checked the same way (experiment files, hitab_dsl.experiments): the
