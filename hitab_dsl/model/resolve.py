@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 import graphlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Iterable
 
 from hitab_dsl.diagnostics import NOWHERE, Diagnostic, DiagnosticSink, Related, Span, did_you_mean
@@ -144,8 +144,32 @@ class _Resolver:
         self._check_world()
         for hfa in self.library.all_hfas().values():
             hfa.library = self.library
-        self.library.diagnostics = self.sink.sorted()
+        self.library.diagnostics = self._without_cascade(self.sink.sorted())
         return self.library
+
+    def _without_cascade(self, diagnostics: list[Diagnostic]) -> list[Diagnostic]:
+        """Leave out what a file that did not parse would make up: in a file that imports it
+        (at any depth), its names are unknown, not missing, so "unknown `Forager`", "not
+        visible here" and the like follow only from the syntax error. They come back, checked,
+        once that file parses; its syntax error says so."""
+        unparsed = {path for path, result in self.loaded.parsed.items() if result.ast is None}
+        if not unparsed:
+            return diagnostics
+        loader = set(map(id, self.loaded.diagnostics))
+        blocked = {path for path, visible in self.visible.items()
+                   if path not in unparsed and visible & unparsed}
+        out, noted = [], set()
+        for d in diagnostics:
+            if id(d) not in loader and d.path in blocked:
+                continue
+            importers = sum(1 for path in blocked if d.path in self.visible[path])
+            if d.path in unparsed and d.path not in noted and importers and \
+                    d.code.startswith("E1"):
+                note = f"{importers} file(s) importing it are checked once it parses"
+                d = replace(d, hint=f"{d.hint}; {note}" if d.hint else note)
+                noted.add(d.path)
+            out.append(d)
+        return out
 
     # ---- pass 1: names -----------------------------------------------------------------------
 
