@@ -134,12 +134,17 @@ def main(argv: list[str] | None = None) -> int:
     console script starts in :mod:`hitab_dsl.cli.entry`, which guards the start-up."""
     if threading.current_thread() is not threading.main_thread():  # signals: main thread only
         return _main(argv)
-    # From here on Ctrl-C raises KeyboardInterrupt (and SIGTERM Terminated), so writes clean up.
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    previous_term = signal.signal(signal.SIGTERM, _raise_terminated) \
-        if hasattr(signal, "SIGTERM") else None
+    # The watchdog first, then the handlers, inside the try: a signal at any moment from here
+    # on is either the caller's (before) or caught below (after), never a traceback.
     disarm = _arm_watchdog()
+    previous = signal.getsignal(signal.SIGINT)
+    previous_term = signal.getsignal(signal.SIGTERM) if hasattr(signal, "SIGTERM") else None
     try:
+        # From here on Ctrl-C raises KeyboardInterrupt (and SIGTERM Terminated), so writes
+        # clean up.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        if previous_term is not None:
+            signal.signal(signal.SIGTERM, _raise_terminated)
         return _main(argv)
     except KeyboardInterrupt:
         _stop_children()
@@ -150,10 +155,12 @@ def main(argv: list[str] | None = None) -> int:
         _say("terminated")
         return 143
     finally:
-        disarm()
+        # The caller's handlers first: a signal from here on is theirs (the console script's
+        # one-line exit), never an exception raised out of this finally as a traceback.
         signal.signal(signal.SIGINT, previous)
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
+        disarm()
 
 
 def _stop_children() -> None:
@@ -193,8 +200,11 @@ def _main(argv: list[str] | None) -> int:
 
 
 def _say(text: str) -> None:
-    # Ignore SIGINT meanwhile: a second Ctrl-C must not turn the message into a traceback.
+    # Ignore SIGINT and SIGTERM meanwhile: a second one must not turn the message into a
+    # traceback (the command is ending anyway; the watchdog ends it should it hang).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         sys.stderr.write(text + "\n")
         sys.stderr.flush()
