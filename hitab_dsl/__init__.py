@@ -69,6 +69,15 @@ def __getattr__(name: str) -> object:
     return value
 
 
+def load_ipython_extension(ipython: object) -> None:
+    """``%load_ext hitab_dsl`` in a notebook: registers the ``%%hfa`` cell magic (.hfa text
+    in a cell, checked, drawn and bound to a name; :mod:`hitab_dsl.notebook.magic`). The
+    notebook module, and IPython with it, is imported only here."""
+    from hitab_dsl.notebook.magic import load_ipython_extension as register
+
+    register(ipython)
+
+
 def __dir__() -> list[str]:
     return sorted([*globals(), *_EXPORTS])
 

@@ -4,7 +4,9 @@ Every ``import`` in ``hitab_dsl/**/*.py`` is read with :mod:`ast` (module level,
 functions, under ``TYPE_CHECKING``: a lazy import is still a dependency). A module may import
 its own stage or an earlier one. ``viz``, ``notebook``, ``lsp`` and ``cli`` are leaves: no
 other stage imports them (``cli`` and ``notebook`` draw with ``viz``, ``cli`` starts ``lsp``).
-The one exception is a Jupyter ``_repr_svg_`` method, which may import ``viz`` lazily inside its body.
+The exceptions are Jupyter's hooks, which may import a leaf lazily inside their body: a
+``_repr_svg_`` method draws with ``viz``, and the package's ``load_ipython_extension`` (``%load_ext
+hitab_dsl``) loads the ``%%hfa`` magic of ``notebook``.
 
 A new stage folder must be given its place in ``STAGES`` below; the test says so.
 """
@@ -45,8 +47,9 @@ STAGES: dict[str, int] = {
     "cli": 100,
 }
 LEAVES = {"viz", "notebook", "lsp", "cli"}
-# Methods that may import a leaf lazily, in their body: Jupyter's rich display hooks.
-LAZY_LEAF_IMPORTS = {"_repr_svg_": {"viz"}}
+# Functions that may import a leaf lazily, in their body: Jupyter's rich display hooks, and
+# IPython's extension hook (`%load_ext hitab_dsl` calls the package's, which loads the magic).
+LAZY_LEAF_IMPORTS = {"_repr_svg_": {"viz"}, "load_ipython_extension": {"notebook"}}
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from IPython.core.inputtransformer2 import TransformerManager
 from nbclient import NotebookClient
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +76,13 @@ def test_notebook_runs_top_to_bottom_within_its_budget(notebook: Path, tmp_path:
             data = output.get("data", {})
             shown += "image/svg+xml" in data
             widgets += WIDGET in data
-        tree = ast.parse(cell.source)
+        # Magics (`%load_ext`, `%%hfa`) read as the Python IPython runs for them.
+        tree = ast.parse(TransformerManager().transform_cell(cell.source))
+        if cell.source.startswith("%%hfa"):
+            text = "".join(o.get("text", "") for o in cell.outputs)
+            assert "nothing bound" in text or any(
+                "image/svg+xml" in o.get("data", {}) for o in cell.outputs), (
+                f"{notebook.name} cell {index}: a %%hfa cell without errors shows no diagram")
         shown_last = tree.body[-1] if tree.body and isinstance(tree.body[-1], ast.Expr) \
             else None
         last = ast.unparse(shown_last) if shown_last is not None else ""

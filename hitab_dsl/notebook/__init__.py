@@ -8,6 +8,7 @@ notebooks compute. A leaf of the package: nothing else imports it.
   draws; :mod:`.diagram` the live diagram; :mod:`.saving` saving into a folder;
   :mod:`.scripted` a scripted demonstrator that works the panel's controls.
 - :mod:`~hitab_dsl.notebook.studies`: the small runs, figures and tables of notebooks 03-05.
+- :mod:`~hitab_dsl.notebook.magic`: the ``%%hfa`` cell magic (``%load_ext hitab_dsl``).
 """
 
 from __future__ import annotations

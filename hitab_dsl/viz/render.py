@@ -48,7 +48,8 @@ from hitab_dsl.graphs.text import expr_text
 from hitab_dsl.model import model as m
 
 __all__ = [
-    "FORMATS", "INSTALL_HINT", "MAX_DEPTH", "LAYOUT_WIDTH", "HfaDiagram", "Rendered",
+    "FORMATS", "INSTALL_HINT", "MAX_DEPTH", "LAYOUT_WIDTH", "HfaDiagram", "LayoutDiagram",
+    "Rendered",
     "hfa_dot", "layout_dot", "library_dot", "render_to", "hfa_svg", "library_svg", "show",
 ]
 
@@ -778,6 +779,45 @@ class HfaDiagram:
 
     def __repr__(self) -> str:
         text = f"<HfaDiagram {self.name}{' expanded' if self.expand else ''}>"
+        if shutil.which("dot") is None:
+            text += f"\n{INSTALL_HINT}\n{self.source}"
+        return text
+
+
+class LayoutDiagram:
+    """A hierarchy layout's diagram for notebooks, as :class:`HfaDiagram` is an HFA's. A layout
+    of more than ``max_nodes`` units shows as its summary (one node per level with its count):
+    a notebook cell should show something rather than refuse."""
+
+    def __init__(self, library: m.Library, name: str, max_nodes: int = MAX_NODES) -> None:
+        if name not in library.layouts:
+            layout_tree(library, name)  # the KeyError with close matches, here and now
+        self.library = library
+        self.name = name
+        self.max_nodes = max_nodes
+
+    @property
+    def summary(self) -> bool:
+        """Whether the layout is too large to draw unit by unit."""
+        return diagram_size(self.library, layout=self.name) > self.max_nodes
+
+    @property
+    def dot(self) -> graphviz.Digraph:
+        return layout_dot(self.library, self.name, max_nodes=self.max_nodes,
+                          summary=self.summary)
+
+    @property
+    def source(self) -> str:
+        return self.dot.source
+
+    def save(self, path: str | Path) -> Rendered:
+        return render_to(self.dot, path)
+
+    def _repr_svg_(self) -> str | None:
+        return _svg(self.dot)
+
+    def __repr__(self) -> str:
+        text = f"<LayoutDiagram {self.name}{' (summary)' if self.summary else ''}>"
         if shutil.which("dot") is None:
             text += f"\n{INSTALL_HINT}\n{self.source}"
         return text
