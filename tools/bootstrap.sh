@@ -9,12 +9,15 @@
 #   bash tools/bootstrap.sh lab         start JupyterLab on the notebooks (set-up first)
 #   bash tools/bootstrap.sh bench [ARGS] install the benchmark extra (Mesa), run
 #                                       benchmarks/engine.py (ARGS go to it)
+#   bash tools/bootstrap.sh docs        build the documentation site into site/ (mkdocs --strict;
+#                                       open site/index.html)
 #
 # Set-up, each step skipped when already done, so a re-run is fast:
 #   1. Graphviz's `dot` (apt-get as root; otherwise a hint, and rendering falls back to DOT text)
 #   2. .venv made with Python 3.11+
-#   3. `pip install -e '.[test,notebook]'` (JupyterLab and the widget stack included), redone
-#      only when pyproject.toml changed since the last install (its sha256 is kept in
+#   3. `pip install -e '.[test,notebook]'` (JupyterLab and the widget stack included; the test
+#      extra holds the docs extra, MkDocs, since the suite builds the site), redone only when
+#      pyproject.toml changed since the last install (its sha256 is kept in
 #      .venv/.hitab-install-stamp)
 #   4. for `test` and `setup`: Debian's chromium, which the browser test drives, and openssl,
 #      which makes the TLS test's certificates (apt-get as root; otherwise a hint, and that
@@ -325,6 +328,13 @@ case "$command" in
         say "pip install -e '.[bench]' (Mesa, for the comparison)"
         "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[bench]"
         exec "$VENV/bin/python" "$ROOT/benchmarks/engine.py" "$@"
+        ;;
+    docs)
+        setup
+        say "mkdocs build --strict -> site/ (open site/index.html)"
+        NO_MKDOCS_2_WARNING=1 "$VENV/bin/python" -m mkdocs build --strict --clean \
+            -f "$ROOT/mkdocs.yml" -d "$ROOT/site" "$@"
+        say "site: $ROOT/site/index.html"
         ;;
     lab)
         setup
