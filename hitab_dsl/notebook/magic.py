@@ -31,6 +31,7 @@ line, never a traceback.
 
 from __future__ import annotations
 
+import itertools
 import keyword
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,8 @@ CELL = "cell"
 """How diagnostics name the cell: ``cell:3:25: error[E202]: ...``."""
 UNSAVED_NAME = "<cell>.hfa"
 """The cell's file name when it is not saved: no real file can be mistaken for it."""
+MAX_LOOKED_AT = 500
+"""Files below a ``--library`` folder without .hfa files of its own looked at for libraries."""
 SAVED_MARKER = "// Saved from a %%hfa notebook cell; running the cell again replaces this file."
 """The last line of a file ``--save`` wrote: what lets a later run replace it."""
 
@@ -179,7 +182,10 @@ def _library_folder(given: str) -> Path:
         raise UsageError(f"--library {given}: not a folder; give the library's folder "
                          "(a cell is checked as one more file of it)")
     if not hfa_files(folder):
-        inner = sorted({p.parent.name for p in folder.rglob("*.hfa")
+        # A folder of library folders (`library/`) is a mistake worth naming; a glance at a few
+        # hundred files below is enough to tell, and never walks a whole home folder.
+        below = itertools.islice(folder.rglob("*.hfa"), MAX_LOOKED_AT)
+        inner = sorted({p.parent.name for p in below
                         if not any(part.startswith(".") for part in p.relative_to(folder).parts)})
         if inner:
             raise UsageError(f"--library {given}: holds no .hfa file of its own but library "
