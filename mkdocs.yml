@@ -45,6 +45,8 @@ plugins:
           paths: [.]
           options:
             docstring_style: null
+            extensions:
+              - tools/docs_site.py:RstDocstrings   # the docstrings' reST forms as Markdown
             show_source: false
             members_order: source
             heading_level: 3

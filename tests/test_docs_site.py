@@ -95,6 +95,10 @@ def test_the_api_page_has_the_docstrings(site: Path) -> None:
     first = hitab_dsl.load_library.__doc__.strip().split("\n")[0]
     assert first in text, first
     assert "load_ipython_extension" in text and "%%hfa" in text
+    # The docstrings' reStructuredText read as Markdown (tools/docs_site.py, RstDocstrings).
+    assert ":func:" not in text and ":mod:" not in text and "pipeline::" not in text
+    api = page(site, "api")
+    assert re.search(r'<code>=+  =+\nnode attribute meaning', api)  # a table, aligned
 
 
 def test_hfa_examples_are_highlighted(site: Path) -> None:

@@ -261,3 +261,16 @@ def test_a_layout_too_large_to_draw_unit_by_unit_shows_its_summary() -> None:
     assert small.source.count("->") < 5 < full.source.count("->")
     with pytest.raises(KeyError, match="FourLevel625"):
         LayoutDiagram(forage, "FourLevel62")
+
+
+def test_warnings_do_not_stop_a_cell_and_one_without_hfas_draws_nothing(shell) -> None:
+    stuck = CRUISE.replace("from Spin { not Near -> Go; }\n", "")
+    ran = run(shell, "", stuck)
+    assert "warning[W222]" in ran.stdout and "0 errors, 1 warning; `hfa_library` is" in ran.stdout
+    assert shell.user_ns["hfa_library"].ok
+    ran = run(shell, "--name lib", "behavior Forward;\n")
+    assert ran.ok and "nothing to draw: the cell defines no HFA or layout" in ran.stdout
+    assert ran.outputs == [] and set(shell.user_ns["lib"].behaviors) == {"Forward"}
+    ran = run(shell, "--name lib", "")  # IPython's own refusal, one line too
+    assert isinstance(ran.error, UsageError) and "cell body is empty" in str(ran.error)
+    assert "Traceback" not in ran.stderr

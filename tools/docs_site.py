@@ -20,6 +20,7 @@ import posixpath
 import re
 from pathlib import Path
 
+import griffe
 from mkdocs.plugins import event_priority
 from mkdocs.structure.files import File, Files
 
@@ -163,3 +164,63 @@ def api_markdown() -> str:
                 "      show_root_heading: false", ""]
     return "\n".join(out)
 
+
+
+# ---- docstrings: the package writes them in reStructuredText, the site reads Markdown ----------
+
+ROLE = re.compile(r":(?:func|class|mod|meth|data|attr|exc|obj):`~?([^`]+)`")
+TABLE_RULE = re.compile(r"^\s*=+(?:\s+=+)+\s*$")
+
+
+def markdown_docstring(text: str) -> str:
+    """The few reStructuredText forms the package's docstrings use, as Markdown: roles
+    (``:func:`x` `` -> `` `x` ``), literal blocks after ``::`` and simple tables (as code
+    blocks, so their columns stay aligned)."""
+    text = ROLE.sub(lambda m: f"`{m.group(1)}`", text)
+    lines = text.split("\n")
+    out: list[str] = []
+    index = 0
+    while index < len(lines):
+        line = lines[index]
+        if TABLE_RULE.match(line):  # a simple table: three rules (top, under the head, bottom)
+            end, rules = index, 0
+            while end < len(lines) and rules < 3:
+                rules += bool(TABLE_RULE.match(lines[end]))
+                end += 1
+            out += ["```text", *lines[index:end], "```"]
+            index = end
+            continue
+        if line.rstrip().endswith("::") and index + 1 < len(lines):
+            out.append(line.rstrip()[:-1])  # "the API::" reads "the API:"
+            block = index + 1
+            while block < len(lines) and not lines[block].strip():
+                block += 1
+            indent = len(lines[block]) - len(lines[block].lstrip()) if block < len(lines) else 0
+            end = block
+            while end < len(lines) and (not lines[end].strip() or
+                                        len(lines[end]) - len(lines[end].lstrip()) >= indent > 0):
+                end += 1
+            if indent > 0:
+                while end > block and not lines[end - 1].strip():
+                    end -= 1
+                out += ["", "```", *(ln[indent:] for ln in lines[block:end]), "```", ""]
+                index = end
+                continue
+            index += 1
+            continue
+        out.append(line)
+        index += 1
+    return "\n".join(out)
+
+
+class RstDocstrings(griffe.Extension):
+    """The griffe extension (mkdocs.yml) that gives mkdocstrings :func:`markdown_docstring`."""
+
+    def on_package(self, *, pkg: griffe.Module, **kwargs: object) -> None:
+        # Once the whole package is loaded: every object once (aliases are their targets').
+        todo: list[griffe.Object] = [pkg]
+        while todo:
+            obj = todo.pop()
+            if obj.docstring is not None:
+                obj.docstring.value = markdown_docstring(obj.docstring.value)
+            todo += [m for m in obj.members.values() if not m.is_alias]
