@@ -4,6 +4,7 @@ notebook would drive it (no kernel): ``%load_ext hitab_dsl``, then cells run wit
 
 from __future__ import annotations
 
+import os
 import shutil
 import textwrap
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ import pytest
 from IPython.core.error import UsageError
 from IPython.core.interactiveshell import InteractiveShell
 from IPython.utils.capture import capture_output
+from traitlets.config import Config
 
 from hitab_dsl.model import load_library
 from hitab_dsl.notebook.magic import SAVED_MARKER, check_cell
@@ -58,11 +60,30 @@ class Ran:
         return [o["image/svg+xml"] for o in self.outputs if "image/svg+xml" in o]
 
 
-@pytest.fixture()
-def shell(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    monkeypatch.chdir(tmp_path)
-    ip = InteractiveShell.instance()
+@pytest.fixture(scope="module")
+def ipython(tmp_path_factory: pytest.TempPathFactory):
+    """One IPython shell for this module, with its profile in a temporary folder and no history
+    database (nothing written in the home folder), cleared afterwards."""
+    config = Config()
+    config.HistoryManager.enabled = False
+    before = os.environ.get("IPYTHONDIR")
+    os.environ["IPYTHONDIR"] = str(tmp_path_factory.mktemp("ipython"))
+    try:
+        ip = InteractiveShell.instance(config=config)
+    finally:
+        if before is None:
+            os.environ.pop("IPYTHONDIR")
+        else:
+            os.environ["IPYTHONDIR"] = before
     ip.run_line_magic("load_ext", "hitab_dsl")
+    yield ip
+    InteractiveShell.clear_instance()
+
+
+@pytest.fixture()
+def shell(ipython, tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.chdir(tmp_path)
+    ip = ipython
     for name in ("hfa_library", "lib", "mine"):
         ip.user_ns.pop(name, None)
     yield ip
