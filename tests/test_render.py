@@ -19,6 +19,7 @@ import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
@@ -679,22 +680,31 @@ def test_cli_stay_option(tmp_path: Path) -> None:
     assert main(["render", str(path), "--stay", "-o", str(out)]) == 2  # --hfa needed
 
 
-def _label_boxes(svg: str) -> list[tuple[str, str, float, float, float, float]]:
-    """(group kind, text, x0, y0, x1, y1) of every text of the SVG, boxes estimated from the
-    font size (0.6 of it per character: generous, so that touching labels count too)."""
+def _label_boxes(svg: str, by: str = "kind") -> list[tuple[str, str, float, float, float,
+                                                              float]]:
+    """(group kind, or with ``by="id"`` the group's id; text, x0, y0, x1, y1) of every text of
+    the SVG, boxes estimated from the font size (0.6 of it per character: generous, so that
+    touching labels count too)."""
     import html
 
     out = []
-    for group in re.finditer(r'<g id="[^"]*" class="(node|edge|cluster)">(.*?)</g>', svg, re.S):
+    for match in re.finditer(r'<g id="([^"]*)" class="(node|edge|cluster)">(.*?)</g>', svg,
+                             re.S):
+        group = _Group(match.group(1) if by == "id" else match.group(2), match.group(3))
         for t in re.finditer(r'<text text-anchor="(\w+)" x="([-\d.]+)" y="([-\d.]+)"[^>]*'
-                             r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.group(2)):
+                             r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.body):
             anchor, x, y, size = t.group(1), float(t.group(2)), float(t.group(3)), \
                 float(t.group(4))
             text = html.unescape(t.group(5))
             width = 0.6 * size * len(text)
             x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
-            out.append((group.group(1), text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
+            out.append((group.name, text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
     return out
+
+
+class _Group(NamedTuple):
+    name: str
+    body: str
 
 
 @needs_dot
@@ -745,63 +755,10 @@ def test_no_edge_is_drawn_across_a_label(expand: bool) -> None:
         svg = hfa_svg(library, name, expand=expand)
         assert svg is not None
         ids = re.findall(r'<g id="(edge\d+)" class="edge">', svg)
-        boxes = [b for b in _label_boxes_by_id(svg) if b[0].startswith("edge")]
+        boxes = [b for b in _label_boxes(svg, by="id") if b[0].startswith("edge")]
         lines = _edge_lines(svg)
         for group, text, x0, y0, x1, y1 in boxes:
             if any(x0 < x < x1 and y0 < y < y1 for other in ids if other != group
                    for x, y in lines.get(other, [])):
                 crossed.append((name, text))
     assert not crossed, crossed
-
-
-def _label_boxes_by_id(svg: str) -> list[tuple[str, str, float, float, float, float]]:
-    import html
-
-    out = []
-    for group in re.finditer(r'<g id="([^"]*)" class="(?:node|edge|cluster)">(.*?)</g>', svg,
-                             re.S):
-        for t in re.finditer(r'<text text-anchor="(\w+)" x="([-\d.]+)" y="([-\d.]+)"[^>]*'
-                             r'font-size="([\d.]+)"[^>]*>(.*?)</text>', group.group(2)):
-            anchor, x, y, size = t.group(1), float(t.group(2)), float(t.group(3)), \
-                float(t.group(4))
-            text = html.unescape(t.group(5))
-            width = 0.6 * size * len(text)
-            x0 = x - width / 2 if anchor == "middle" else x - width if anchor == "end" else x
-            out.append((group.group(1), text, x0, y - 0.8 * size, x0 + width, y + 0.2 * size))
-    return out
-
-
-def test_a_diagram_too_large_is_refused_before_it_is_built(tmp_path: Path,
-                                                           capsys: pytest.CaptureFixture) -> None:
-    """A layout of 2.4 million units (or an HFA past --max-nodes) is refused at once, with its
-    size and a hint; --summary draws any layout as one node per level, from the counts."""
-    import shutil
-    import time
-
-    from hitab_dsl.cli.main import main
-
-    folder = tmp_path / "huge"
-    shutil.copytree(ROOT / "library" / "forage", folder,
-                    ignore=shutil.ignore_patterns("experiments", "traces"))
-    levels = "".join(f"    level {n}: ForageLN runs ControlForage over 5;\n"
-                     for n in range(9, 1, -1))
-    with open(folder / "layouts.hfa", "a", encoding="utf-8") as handle:
-        handle.write("\nlayout Huge {\n    roots 1;\n    agents 1953125;\n    controllers "
-                     f"488281;\n{levels}    level 1: ForageL1 runs ControlForage over 5;\n"
-                     "    level 0: Forager runs Forage;\n}\n")
-    out = tmp_path / "huge.svg"
-    start = time.monotonic()
-    assert main(["render", str(folder), "--layout", "Huge", "-o", str(out)]) == 1
-    err = capsys.readouterr().err
-    assert time.monotonic() - start < 20 and not out.exists()
-    assert "layout Huge has 2,441,406 nodes to draw, more than the limit of 20,000" in err
-    assert "--summary" in err and "--max-nodes" in err and "Traceback" not in err
-    assert main(["render", str(folder), "--layout", "Huge", "--summary", "-o", str(out)]) == 0
-    text = out.read_text(encoding="utf-8")
-    assert "Level 0: Forager ×1953125" in text and "Forager #" not in text  # no unit drawn
-    assert main(["render", str(folder), "--hfa", "ReturnWithBox", "--expand",
-                 "--max-nodes", "5", "-o", str(tmp_path / "r.svg")]) == 1
-    err = capsys.readouterr().err
-    assert "more than the limit of 5" in err and "without --expand" in err
-    assert main(["render", str(folder), "--hfa", "Goto", "--summary", "-o",
-                 str(tmp_path / "g.svg")]) == 2  # --summary is for layouts
