@@ -128,3 +128,29 @@ def _running(pid: int) -> bool:
     except OSError:
         return False
     return "State:\tZ" not in status
+
+
+@pytest.mark.parametrize("inner, code, said", [(KeyboardInterrupt, 130, "interrupted"),
+                                               ("terminated", 143, "terminated")])
+def test_an_interruption_wrapped_by_python_is_still_one_line(monkeypatch, capsys, inner, code,
+                                                             said) -> None:
+    """Ctrl-C while a class is created during an import reaches the CLI as RuntimeError("Error
+    calling __set_name__ ...") caused by the KeyboardInterrupt (seen once in CI, in
+    test_user_files): still one line and the interruption's exit code, no traceback."""
+    import importlib
+
+    from hitab_dsl.cli import main as cli_main
+
+    cause = KeyboardInterrupt() if inner is KeyboardInterrupt else cli_main.Terminated()
+
+    def interrupted_import(name, *args, **kwargs):
+        raise RuntimeError("Error calling __set_name__ on 'Field' instance") from cause
+
+    monkeypatch.setattr(importlib, "import_module", interrupted_import)
+    assert cli_main.main(["validate", str(ROOT / "library")]) == code
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1] == said and "Traceback" not in err
+    with pytest.raises(ValueError):  # any other error is not taken for one
+        monkeypatch.setattr(importlib, "import_module",
+                            lambda *a, **k: (_ for _ in ()).throw(ValueError("other")))
+        cli_main.main(["validate", str(ROOT / "library")])

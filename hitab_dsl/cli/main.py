@@ -154,6 +154,16 @@ def main(argv: list[str] | None = None) -> int:
         _stop_children()
         _say("terminated")
         return 143
+    except Exception as error:
+        # An interruption Python wrapped in another error on its way out: Ctrl-C while a class
+        # is created during an import is re-raised as RuntimeError("Error calling
+        # __set_name__ ...") with the KeyboardInterrupt as its cause.
+        cause = _interruption(error)
+        if cause is None:
+            raise
+        _stop_children()
+        _say("interrupted" if cause is KeyboardInterrupt else "terminated")
+        return 130 if cause is KeyboardInterrupt else 143
     finally:
         # The caller's handlers first: a signal from here on is theirs (the console script's
         # one-line exit), never an exception raised out of this finally as a traceback.
@@ -161,6 +171,19 @@ def main(argv: list[str] | None = None) -> int:
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
         disarm()
+
+
+def _interruption(error: BaseException) -> type | None:
+    """KeyboardInterrupt or Terminated when one of them is behind ``error`` (its cause or
+    context, at any depth), else None."""
+    seen: set[int] = set()
+    current: BaseException | None = error
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, (KeyboardInterrupt, Terminated)):
+            return type(current) if isinstance(current, Terminated) else KeyboardInterrupt
+        current = current.__cause__ or current.__context__
+    return None
 
 
 def _stop_children() -> None:
