@@ -64,29 +64,32 @@ def _arm_watchdog():
     stopped = threading.Event()
 
     def watch() -> None:
-        while True:
-            try:
-                data = os.read(read_fd, 64)
-            except OSError:
-                return
-            if not data or stopped.is_set():
-                return
-            caught = [n for n in data if n in (signal.SIGINT, signal.SIGTERM)]
-            if not caught:
-                continue
-            if stopped.wait(GRACE_SECONDS):
-                return  # the main thread finished in time
-            _leave_now(caught[0])
+        try:
+            while True:
+                try:
+                    data = os.read(read_fd, 64)
+                except OSError:
+                    return
+                if not data or stopped.is_set():
+                    return
+                caught = [n for n in data if n in (signal.SIGINT, signal.SIGTERM)]
+                if not caught:
+                    continue
+                if stopped.wait(GRACE_SECONDS):
+                    return  # the main thread finished in time
+                _leave_now(caught[0])
+        finally:
+            os.close(read_fd)
 
     thread = threading.Thread(target=watch, name="hitab-signal-watchdog", daemon=True)
     thread.start()
 
     def disarm() -> None:
+        # No waiting here: this runs as the command ends, where a signal must find nothing
+        # slow under way. The watchdog sees its pipe closed and ends (closing its end).
         stopped.set()
         signal.set_wakeup_fd(previous)
-        os.close(write_fd)  # the watchdog's read returns: it ends
-        thread.join(timeout=1)
-        os.close(read_fd)
+        os.close(write_fd)
 
     return disarm
 
