@@ -321,7 +321,7 @@ def test_a_grid_on_a_separate_scheduler_gives_the_embedded_cluster_s_rows(tmp_pa
                                   "--port", str(port), "--no-dashboard"], env=env,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers = [subprocess.Popen([str(bin_dir / "dask"), "worker", address, "--nthreads", "1",
-                                 "--no-dashboard", "--name", f"w{i}"], env=env,
+                                 "--no-dashboard", "--no-nanny", "--name", f"w{i}"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                for i in range(2)]
     try:

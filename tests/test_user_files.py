@@ -274,15 +274,20 @@ def finish(pid, read):
     os.close(read)
     return status, err.decode()
 
-start = time.perf_counter()
-status, err = finish(*child())
-duration = time.perf_counter() - start
+# The slowest of three whole runs: a machine busy with something else for one of them
+# would otherwise put every later kill before the write.
+duration = 0.0
+for _ in range(3):
+    open(source, "w").write(original)
+    start = time.perf_counter()
+    status, err = finish(*child())
+    duration = max(duration, time.perf_counter() - start)
 trained = open(source).read()
 names = sorted(os.listdir(lib))
 results = []
 kinds = [signal.SIGKILL, signal.SIGTERM, signal.SIGINT]
 for index in range(15):
-    fraction = 0.05 + index * 0.075  # 0.05 .. 1.1 of a run
+    fraction = 0.05 + index * 0.1  # 0.05 .. 1.45 of a run: the last ones land after it
     open(source, "w").write(original)
     pid, read = child()
     time.sleep(duration * fraction)
