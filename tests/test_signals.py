@@ -54,6 +54,14 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
         "hfa": "Goto", "id": i, "kind": "switch", "tick": i // 50,
         "to": rnd.choice(states)}) for i in range(150_000)]
     trace.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    # Compile the engine's kernels first. On a cold cache (a fresh clone) numba compiles them
+    # while holding the GIL, and neither the signal's handler nor the watchdog thread can run
+    # until it lets go: measured 10.8 s to stop. That limit is documented; this test measures
+    # a command at work, not the first compile.
+    subprocess.run([*HITAB, "experiment", str(ROOT / "library" / "forage" / "experiments" /
+                                              "exp1.toml"), "--runs", "1", "--steps", "20",
+                    "--out", str(root / "warm"), "--workers", "1"], cwd=ROOT,
+                   capture_output=True, timeout=600)
     return {"huge": huge, "many": many, "trace": trace, "out": root / "out"}
 
 
