@@ -15,13 +15,9 @@ Each name is imported when it is first used (PEP 562), so ``import hitab_dsl`` a
 ``hitab`` command start fast: validating a file never loads networkx, numpy or Graphviz.
 """
 
-from __future__ import annotations
-
-import importlib
-
-# Not `from typing import TYPE_CHECKING`: this file runs before the `hitab` command guards
-# Ctrl-C (hitab_dsl/cli/entry.py), so it imports as little as it can. Type checkers treat a
-# name TYPE_CHECKING as true.
+# This file runs before the `hitab` command guards Ctrl-C (hitab_dsl/cli/entry.py), so it
+# imports nothing at load time (not `__future__`, `importlib` or `typing`: a Ctrl-C inside any
+# of them would be a traceback). Type checkers treat a name TYPE_CHECKING as true.
 TYPE_CHECKING = False
 
 __version__ = "0.1.0"
@@ -64,6 +60,8 @@ def __getattr__(name: str) -> object:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'hitab_dsl' has no attribute {name!r}")
+    import importlib
+
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value  # looked up once
     return value
@@ -78,7 +76,7 @@ def load_ipython_extension(ipython: object) -> None:
     register(ipython)
 
 
-def __dir__() -> list[str]:
+def __dir__() -> "list[str]":
     return sorted([*globals(), *_EXPORTS])
 
 

@@ -3,26 +3,33 @@
 Ctrl-C (or SIGTERM) while the CLI's modules are still being imported would otherwise end in a
 KeyboardInterrupt traceback out of some import. Until :func:`hitab_dsl.cli.main.main` installs
 its own handlers, an interruption prints one line and exits with 130 (143 for SIGTERM): nothing
-has been written yet, so there is nothing to clean up. This module imports nothing else at
-load time, so the window before the guard is only Python's own start-up.
+has been written yet, so there is nothing to clean up.
+
+The guard is installed when this module is imported, through the interpreter's built-in
+``_signal`` and ``posix`` modules (``signal`` itself imports enum, functools and collections:
+a few milliseconds in which a Ctrl-C was once seen to land in CI). With the package's
+``__init__`` importing nothing, the window before the guard is only Python's own start-up.
 """
 
-from __future__ import annotations
-
-import os
-import signal
+import _signal
 import sys
 
+try:  # built in: `os` is the same functions, but its import is Python code
+    import posix as _os
+except ImportError:  # Windows
+    import nt as _os
 
-def _leave(signum: int, frame: object) -> None:
-    os.write(2, b"interrupted\n" if signum == signal.SIGINT else b"terminated\n")
-    os._exit(130 if signum == signal.SIGINT else 143)
+
+def _leave(signum, frame):
+    _os.write(2, b"interrupted\n" if signum == _signal.SIGINT else b"terminated\n")
+    _os._exit(130 if signum == _signal.SIGINT else 143)
+
+
+_signal.signal(_signal.SIGINT, _leave)
+_signal.signal(_signal.SIGTERM, _leave)
 
 
 def main() -> int:
-    signal.signal(signal.SIGINT, _leave)
-    if hasattr(signal, "SIGTERM"):
-        signal.signal(signal.SIGTERM, _leave)
     from hitab_dsl.cli.main import main as run
 
     return run()
