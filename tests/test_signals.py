@@ -7,6 +7,7 @@ worker processes). Exit 143 for SIGTERM, 130 for SIGINT, one line, no traceback.
 from __future__ import annotations
 
 import json
+import os
 import random
 import shutil
 import signal
@@ -68,27 +69,32 @@ def _command(kind: str, inputs: dict[str, Path], out: Path) -> tuple[list[str], 
         return [*HITAB, "train", str(LIBRARY), "--hfa", "Goto", "--name", "GotoBig",
                 "--traces", str(inputs["trace"]), "-o", str(out / "big.hfa")], 3.5
     path = ROOT / "library" / "forage" / "experiments" / "exp1.toml"
-    return [*HITAB, "experiment", str(path), "--runs", "4", "--steps", "20000", "--out",
+    return [*HITAB, "experiment", str(path), "--runs", "4", "--steps", "100000", "--out",
             str(out / "exp"), "--workers", "2"], 7.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-@pytest.mark.parametrize("kind", ["render", "validate", "train", pytest.param(
-    "experiment", marks=pytest.mark.xfail(strict=False, reason="not yet within the limit in "
-                                          "every phase: on a cold numba cache, and near the "
-                                          "end of the runs, stopping took 10-11 s"))])
+@pytest.mark.parametrize("kind", ["render", "validate", "train", "experiment",
+                                  "experiment-cold"])
 def test_a_signal_stops_the_command_promptly_and_leaves_nothing_partial(inputs, tmp_path, kind,
                                                                         signum) -> None:
     out = tmp_path / "out"
     out.mkdir()
     command, delay = _command(kind, inputs, out)
+    env = dict(os.environ)
+    if kind == "experiment-cold":
+        # Empty caches: the signal lands while numba compiles the kernels (15-30 s cold), in
+        # this process (the plan's timing) or in the workers.
+        env.update(NUMBA_CACHE_DIR=str(tmp_path / "numba"), HITAB_CACHE_DIR=str(tmp_path / "hitab"))
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True, env=env)
     time.sleep(delay)
     assert process.poll() is None, f"{kind} ended before the signal: {process.stderr.read()}"
     children = _descendants(process.pid)
-    assert kind != "experiment" or children  # the cluster's processes, to be stopped too
+    # The cluster's processes, to be stopped too (on a cold cache the plan's timing is still
+    # compiling in this process: no cluster yet).
+    assert kind != "experiment" or children
     sent = time.monotonic()
     process.send_signal(signum)
     process.wait(timeout=30)
@@ -104,7 +110,7 @@ def test_a_signal_stops_the_command_promptly_and_leaves_nothing_partial(inputs, 
             and "exp" not in p.relative_to(out).parts]
     assert not left, left
     assert not [p for p in out.rglob(".*") if p.is_file()], "temporary files left"
-    if kind == "experiment" and (out / "exp").exists():  # the parts written are whole
+    if kind.startswith("experiment") and (out / "exp").exists():  # the parts written are whole
         import pyarrow.parquet as pq
 
         for part in (out / "exp" / "parts").rglob("*.parquet"):

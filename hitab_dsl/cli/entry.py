@@ -32,7 +32,22 @@ _signal.signal(_signal.SIGTERM, _leave)
 def main() -> int:
     from hitab_dsl.cli.main import main as run
 
-    return run()
+    code = run()
+    if code in (130, 143):
+        # Interrupted: the command has cleaned up (temporary files removed, workers killed)
+        # and said so. Python's own exit would still wait on what the command's libraries
+        # left behind (a Dask cluster's atexit close, its threads), seconds more.
+        _leave_after(code)
+    return code
+
+
+def _leave_after(code: int) -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    _os._exit(code)
 
 
 if __name__ == "__main__":

@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     # The watchdog first, then the handlers, inside the try: a signal at any moment from here
     # on is either the caller's (before) or caught below (after), never a traceback.
     disarm = _arm_watchdog()
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = _lost_interruption
     previous = signal.getsignal(signal.SIGINT)
     previous_term = signal.getsignal(signal.SIGTERM) if hasattr(signal, "SIGTERM") else None
     try:
@@ -173,7 +175,19 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, previous)
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
+        sys.unraisablehook = previous_hook
         disarm()
+
+
+def _lost_interruption(unraisable) -> None:
+    """``sys.unraisablehook`` while a command runs. The signal's exception raised where Python
+    can only print and drop it (a ctypes callback: llvmlite's, as numba compiles on a cold
+    cache) would be a traceback, and the command would carry on. It ends the command now
+    instead, cleaning up as the watchdog does. Anything else goes to Python's own hook."""
+    if isinstance(unraisable.exc_value, (KeyboardInterrupt, Terminated)):
+        _leave_now(signal.SIGINT if isinstance(unraisable.exc_value, KeyboardInterrupt)
+                   else signal.SIGTERM)
+    sys.__unraisablehook__(unraisable)
 
 
 def _interruption(error: BaseException) -> type | None:
