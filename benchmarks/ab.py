@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/ab.py --base /tmp/before     # every case
     .venv/bin/python benchmarks/ab.py --base /tmp/before --cases exp3 exp1 --windows 80
     .venv/bin/python benchmarks/ab.py --base /tmp/before --specialize   # this side written out
+    .venv/bin/python benchmarks/ab.py --base /tmp/before --specialize-both --cases exp3-25
 
 This machine is a shared VM whose speed drifts by half over minutes: the same exp3 tick has
 measured 0.24 ms and 0.44 ms an hour apart, so two runs of benchmarks/engine.py, one per
@@ -37,6 +38,10 @@ CASES = {
     "exp1": ("exp1", "Groups10x5", 100, 50, False),
     "exp1-trained": ("exp1", "Groups10x5", 100, 50, True),
     "forage20": ("exp3", "Forage", 20, 20, False),
+    # As an experiment's tasks run them: exp3's batch of 25, exp1's of 50.
+    "exp3-25": ("exp3", "FourLevel625", 25, 20, False),
+    "exp3-swarm-25": ("exp3", "Swarm625", 25, 20, False),
+    "exp1-50": ("exp1", "Groups10x5", 50, 100, False),
 }
 
 
@@ -73,8 +78,8 @@ def compare(base: Path, case: str, windows: int, warm: int, specialize: bool = F
     sides = {"base": base, "this": ROOT}
     procs = {name: subprocess.Popen([sys.executable, __file__, "--worker", str(root), case,
                                      "--warm", str(warm),
-                                     *(["--specialize"] if specialize and name == "this"
-                                       else [])],
+                                     *(["--specialize"] if specialize is True and name == "this"
+                                       or specialize == "both" else [])],
                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
              for name, root in sides.items()}
     try:
@@ -97,7 +102,8 @@ def compare(base: Path, case: str, windows: int, warm: int, specialize: bool = F
     q = len(ratios) // 4
     world, what, runs, _, trained = CASES[case]
     label = (f"{case} ({world} {what}{' trained' if trained else ''}, {runs} run(s)"
-             f"{', this one written out' if specialize else ''})")
+             f"{', both written out' if specialize == 'both' else ''}"
+             f"{', this one written out' if specialize is True else ''})")
     return (f"{label}: base {statistics.median(times['base']) * 1e3:.3f} ms a tick, this "
             f"{statistics.median(times['this']) * 1e3:.3f} ms (medians of {windows} windows); "
             f"this/base per window {statistics.median(ratios):.3f} "
@@ -112,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warm", type=int, default=300, help="ticks before the first window")
     parser.add_argument("--specialize", action="store_true",
                         help="this checkout runs each plan's pass written out (specialize.py)")
+    parser.add_argument("--specialize-both", action="store_true",
+                        help="both checkouts run the passes written out (as experiments do)")
     parser.add_argument("--worker", nargs=2, metavar=("ROOT", "CASE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
@@ -122,8 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# {time.strftime('%Y-%m-%d %H:%M')}: {ROOT} against {args.base.resolve()}",
           flush=True)
     for case in args.cases:
-        print(compare(args.base.resolve(), case, args.windows, args.warm, args.specialize),
-              flush=True)
+        how = "both" if args.specialize_both else args.specialize
+        print(compare(args.base.resolve(), case, args.windows, args.warm, how), flush=True)
     return 0
 
 

@@ -197,6 +197,7 @@ class BatchedEngine:
         self._fused = AGENT_PASSES.get(getattr(world, "FEATURE_KERNEL", None)) \
             if fuse else None
         self.specialized = False
+        self.first_call: specialize.FirstCall | None = None  # a written pass's first call
         if specialize not in (True, False, "cached"):
             raise ValueError(f"The 'specialize' parameter of BatchedEngine must be True, False "
                              f"or 'cached'. Got {specialize!r} instead.")
@@ -220,7 +221,10 @@ class BatchedEngine:
                                                       only_cached=only_cached)
                 if written is None:  # "cached", and it is not
                     return
-                self._fused = written
+                self.first_call = specialize.FirstCall(
+                    written, specialize.pass_path(self.plan.tables, codes))
+                self._fused = self.first_call
+                self._compiled_pass = written
                 self.specialized = True
             except UnknownPrimitive:
                 return  # the first tick names the missing feature, as without specializing
@@ -342,6 +346,8 @@ class BatchedEngine:
             kernels.tick_controllers(view, positions, tick, offset)
         if self._fused is not None:
             unknown = self._fused(view, tick, offset, *world.feature_inputs(plan.slots))
+            if self._fused is self.first_call:  # compiled (or loaded) now: call it directly
+                self._fused = self._compiled_pass
             if unknown >= 0:
                 raise world.unknown_target(unknown)
         else:

@@ -335,5 +335,63 @@ def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None,
     return agents
 
 
-__all__ = ["NotSpecialized", "SPECIALIZE_FROM", "cache_dir", "is_cached", "render",
-           "rule_expression", "specialized_pass", "worth_specializing"]
+def pass_path(tables, slot_codes: np.ndarray, folder: Path | None = None) -> Path:
+    """Where this plan's pass is written (NotSpecialized when it cannot be)."""
+    return cached_path(render(tables, slot_codes), folder)
+
+
+class FirstCall:
+    """A written pass's first call, once per machine: numba compiles at the first call (10-30
+    s), and the processes of an experiment's cluster that start the same plan together would
+    each compile it. The first call holds an exclusive lock on a file beside the pass
+    (``pass_<digest>.lock``, ``fcntl.flock``), so one process compiles and the others wait,
+    then load what it cached. ``seconds`` is how long the first call took, ``compiled``
+    whether this process compiled (numba missed its cache) rather than loaded."""
+
+    def __init__(self, agents: Callable, path: Path) -> None:
+        self.agents, self.lock_path = agents, path.with_suffix(".lock")
+        self.seconds, self.compiled = 0.0, False
+
+    def __call__(self, *args):
+        import time
+
+        start = time.perf_counter()
+        misses = _cache_misses(self.agents)
+        handle = _lock(self.lock_path)
+        try:
+            result = self.agents(*args)
+        finally:
+            if handle is not None:
+                handle.close()  # closing lets go of the lock
+        self.seconds = time.perf_counter() - start
+        self.compiled = _cache_misses(self.agents) > misses
+        return result
+
+
+def _cache_misses(agents: Callable) -> int:
+    stats = getattr(agents, "stats", None)  # numba's dispatcher (None with the JIT off)
+    return sum(getattr(stats, "cache_misses", {}).values()) if stats is not None else 0
+
+
+def _lock(path: Path):
+    """An open file holding an exclusive lock on ``path``, or None where there is no
+    ``fcntl`` or the folder is not writable (then each process compiles for itself, as
+    numba alone would)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return None
+    try:
+        handle = open(path, "a")  # noqa: SIM115 - the lock lives as long as the handle
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+    except OSError:
+        handle.close()
+        return None
+    return handle
+
+
+__all__ = ["FirstCall", "NotSpecialized", "SPECIALIZE_FROM", "cache_dir", "is_cached",
+           "render", "rule_expression", "specialized_pass", "worth_specializing"]

@@ -178,6 +178,22 @@ def _progress_sender(task: dict[str, Any]):
     return max(1, min(500, task["steps"] // 20)), send
 
 
+def _tell_compile(task: dict[str, Any], sim) -> None:
+    """Tell the client what the first tick's compile of a written pass took (on a Dask
+    worker; specialize.FirstCall: one process of the machine compiles, the others wait)."""
+    first = getattr(getattr(sim, "_batched", None), "first_call", None)
+    if first is None or not (first.compiled or first.seconds >= 1.0):
+        return
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(PROGRESS_TOPIC, {
+            "key": task["key"], "tick": 1, "treatment": task["treatment"],
+            "compile": round(first.seconds, 1), "compiled": bool(first.compiled)})
+    except (ImportError, ValueError):  # not on a worker
+        pass
+
+
 def run_task(task: dict[str, Any]) -> list[dict[str, Any]]:
     """Run one task's runs (on a worker); one row per run. A run that raises is a row with
     ``status = "failed"`` and the error, not a lost run."""
@@ -186,7 +202,9 @@ def run_task(task: dict[str, Any]) -> list[dict[str, Any]]:
     try:
         sim = _simulation(task)
         every, send = _progress_sender(task)
-        sim.run(task["steps"], every, send)
+        sim.run(min(1, task["steps"]), every, send)  # the first tick compiles, if anything
+        _tell_compile(task, sim)
+        sim.run(task["steps"] - min(1, task["steps"]), every, send)
         series = sim.metric()
         ticks = np.array(task["ticks"], dtype=np.int64)
         seconds = (time.perf_counter() - start) / len(task["runs"])
@@ -452,12 +470,25 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
     start = time.perf_counter()  # the work's rate is measured from here, the cluster up
     tracker = Tracker(work, plan)
     lock = threading.Lock()
+    compiles: list[dict[str, Any]] = []  # first ticks that compiled or waited on a compile
+
+    def tell_compiles() -> None:
+        with lock:
+            told, compiles[:] = list(compiles), []
+        for message in told:
+            seconds = message["compile"]
+            note(f"{message['treatment']}: compiled its pass in {seconds:.0f} s (once for this "
+                 "machine; other workers wait and load it)" if message["compiled"] else
+                 f"{message['treatment']}: waited {seconds:.0f} s for another worker's compile "
+                 "of its pass, then loaded it")
 
     def on_event(event) -> None:  # on the client's event loop thread
         message = event[1] if isinstance(event, tuple) else event
         if isinstance(message, dict) and "key" in message:
             with lock:
                 tracker.advance(message["key"], int(message.get("tick", 0)))
+                if "compile" in message:
+                    compiles.append(message)
 
     def report() -> None:
         if progress:
@@ -479,6 +510,7 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
         while not pending.is_empty():
             if not pending.has_ready():
                 time.sleep(0.1)
+                tell_compiles()
                 if time.perf_counter() - shown >= progress_every:
                     report()
                     shown = time.perf_counter()

@@ -64,14 +64,10 @@ PLACEMENT_ATTEMPTS = 10_000
 #: far above rounding.
 CONTACT_MARGIN = 1e-6
 #: A physics step writes a body's velocity by itself when it is the only one to write (a bulk
-#: write of every body costs about two single ones), and reads bodies one by one up to this
-#: many, more in bulk. Either way the numbers are the same: a body not written already holds
-#: the velocity it would be given (zero), and a body not read has not moved.
+#: write of every body costs about two single ones), more in bulk. Either way the numbers are
+#: the same: a body not written already holds the velocity it would be given (zero). Positions
+#: are always read back in bulk (forage_kernels.touch_lists says why).
 WRITE_BODY_BY_BODY = 1
-READ_BODY_BY_BODY = 3
-#: Up to this many bodies read one by one go into the new positions item by item, more
-#: through one array (the same floats either way).
-SCATTER_BY_ROW = 8
 #: RandomDraw reads each run's generator this many ticks ahead.
 DRAW_CHUNK = 64
 
@@ -198,7 +194,6 @@ class ForageRuns:
         # What the physics loop does, a row per stepping run (forage_kernels.touch_lists).
         self._step_plan = np.zeros((R + 1, 7), dtype=np.int64)
         self._writes = np.zeros(max(R * B, 1), dtype=np.int64)
-        self._reads = np.zeros(max(R * B, 1), dtype=np.int64)
         self._write_velocity = np.zeros((max(R * B, 1), 2))
         self._idle = np.zeros(R, dtype=np.int64)  # physics steps taken since anything moved
         self._values: list[dict[tuple, np.ndarray]] = [{} for _ in range(R)]  # protocol cache
@@ -274,27 +269,23 @@ class ForageRuns:
 
     def _physics(self, stepping: int, new_position: np.ndarray) -> None:
         """One pymunk step of each of the ``stepping`` runs that step: the velocities
-        box_velocities says to write, the step, the positions it says can have changed. Body by
-        body when they are few, in bulk (pymunk.batch, every body) when they are many or on the
-        idle steps that let pymunk forget old contacts (then nothing moves, but nothing is
-        assumed).
+        box_velocities says to write (body by body when one, in bulk when more or on the idle
+        steps that let pymunk forget old contacts), the step, and every body's position read
+        back in bulk (pymunk.batch), as pymunk has it.
 
         What to do comes from prepare_step as one table for all runs (touch_lists), read here
         as Python numbers with one ``tolist``: this loop is the world's only per-run Python,
         and each numpy call in it cost several microseconds a tick (an exp3 tick spent a tenth
         of itself here when it made ten)."""
         B = self.boxes
-        *plan, (n_writes, n_reads, *_) = self._step_plan[:stepping + 1].tolist()
+        *plan, (n_writes, *_) = self._step_plan[:stepping + 1].tolist()
         writes = self._writes[:n_writes].tolist()
         write_velocity = self._write_velocity[:n_writes].tolist()
-        reads = self._reads[:n_reads].tolist()
-        read_rows: list[int] = []
-        read_values: list[float] = []
-        bulk_runs: list[int] = []  # runs read in bulk: their boxes' rows, in pymunk's order
+        bulk_runs: list[int] = []  # runs read: their boxes' rows, in pymunk's order
         bulk_reads: list = []
         dt = self.config.dt
         velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
-        for run, how_write, w0, w1, how_read, r0, r1 in plan:
+        for run, how_write, w0, w1, *_ in plan:
             write, read = self._space_buffers[run]
             space = self.spaces[run]
             if how_write == 2:  # touch_lists filled the run's row of _space_velocity
@@ -304,27 +295,14 @@ class ForageRuns:
                 for j in range(w0, w1):
                     bodies[writes[j]].velocity = write_velocity[j]
             space.step(dt)
-            if how_read == 2:
-                read.clear()
-                batch.get_space_bodies(space, position_field, read)
-                bulk_runs.append(run)
-                bulk_reads.append(read.float_buf())  # valid until this Buffer's next use
-            elif how_read:  # x, y flat: numpy converts a list of floats 5x faster than Vec2d
-                bodies = self.bodies[run]
-                first = run * B
-                for row in reads[r0:r1]:
-                    read_rows.append(row)
-                    read_values.extend(bodies[row - first].position)
-        if bulk_runs:  # every bulk read at once: one copy, one scatter
+            read.clear()
+            batch.get_space_bodies(space, position_field, read)
+            bulk_runs.append(run)
+            bulk_reads.append(read.float_buf())  # valid until this Buffer's next use
+        if bulk_runs:  # every read at once: one copy, one scatter
             rows = np.frombuffer(b"".join(bulk_reads), dtype=np.float64)
             rows = rows.reshape(len(bulk_runs), self._space_velocity.shape[1], 2)
             new_position.reshape(self.runs, B, 2)[bulk_runs] = rows[:, self._space_order]
-        if len(read_rows) > SCATTER_BY_ROW:
-            new_position[read_rows] = np.array(read_values).reshape(-1, 2)
-        else:  # a few: numpy's item assignment costs less than building an array
-            for i, row in enumerate(read_rows):
-                new_position[row, 0] = read_values[2 * i]
-                new_position[row, 1] = read_values[2 * i + 1]
 
     def set_box(self, run: int, box: int, position) -> None:
         """Put ``box`` of run ``run`` at ``position``, at rest (its body too)."""
@@ -538,9 +516,9 @@ class ForageRuns:
                                   self.deposit, c.dt, self._velocity, self._pulling,
                                   CONTACT_MARGIN, self._dirty, self._pending, self._write,
                                   self._read, self._active, self._idle, self._idle_steps,
-                                  self._stepping, WRITE_BODY_BY_BODY, READ_BODY_BY_BODY,
+                                  self._stepping, WRITE_BODY_BY_BODY,
                                   self._space_order, self._space_velocity, self._step_plan,
-                                  self._writes, self._write_velocity, self._reads,
+                                  self._writes, self._write_velocity,
                                   self._trig_heading, self._cos_heading, self._sin_heading,
                                   c.mechanics.wall == "turn", self._nudge, self._offset,
                                   self._enough)

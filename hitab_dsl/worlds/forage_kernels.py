@@ -527,32 +527,31 @@ def unit_values(features, spans, units, firsts, columns, runs, agents, boxes, at
 
 
 @njit(cache=True)
-def touch_lists(runs, boxes, stepping, active, write, read, velocity, write_single,
-                read_single, order, space_velocity, plan, writes, write_velocity, reads):
+def touch_lists(runs, boxes, stepping, active, write, velocity, write_single, order,
+                space_velocity, plan, writes, write_velocity):
     """What the physics loop does for each run that steps, as one table (``plan``, a row per
-    stepping run: run, how it writes, ``w0``, ``w1``, how it reads, ``r0``, ``r1``; then a row
-    of the totals), so the loop reads it with one ``tolist``. Writing: 0 nothing, 1 body by
-    body (the bodies ``writes[w0:w1]``, numbered within the run, with ``write_velocity``), 2
-    in bulk (every body: ``space_velocity[run]`` filled, in pymunk's order ``order``). Reading:
-    0 nothing, 1 body by body (``reads[r0:r1]``, global box numbers), 2 in bulk. A run writes
-    body by body up to ``write_single`` bodies and reads so up to ``read_single``; an idle run
-    (stepping only so pymunk forgets old contacts) does both in bulk. Returns how many runs
-    step."""
-    n_step = n_write = n_read = 0
+    stepping run: run, how it writes, ``w0``, ``w1``; then a row of the totals), so the loop
+    reads it with one ``tolist``. Writing: 0 nothing, 1 body by body (the bodies
+    ``writes[w0:w1]``, numbered within the run, with ``write_velocity``), 2 in bulk (every
+    body: ``space_velocity[run]`` filled, in pymunk's order ``order``). A run writes body by
+    body up to ``write_single`` bodies; an idle run (stepping only so pymunk forgets old
+    contacts) writes in bulk. Every run that steps is read back in bulk: pymunk can move a body
+    no flag predicts (the correction of an overlap found in an earlier step), and a body left
+    unread there put the world's copy of its position out of step with pymunk's (measured:
+    exp3 runs that differed by a few boxes over 100,000 steps with the single reads on).
+    Returns how many runs step."""
+    n_step = n_write = 0
     for run in range(runs):
         if not stepping[run]:
             continue
         first = run * boxes
-        to_write = to_read = 0
+        to_write = 0
         for b in range(first, first + boxes):
             if write[b]:
                 to_write += 1
-            if read[b]:
-                to_read += 1
         idle = not active[run]
         plan[n_step, 0] = run
         plan[n_step, 2] = plan[n_step, 3] = n_write
-        plan[n_step, 5] = plan[n_step, 6] = n_read
         if idle or to_write > write_single:
             plan[n_step, 1] = 2
             for b in range(boxes):
@@ -569,21 +568,9 @@ def touch_lists(runs, boxes, stepping, active, write, read, velocity, write_sing
             plan[n_step, 3] = n_write
         else:
             plan[n_step, 1] = 0
-        if idle or to_read > read_single:
-            plan[n_step, 4] = 2
-        elif to_read > 0:
-            plan[n_step, 4] = 1
-            for b in range(first, first + boxes):
-                if read[b]:
-                    reads[n_read] = b
-                    n_read += 1
-            plan[n_step, 6] = n_read
-        else:
-            plan[n_step, 4] = 0
         n_step += 1
     plan[n_step, :] = 0
     plan[n_step, 0] = n_write
-    plan[n_step, 1] = n_read
     return n_step
 
 
@@ -591,8 +578,8 @@ def touch_lists(runs, boxes, stepping, active, write, read, velocity, write_sing
 def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
                  contact_margin, dirty, pending, write, read, active, idle, idle_steps,
-                 stepping, write_single, read_single, order, space_velocity, plan, writes,
-                 write_velocity, reads, trig_heading, cos_h, sin_h, turn_at_wall, nudge,
+                 stepping, write_single, order, space_velocity, plan, writes,
+                 write_velocity, trig_heading, cos_h, sin_h, turn_at_wall, nudge,
                  offset, enough):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
@@ -627,8 +614,8 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
         if stepping[run]:
             count += 1
     if count:
-        touch_lists(runs, boxes, stepping, active, write, read, velocity, write_single,
-                    read_single, order, space_velocity, plan, writes, write_velocity, reads)
+        touch_lists(runs, boxes, stepping, active, write, velocity, write_single, order,
+                    space_velocity, plan, writes, write_velocity)
     return count
 
 
