@@ -24,6 +24,9 @@ from hitab_dsl.model import model as m
 from hitab_dsl.model.implication import implies
 from hitab_dsl.model.loader import LoadedFiles
 
+MAX_RELATED_USES = 20
+"""A name error found in several places lists at most this many of the others."""
+
 MAX_LAYOUT_UNITS = 10_000_000
 """Layouts may hold at most this many agents and controllers together (E309)."""
 
@@ -123,6 +126,10 @@ class _Resolver:
         self.worlds: list[tuple[str, str, Span]] = []
         # Controller HFAs, with the controller defs they belong to, resolved after all defs exist.
         self._pending_hfas: list[tuple[ast.HfaDecl, m.HfaDef, _Scope]] = []
+        # Unknown names as reported (label, name) -> their E202s, and the E211s "does not
+        # observe feature X" of an X no file declares: one mistake gives one error.
+        self._unknown_uses: dict[tuple[str, str], list[Diagnostic]] = {}
+        self._unobserved: list[tuple[str, Diagnostic]] = []
         self._used_columns: set[tuple[str, int]] = set()
 
     # ---- driver ------------------------------------------------------------------------------
@@ -144,8 +151,37 @@ class _Resolver:
         self._check_world()
         for hfa in self.library.all_hfas().values():
             hfa.library = self.library
-        self.library.diagnostics = self._without_cascade(self.sink.sorted())
+        self.library.diagnostics = self._one_per_name(self._without_cascade(self.sink.sorted()))
         return self.library
+
+    def _one_per_name(self, diagnostics: list[Diagnostic]) -> list[Diagnostic]:
+        """One error per mistake: a declaration renamed or misspelt once is "unknown state
+        `Cruise`" at every use, a feature alias renamed is "does not observe feature `bearing`"
+        at every condition, and a feature unknown in a `features` line is also "does not
+        observe" wherever it is read. Name errors (E2) with the same message are one mistake:
+        the first (in file and line order) stays, its message counts the places and its
+        related places list the others; the "does not observe" errors of a feature no file
+        declares are left out (its E202 says it)."""
+        unknown_features = {name for (label, name) in self._unknown_uses if label == "feature"}
+        drop = {id(d) for name, d in self._unobserved if name in unknown_features}
+        groups: dict[tuple[str, str], list[Diagnostic]] = {}
+        for d in diagnostics:
+            if d.code.startswith("E2") and id(d) not in drop:
+                groups.setdefault((d.code, d.message), []).append(d)
+        out = []
+        for d in diagnostics:
+            if id(d) in drop:
+                continue
+            same = groups.get((d.code, d.message), [d])
+            if len(same) > 1:
+                if same[0] is not d:
+                    continue
+                related = tuple(Related(o.path, o.span, "also here")
+                                for o in same[1:MAX_RELATED_USES + 1])
+                d = replace(d, message=f"{d.message} ({len(same)} places)",
+                            related=d.related + related)
+            out.append(d)
+        return out
 
     def _without_cascade(self, diagnostics: list[Diagnostic]) -> list[Diagnostic]:
         """Leave out what a file that did not parse would make up: in a file that imports it
@@ -230,6 +266,7 @@ class _Resolver:
         else:
             hint = did_you_mean(name.text, candidates)
         self.sink.error("E202", f"unknown {label} `{name.text}`", path, name.span, hint=hint)
+        self._unknown_uses.setdefault((label, name.text), []).append(self.sink.items[-1])
 
     # ---- pass 2: primitives ------------------------------------------------------------------
 
@@ -987,6 +1024,8 @@ class _Resolver:
                 "this HFA has no `features` line")
         self.sink.error("E211", f"hfa `{hfa.name}` does not observe feature "
                         f"`{_call_text(call)}`", scope.path, call.span, hint=hint)
+        if exists is None:
+            self._unobserved.append((call.name.text, self.sink.items[-1]))
         return None
 
     def _check_test(self, node: ast.Expr, kind: str, values: tuple[str, ...], label: str,
