@@ -98,3 +98,26 @@ def test_the_first_call_waits_while_another_process_holds_the_lock(tmp_path: Pat
 def test_an_unwritable_cache_folder_only_loses_the_lock(tmp_path: Path) -> None:
     first = FirstCall(lambda: "ran", tmp_path / "missing" / "pass_y.py")
     assert first() == "ran"
+
+
+def test_a_worker_that_compiled_tells_the_client(monkeypatch) -> None:
+    """run_task's first tick: a compile (or a wait of a second or more) is sent to the client
+    as a progress event, which `hitab experiment` prints as a note."""
+    import distributed
+    from types import SimpleNamespace
+
+    from hitab_dsl.experiments import run
+
+    sent = []
+    worker = SimpleNamespace(log_event=lambda topic, message: sent.append((topic, message)))
+    monkeypatch.setattr(distributed, "get_worker", lambda: worker)
+    task = {"key": "exp/t/0-1", "treatment": "t"}
+    for compiled, seconds in ((True, 12.34), (False, 3.0), (False, 0.2)):
+        first = SimpleNamespace(compiled=compiled, seconds=seconds)
+        run._tell_compile(task, SimpleNamespace(_batched=SimpleNamespace(first_call=first)))
+    assert sent == [(run.PROGRESS_TOPIC, {"key": "exp/t/0-1", "tick": 1, "treatment": "t",
+                                          "compile": 12.3, "compiled": True}),
+                    (run.PROGRESS_TOPIC, {"key": "exp/t/0-1", "tick": 1, "treatment": "t",
+                                          "compile": 3.0, "compiled": False})]
+    run._tell_compile(task, SimpleNamespace(_batched=None))  # the reference engine: nothing
+    assert len(sent) == 2

@@ -475,7 +475,7 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
     def tell_compiles() -> None:
         with lock:
             told, compiles[:] = list(compiles), []
-        for message in told:
+        for message in sorted(told, key=lambda m: not m["compiled"]):  # the compile first
             seconds = message["compile"]
             note(f"{message['treatment']}: compiled its pass in {seconds:.0f} s (once for this "
                  "machine; other workers wait and load it)" if message["compiled"] else
