@@ -16,9 +16,13 @@ program simulating this world would have to do, however its agents decided:
 - ``act``: the behaviors' effect (turns, speeds, grabs);
 - ``advance``: the step: velocities, pymunk, box bookkeeping (arrivals, collection, refills).
 
-The whole tick is the process's CPU time for the engine's ``step`` (less the feature timing
-above). The ratio whole / world is how much the engine adds; the target is at most 1.5 for
-exp3. Cases: exp1 Groups10x5 (a batch of 100 runs, as an experiment's task holds 50-100),
+Everything is CPU time of the process (``time.process_time``: the figures stay put when
+other work shares the machine). The whole tick is the engine's ``step`` (less the feature
+timing above). The ratio whole / world is how much the engine adds; the target is at most 1.5 for
+exp3. The features are timed through the world's general feature function, slot by slot; the
+engine's pass written out for the plan computes them inline, perhaps faster, so the script
+also prints the ratio with the features counted as free: the engine's true overhead lies
+between the two. Cases: exp1 Groups10x5 (a batch of 100 runs, as an experiment's task holds 50-100),
 exp3 FourLevel625 and Swarm625 (a batch of 25, as exp3's tasks), each after ``--warm`` ticks
 (boxes spread over many states and holders, as most of a 100,000-step run is). Nothing here
 asserts a time: the figures go into benchmarks/README.md.
@@ -62,6 +66,7 @@ class Clock:
         self.world = world = engine.world
         self.seconds = dict.fromkeys(WORLD_PARTS, 0.0)
         self.measuring = 0.0  # the feature timing's own calls, not part of the whole tick
+        self.pairs = 0  # (agent, feature) pairs computed for the agents' own states
         self._wrap_kernel("geometry", "geometry")
         self._wrap_kernel("unit_values", "controller features")
         self._wrap_kernel("act", "act")
@@ -79,9 +84,9 @@ class Clock:
         function = getattr(forage_kernels, name)
 
         def timed(*args):
-            start = time.perf_counter()
+            start = time.process_time()
             result = function(*args)
-            self.seconds[part] += time.perf_counter() - start
+            self.seconds[part] += time.process_time() - start
             return result
         # The world module calls them as k.<name>: patch the module object it holds.
         setattr(sys.modules["hitab_dsl.worlds.forage"].k, name, timed)
@@ -91,9 +96,9 @@ class Clock:
         method = getattr(self.world, name)
 
         def timed(*args):
-            start = time.perf_counter()
+            start = time.process_time()
             result = method(*args)
-            self.seconds[part] += time.perf_counter() - start
+            self.seconds[part] += time.process_time() - start
             return result
         setattr(self.world, name, timed)
 
@@ -102,19 +107,23 @@ class Clock:
         this tick, less the slots every agent computes for the controllers, timed there),
         computed again by the world's feature function."""
         engine = self.engine
-        begin = time.perf_counter()
+        begin = time.process_time()
         stamped = engine.stamp == engine.tick
         if len(engine._controller_slots):
             stamped[:, engine._controller_slots] = False
-        rows, slots = np.nonzero(stamped)
+        # Slot by slot (each feature's pairs together, as code written for one feature would
+        # compute them): the general feature function's branch on the feature is then
+        # predictable, and what is timed is the features' arithmetic, not its dispatch.
+        slots, rows = np.nonzero(stamped.T)
         rows, slots = rows.astype(np.int64), slots.astype(np.int64)
+        self.pairs += len(rows)
         world = self.world
         spec = world._slot_spec(engine.plan.slots)
-        start = time.perf_counter()
+        start = time.process_time()
         world.compute(*spec, rows, slots, world._named, world._target_kind, engine.params,
                       self._out, True)
-        self.seconds["features"] += time.perf_counter() - start
-        self.measuring += time.perf_counter() - begin
+        self.seconds["features"] += time.process_time() - start
+        self.measuring += time.process_time() - begin
 
     def restore(self) -> None:
         for name, function in self._restore:
@@ -141,6 +150,10 @@ def measure(library, case: str, ticks: int, warm: int, trained: bool) -> dict[st
     out["world"] = sum(out[p] for p in WORLD_PARTS)
     out["whole"] = whole / per
     out["ratio"] = out["whole"] / out["world"]
+    # The other bound: the features counted as free (the engine's inline code may compute
+    # them faster than the world's general function does).
+    out["ratio_no_features"] = out["whole"] / (out["world"] - out["features"])
+    out["pairs"] = clock.pairs / per
     out["specialized"] = float(engine.specialized)
     return out
 
@@ -164,8 +177,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{CASES[case][2]} runs, after {args.warm:,} ticks): whole "
               f"{med['whole'] * 1e6:6.1f} us a run-tick, world {med['world'] * 1e6:5.1f} "
               f"({parts}); ratio {med['ratio']:.2f} (ratios of {args.repeats}: "
-              f"{ratios}; target 1.5 for exp3)",
-              flush=True)
+              f"{ratios}; target 1.5 for exp3); {med['pairs']:.0f} feature pairs a run-tick "
+              f"({med['features'] / max(med['pairs'], 1e-12) * 1e9:.1f} ns each); with the "
+              f"features free: {med['ratio_no_features']:.2f}", flush=True)
     return 0
 
 
