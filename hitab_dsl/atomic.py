@@ -155,6 +155,26 @@ def remove_in_flight() -> None:
             pass
 
 
+def exclusive_lock(path: str | Path):
+    """An open file holding an exclusive ``fcntl.flock`` on ``path`` (created if need be; it
+    stays empty), to be closed to let go; None where there is no ``fcntl`` or the file cannot
+    be opened (the caller then goes on unlocked). Blocks until the lock is free."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return None
+    try:
+        handle = open(path, "a")  # noqa: SIM115 - the lock lives as long as the handle
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+    except OSError:
+        handle.close()
+        return None
+    return handle
+
+
 def _keep_owner(tmp: Path, info: os.stat_result, shown: Path) -> None:
     mine = tmp.stat()
     if (mine.st_uid, mine.st_gid) == (info.st_uid, info.st_gid):
@@ -177,4 +197,4 @@ def _named(error: OSError, path: Path) -> WriteError:
     return WriteError(path, reason, hint, error.errno or errno.EIO)
 
 
-__all__ = ["WriteError", "atomic_write", "replacing", "writable_target"]
+__all__ = ["WriteError", "atomic_write", "exclusive_lock", "replacing", "writable_target"]

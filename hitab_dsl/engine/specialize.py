@@ -39,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-from hitab_dsl.atomic import atomic_write
+from hitab_dsl.atomic import atomic_write, exclusive_lock
 from hitab_dsl.engine import plan as p
 from hitab_dsl.reading import PASS_BYTES, UnreadableInput, own_source, read_capped
 
@@ -357,7 +357,7 @@ class FirstCall:
 
         start = time.perf_counter()
         misses = _cache_misses(self.agents)
-        handle = _lock(self.lock_path)
+        handle = exclusive_lock(self.lock_path)
         try:
             result = self.agents(*args)
         finally:
@@ -371,26 +371,6 @@ class FirstCall:
 def _cache_misses(agents: Callable) -> int:
     stats = getattr(agents, "stats", None)  # numba's dispatcher (None with the JIT off)
     return sum(getattr(stats, "cache_misses", {}).values()) if stats is not None else 0
-
-
-def _lock(path: Path):
-    """An open file holding an exclusive lock on ``path``, or None where there is no
-    ``fcntl`` or the folder is not writable (then each process compiles for itself, as
-    numba alone would)."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX
-        return None
-    try:
-        handle = open(path, "a")  # noqa: SIM115 - the lock lives as long as the handle
-    except OSError:
-        return None
-    try:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
-    except OSError:
-        handle.close()
-        return None
-    return handle
 
 
 __all__ = ["FirstCall", "NotSpecialized", "SPECIALIZE_FROM", "cache_dir", "is_cached",

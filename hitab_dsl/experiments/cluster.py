@@ -172,7 +172,10 @@ def connect(scheduler: str | None, workers: int | None, note: Callable[[str], No
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+                               # Its workers' own log (a lost heartbeat as the command is
+                               # stopped, with a traceback) is not the user's: a task's error
+                               # comes back with its runs.
+                               silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
 
 
