@@ -224,7 +224,6 @@ class BatchedEngine:
                 self.first_call = specialize.FirstCall(
                     written, specialize.pass_path(self.plan.tables, codes))
                 self._fused = self.first_call
-                self._compiled_pass = written
                 self.specialized = True
             except UnknownPrimitive:
                 return  # the first tick names the missing feature, as without specializing
@@ -347,7 +346,7 @@ class BatchedEngine:
         if self._fused is not None:
             unknown = self._fused(view, tick, offset, *world.feature_inputs(plan.slots))
             if self._fused is self.first_call:  # compiled (or loaded) now: call it directly
-                self._fused = self._compiled_pass
+                self._fused = self.first_call.agents
             if unknown >= 0:
                 raise world.unknown_target(unknown)
         else:

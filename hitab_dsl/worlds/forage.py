@@ -192,7 +192,7 @@ class ForageRuns:
         self._write = np.zeros(R * B, dtype=bool)
         self._read = np.zeros(R * B, dtype=bool)
         # What the physics loop does, a row per stepping run (forage_kernels.touch_lists).
-        self._step_plan = np.zeros((R + 1, 7), dtype=np.int64)
+        self._step_plan = np.zeros((R + 1, 4), dtype=np.int64)
         self._writes = np.zeros(max(R * B, 1), dtype=np.int64)
         self._write_velocity = np.zeros((max(R * B, 1), 2))
         self._idle = np.zeros(R, dtype=np.int64)  # physics steps taken since anything moved
@@ -285,7 +285,7 @@ class ForageRuns:
         bulk_reads: list = []
         dt = self.config.dt
         velocity_field, position_field = batch.BodyFields.VELOCITY, batch.BodyFields.POSITION
-        for run, how_write, w0, w1, *_ in plan:
+        for run, how_write, w0, w1 in plan:
             write, read = self._space_buffers[run]
             space = self.spaces[run]
             if how_write == 2:  # touch_lists filled the run's row of _space_velocity
