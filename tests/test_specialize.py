@@ -205,10 +205,93 @@ def test_the_specialized_pass_gives_what_the_fused_pass_gives(kind) -> None:
     program, config, kwargs = forage_pass_case(kind)
     special, fused = _engines(program, config, 3, **kwargs)
     assert special.specialized and not fused.specialized
-    assert special._fused is not fused._fused
+    assert special._tick_pass is not None and fused._tick_pass is None
     assert_same_runs(special, fused)
     codes = special.world.feature_codes(special.plan.slots)
-    assert specialize.is_cached(special.plan.tables, codes)
+    assert specialize.is_cached(special.plan, codes)
+
+
+#: Two levels of controllers whose features use every aggregate, over agents (their features
+#: and last tick's flags) and over controllers (their features), with windows and conditions
+#: of several parts, every one read by a rule: a written aggregate that is wrong changes
+#: what the controllers decide.
+EVERY_AGGREGATE = """
+import "forager.hfa";
+
+controller Mix1 over Forager {
+    feature AnySees = any(ICanSeeABox);
+    feature AllSee = all(ICanSeeABox or IAmAttachedToABox);
+    feature Holding = count(IAmAttachedToABox);
+    feature FarShare = fraction(DistanceTo(Deposit) > 40) within 7;
+    feature MeanHome = mean(DistanceTo(Deposit));
+    feature Closest = min(DistanceTo(Deposit)) within 4;
+    feature Biggest = max(AttachedBoxSize);
+    feature Finished = any(raised(finished)) within 3;
+    feature Counted = count(raised(done) or DistanceTo(Deposit) < 30);
+    hfa Mix {
+        features AnySees, AllSee, Holding, FarShare, MeanHome, Closest, Biggest, Finished,
+                 Counted;
+        start state Roam: direct Forage;
+        state Home: direct ReturnWithBox;
+        from Roam { Holding >= 2 or FarShare < 0.5 -> Home; AllSee and Closest < 50 -> Home; }
+        from Home {
+            Finished or MeanHome > 60 -> Roam;
+            Biggest > 4 and Counted >= 3 -> Roam;
+            AnySees and Closest > 90 -> Roam;
+        }
+    }
+}
+
+controller Mix2 over Mix1 {
+    feature AnyHolding = any(Holding > 0);
+    feature AllFar = all(FarShare > 0.2) within 5;
+    feature MostHolding = max(Holding);
+    feature LeastHome = min(MeanHome);
+    feature MeanBig = mean(Biggest) within 3;
+    feature HowManySee = count(AnySees);
+    feature ShareFinished = fraction(Finished);
+    hfa Boss {
+        features AnyHolding, AllFar, MostHolding, LeastHome, MeanBig, HowManySee, ShareFinished;
+        start state A: direct Mix;
+        state B: direct Mix;
+        from A { HowManySee >= 2 or (AnyHolding and MostHolding >= 2) -> B; }
+        from B { ShareFinished > 0 or LeastHome < 20 -> A; AllFar and MeanBig > 1 -> A; }
+    }
+}
+
+layout MixedTwoLevel {
+    roots 2;
+    agents 30;
+    controllers 8;
+    level 2: Mix2 runs Boss over 3;
+    level 1: Mix1 runs Mix over 5;
+    level 0: Forager runs Forage;
+}
+"""
+
+
+def test_written_controller_aggregates_give_what_the_general_ones_give(tmp_path) -> None:
+    """Every aggregate (any, all, count, fraction, mean, min, max), windows, flags and
+    features of agents and of controllers below: the same controller features (cfeat), records
+    and worlds every tick as kernels.controller_features, in a batch of three runs."""
+    for path in (LIBRARY / "forage").glob("*.hfa"):
+        (tmp_path / path.name).write_text(path.read_text())
+    (tmp_path / "mixed.hfa").write_text(EVERY_AGGREGATE)
+    library = load_library(tmp_path)
+    assert library.ok, [d.message for d in library.errors]
+    special, general = _engines(library, world_config("forage", 30), 3,
+                                layout="MixedTwoLevel")
+    assert special.specialized and special._tick_pass is not None
+    source = specialize.render(special.plan, special.world.feature_codes(special.plan.slots))
+    assert "def _controller_aggregates" in source and "pairwise_sum(values, 5)" in source
+    assert "history[u, slot" in source  # a window, through kernels' block
+    states, values = set(), set()
+    for tick in range(400):
+        assert special.step() == general.step(), f"tick {tick}"
+        assert np.array_equal(special.cfeat, general.cfeat, equal_nan=True), f"tick {tick}"
+        states |= {tuple(row) for row in special.c_state.tolist()}
+        values |= {tuple(row) for row in special.cfeat.tolist()}
+    assert states == {(0,), (1,)} and len(values) > 20  # they did change their minds
 
 
 def test_the_cache_serves_only_the_plans_own_source(in_cache) -> None:
@@ -218,8 +301,8 @@ def test_the_cache_serves_only_the_plans_own_source(in_cache) -> None:
     first = make(True)
     assert first.specialized
     codes = first.world.feature_codes(first.plan.slots)
-    path = specialize.cached_path(specialize.render(first.plan.tables, codes), in_cache)
-    assert path.is_file() and specialize.is_cached(first.plan.tables, codes)
+    path = specialize.cached_path(specialize.render(first.plan, codes), in_cache)
+    assert path.is_file() and specialize.is_cached(first.plan, codes)
     written = path.stat().st_mtime_ns
     assert make(True).specialized and path.stat().st_mtime_ns == written  # not rewritten
     assert make("cached").specialized
@@ -267,28 +350,43 @@ def test_where_it_cannot_specialize_it_says_why_and_runs_the_general_pass(tmp_pa
 ALLOWED = {"if", "elif", "else", "and", "or", "not", "True", "False", "int", "np", "nan", "inf",
            "g", "here", "target", "x", "flags", "nc", "n", "stamp", "a", "tick", "j", "feature",
            "features", "value", "child_flags", "d", "t", "k", "lf", "float32"}
+#: And the controllers' part: the aggregates' variables (``x<k>`` an argument's value) and the
+#: whole tick's call of the kernels' functions, over the engine's arrays (``b``).
+CONTROLLER_NAMES = {"def", "import", "from", "noqa", "E402", "hitab_dsl", "engine", "kernels",
+                    "_aggregate_window", "decide_controllers", "mark_controller_slots",
+                    "pairwise_sum", "_controller_aggregates", "forage_agents", "forage_tick",
+                    "return", "for", "in", "range", "break", "pass", "levels", "runs",
+                    "agents_per_run", "last_flags", "unit_raised", "cfeat", "history",
+                    "history_count", "history_next", "values", "window", "first", "below",
+                    "run", "i", "u", "sub0", "sub", "v", "slot", "size", "aggregate", "b",
+                    "positions", "draw_base"}
 
 
 def test_the_written_source_holds_only_numbers_from_the_plan() -> None:
     from hitab_dsl.engine.generate_fused import block
-    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS
+    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS, KERNELS
 
     library = load_library(LIBRARY / "forage")
     program = Program(library, substitute=trained_stand_ins(library))
     engine = BatchedEngine(program, ForageRuns(world_config("forage", 50), [3]),
                            layout="Groups10x5", seeds=[4])
-    source = specialize.render(engine.plan.tables, engine.world.feature_codes(engine.plan.slots))
+    source = specialize.render(engine.plan, engine.world.feature_codes(engine.plan.slots))
     fused = specialize.FUSED.read_text().replace("cache=CURRENT", "cache=True")
     known = {line.strip() for line in fused.splitlines()}
     known |= {line.strip() for line in block(FORAGE_KERNELS.read_text(), "feature",
                                              "").splitlines()}
     written = [line for line in source.splitlines()
-               if line.strip() not in known and not line.startswith('"""')]
+               if line.strip() not in known and not line.strip().startswith('"""')]
     assert len(written) > 50 and any("float32" in line for line in written)  # a tree too
-    names = {name for line in written for name in re.findall(r"[A-Za-z_]\w*", line)}
+    assert any("cfeat[u, " in line for line in written)  # the controllers' aggregates too
+    names = {name for line in written for name in re.findall(r"[A-Za-z_]\w*", line)
+             if not re.fullmatch(r"x\d+", name)}
     feature_block_names = set(re.findall(r"[A-Za-z_]\w*", block(FORAGE_KERNELS.read_text(),
                                                                 "feature", "")))
-    assert names <= ALLOWED | feature_block_names, names - ALLOWED - feature_block_names
+    window_block_names = set(re.findall(r"[A-Za-z_]\w*", block(KERNELS.read_text(),
+                                                               "window", "")))
+    allowed = ALLOWED | CONTROLLER_NAMES | feature_block_names | window_block_names
+    assert names <= allowed, names - allowed
     for name in ("Forage", "Wander", "Goto", "ReturnWithBox", "ICanSeeABox", "Deposit"):
         assert name not in "\n".join(written)
 

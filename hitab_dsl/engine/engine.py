@@ -198,6 +198,9 @@ class BatchedEngine:
             if fuse else None
         self.specialized = False
         self.first_call: specialize.FirstCall | None = None  # a written pass's first call
+        # A pass written out for the plan: the controllers' and the agents' decisions in one
+        # call (specialize.py), in place of tick_controllers and the fused pass.
+        self._tick_pass = None
         if specialize not in (True, False, "cached"):
             raise ValueError(f"The 'specialize' parameter of BatchedEngine must be True, False "
                              f"or 'cached'. Got {specialize!r} instead.")
@@ -217,13 +220,13 @@ class BatchedEngine:
         else:
             try:
                 codes = self.world.feature_codes(self.plan.slots)  # type: ignore[attr-defined]
-                written = specialize.specialized_pass(self.plan.tables, codes,
+                written = specialize.specialized_pass(self.plan, codes,
                                                       only_cached=only_cached)
                 if written is None:  # "cached", and it is not
                     return
                 self.first_call = specialize.FirstCall(
-                    written, specialize.pass_path(self.plan.tables, codes))
-                self._fused = self.first_call
+                    written, specialize.pass_path(self.plan, codes))
+                self._tick_pass = self.first_call
                 self.specialized = True
             except UnknownPrimitive:
                 return  # the first tick names the missing feature, as without specializing
@@ -339,14 +342,21 @@ class BatchedEngine:
             if len(self._controller_slots):
                 world.feature_pairs(plan.slots, self._controller_rows,
                                     self._controller_pair_slots, self.params, self.features)
-            positions = self._positions
+        positions = self._positions
+        if plan.levels:
             if plan.uses_positions:
                 positions = np.ascontiguousarray(world.positions_all(), dtype=np.float64)
-            kernels.tick_controllers(view, positions, tick, offset)
-        if self._fused is not None:
+            if self._tick_pass is None:
+                kernels.tick_controllers(view, positions, tick, offset)
+        if self._tick_pass is not None:
+            unknown = self._tick_pass(view, positions, tick, offset,
+                                      *world.feature_inputs(plan.slots))
+            if self._tick_pass is self.first_call:  # compiled (or loaded) now: call it directly
+                self._tick_pass = self.first_call.function
+            if unknown >= 0:
+                raise world.unknown_target(unknown)
+        elif self._fused is not None:
             unknown = self._fused(view, tick, offset, *world.feature_inputs(plan.slots))
-            if self._fused is self.first_call:  # compiled (or loaded) now: call it directly
-                self._fused = self.first_call.agents
             if unknown >= 0:
                 raise world.unknown_target(unknown)
         else:

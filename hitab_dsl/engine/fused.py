@@ -59,7 +59,7 @@ from hitab_dsl.worlds.forage_kernels import (
     wrap,
 )
 
-COMPILED_AGAINST = "724280a17b5a1178"
+COMPILED_AGAINST = "19a630ec3b8fb0ad"
 #: Whether kernels.py, plan.py and forage_kernels.py are still what this file was made from.
 CURRENT = sources_digest() == COMPILED_AGAINST
 if not CURRENT:

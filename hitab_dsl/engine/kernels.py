@@ -496,6 +496,7 @@ def controller_features(tables, levels, feature_rows, feature_offsets, refs, run
                     slot = feature_rows[row, 6]
                     if slot >= 0:  # within N
                         size = feature_rows[row, 7]
+                        # fused: begin window (specialize.py copies it into a written pass)
                         history[u, slot, history_next[u, slot]] = value
                         history_next[u, slot] = (history_next[u, slot] + 1) % size
                         if history_count[u, slot] < size:
@@ -505,6 +506,7 @@ def controller_features(tables, levels, feature_rows, feature_offsets, refs, run
                         for k in range(count):  # oldest first, as the deque holds them
                             window[k] = history[u, slot, (oldest + k) % size]
                         value = _aggregate_window(aggregate, window, count)
+                        # fused: end window
                     cfeat[u, f] = value
 
 
@@ -777,25 +779,37 @@ def _direct(tables, levels, derived_rows, chain, refs, directives, directive_arg
 
 
 @njit(cache=True)
-def tick_controllers(b, positions, tick, draw_base):
-    """Every controller of every run, one tick (H1-H5): the agent features their aggregates
-    read were just written (marked asked for this tick), then aggregates and windows, then
-    decisions and directives."""
+def mark_controller_slots(b, tick):
+    """The agent features the controllers' aggregates read were just written this tick."""
     for a in range(b.stamp.shape[0]):
         for slot in b.controller_slots:
             b.stamp[a, slot] = tick
-    tables = b.tables
-    controller_features(tables, b.levels, b.c_features, b.c_feature_offsets, b.c_refs, b.runs,
-                        b.agents_per_run, b.features, b.last_flags, b.unit_raised, b.cfeat,
-                        b.history, b.history_count, b.history_next, b.x, b.stack, b.values,
-                        b.window)
-    step_controllers(tables, b.levels, b.c_derived, b.c_chains, b.c_refs, b.c_directives,
+
+
+@njit(cache=True)
+def decide_controllers(b, positions, draw_base):
+    """Every controller's decisions and directives (H2-H5), its features computed."""
+    step_controllers(b.tables, b.levels, b.c_derived, b.c_chains, b.c_refs, b.c_directives,
                      b.c_directive_args, b.runs, b.agents_per_run, b.n_targets, b.features,
                      b.last_flags, b.cfeat, positions, b.c_node, b.c_state, b.c_entered,
                      b.c_params, b.unit_raised, b.node, b.state, b.child_flags, b.pulsed,
                      b.entered, b.raised_now, b.params, b.leaves, b.draws, draw_base,
                      b.unit_draw_depth, b.record, b.crec_depth, b.crec_node, b.crec_state,
                      b.crec_x, b.x, b.stack, b.scratch, b.values)
+
+
+@njit(cache=True)
+def tick_controllers(b, positions, tick, draw_base):
+    """Every controller of every run, one tick (H1-H5): the agent features their aggregates
+    read were just written (marked asked for this tick), then aggregates and windows, then
+    decisions and directives. A pass written out for the plan (specialize.py) has the
+    aggregates as code and calls the other two parts."""
+    mark_controller_slots(b, tick)
+    controller_features(b.tables, b.levels, b.c_features, b.c_feature_offsets, b.c_refs, b.runs,
+                        b.agents_per_run, b.features, b.last_flags, b.unit_raised, b.cfeat,
+                        b.history, b.history_count, b.history_next, b.x, b.stack, b.values,
+                        b.window)
+    decide_controllers(b, positions, draw_base)
 
 
 @njit(cache=True)

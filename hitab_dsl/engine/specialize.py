@@ -32,6 +32,7 @@ import hashlib
 import importlib.util
 import math
 import os
+import re
 import sys
 import textwrap
 from pathlib import Path
@@ -205,6 +206,134 @@ def _columns(tables, slot_codes: np.ndarray, feature: str) -> list[str]:
     return lines
 
 
+#: The arguments of forage_agents after ``b, tick, draw_base``: the world's feature inputs,
+#: which the written tick pass takes after ``b, positions, tick, draw_base`` and hands on.
+_SIGNATURE = re.compile(r"def forage_agents\(b, tick, draw_base, ([^)]*)\):")
+
+
+def _subordinate_reads(refs, r0: int, used: list[int]) -> list[str]:
+    """kernels._subordinate_x for the argument indices an expression uses, into ``x<k>``."""
+    lines = []
+    for k in used:
+        kind, ref = int(refs[r0 + k, 0]), int(refs[r0 + k, 1])
+        if kind == p.REF_SLOT:
+            lines.append(f"x{k} = features[sub, {ref}]")
+        elif kind == p.REF_LASTFLAG:
+            lines.append(f"x{k} = 1.0 if ((last_flags[sub] >> {ref}) & 1) != 0 else 0.0")
+        else:  # REF_CFEAT
+            lines.append(f"x{k} = cfeat[sub, {ref}]")
+    return lines
+
+
+def _aggregate(row, refs, code_i, code_f, group: int, bottom: bool) -> list[str]:
+    """One controller feature row (kernels.controller_features) as code setting ``value``:
+    the subordinates' values in order, any/all stopping at the first that decides."""
+    aggregate, start, length = int(row[1]), int(row[2]), int(row[3])
+    r0, condition = int(row[4]), int(row[8]) != 0
+    if condition:
+        test = re.sub(r"\bx\[(\d+)\]", r"x\1", rule_expression(code_i, code_f, start, length))
+        each = f"1.0 if {test} else 0.0"
+    else:  # the value of a feature, as controller_features reads it
+        test = each = f"x{int(code_i[start, 1])}"
+        test = f"({each} != 0.0)"
+    used = sorted({int(k) for k in re.findall(r"\bx(\d+)\b", test)})
+    reads = _subordinate_reads(refs, r0, used)
+    if "flags" in test:  # holds' flags: last tick's of an agent, this tick's of a unit
+        reads.insert(0, f"flags = {'last_flags' if bottom else 'unit_raised'}[sub]")
+    walk = [f"for j in range({group}):", "    sub = sub0 + j", *("    " + r for r in reads)]
+    if aggregate == 0:  # any
+        return ["value = 0.0", *walk, f"    if {test}:", "        value = 1.0",
+                "        break"]
+    if aggregate == 1:  # all
+        return ["value = 1.0", *walk, f"    if not {test}:", "        value = 0.0",
+                "        break"]
+    if aggregate in (2, 3, 4):  # count; fraction, mean
+        total = f"pairwise_sum(values, {group})"
+        value = total if aggregate == 2 else (f"{total} / {group}" if group else "0.0")
+        return [*walk, f"    values[j] = {each}", f"value = {value}"]
+    if aggregate in (5, 6):  # min, max: the first of equals, as _aggregate
+        better = "<" if aggregate == 5 else ">"
+        return ["value = 0.0", *walk, f"    v = {each}",
+                f"    if j == 0 or v {better} value:", "        value = v"]
+    raise NotSpecialized(f"aggregate code {aggregate}")
+
+
+def _controller_aggregates(plan, window: str) -> list[str]:
+    """kernels.controller_features for one plan: level by level from the bottom, each unit's
+    features as code (world-provided ones are the world's, already in ``cfeat``), a ``within
+    N`` window through the block controller_features has. Levels' unit counts and groups are
+    the plan's; where each level's units start (which depends on the batch's runs) is read."""
+    code_i, code_f = plan.tables[5], plan.tables[6]
+    rows, offsets, refs = plan.controller.features, plan.controller.feature_offsets, \
+        plan.controller.refs
+    levels = [(int(level.units), int(level.group), len(level.features)) for level in plan.levels]
+    depth = len(levels)
+    lines = []
+    for li in range(depth - 1, -1, -1):
+        units, group, n_features = levels[li]
+        bottom = li == depth - 1
+        lines += [f"first = levels[{li}, 3]"]
+        if not bottom:
+            lines += [f"below = levels[{li + 1}, 3]"]
+        lines += ["for run in range(runs):", f"    for i in range({units}):",
+                  f"        u = first + run * {units} + i"]
+        if bottom:
+            lines.append(f"        sub0 = run * agents_per_run + i * {group}")
+        else:
+            lines.append(f"        sub0 = below + run * {levels[li + 1][0]} + i * {group}")
+        written = False
+        for f in range(n_features):
+            row = rows[int(offsets[li]) + f]
+            if int(row[0]) == p.SOURCE_WORLD:
+                continue
+            body = _aggregate(row, refs, code_i, code_f, group, bottom)
+            slot = int(row[6])
+            if slot >= 0:  # within N
+                body += [f"slot = {slot}", f"size = {int(row[7])}",
+                         f"aggregate = {int(row[1])}", *window.splitlines()]
+            body.append(f"cfeat[u, {f}] = value")
+            lines += ["        " + line for line in body]
+            written = True
+        if not written:
+            lines.append("        pass")
+    return lines or ["pass"]
+
+
+def _tick_pass(text: str, plan, window: str) -> str:
+    """The written pass's whole tick: the controllers (their aggregates as code, then
+    kernels' decisions) and then forage_agents, in one call."""
+    found = _SIGNATURE.search(text)
+    if found is None:
+        raise NotSpecialized("fused.py's forage_agents does not take (b, tick, draw_base, ...)")
+    inputs = " ".join(found.group(1).split())
+    lines = ["", "", "from hitab_dsl.engine.kernels import (  # noqa: E402",
+             "    _aggregate_window, decide_controllers, mark_controller_slots, pairwise_sum)",
+             "", ""]
+    if plan.levels:
+        lines += ["@njit(cache=True)",
+                  "def _controller_aggregates(levels, runs, agents_per_run, features, "
+                  "last_flags, unit_raised,",
+                  "                           cfeat, history, history_count, history_next, "
+                  "values, window):",
+                  *("    " + line for line in _controller_aggregates(plan, window)),
+                  "", ""]
+        controllers_tick = [
+            "    mark_controller_slots(b, tick)",
+            "    _controller_aggregates(b.levels, b.runs, b.agents_per_run, b.features, "
+            "b.last_flags,",
+            "                           b.unit_raised, b.cfeat, b.history, b.history_count,",
+            "                           b.history_next, b.values, b.window)",
+            "    decide_controllers(b, positions, draw_base)"]
+    else:
+        controllers_tick = []
+    lines += ["@njit(cache=True)",
+              f"def forage_tick(b, positions, tick, draw_base, {inputs}):",
+              '    """One tick\'s decisions: the controllers\', then the agents\'."""',
+              *controllers_tick,
+              f"    return forage_agents(b, tick, draw_base, {inputs})", ""]
+    return text + "\n".join(lines)
+
+
 def _between(text: str, begin: str, end: str) -> tuple[int, int, str]:
     """The span of the lines from the one holding ``begin`` to the one before ``end``, and the
     first one's indent."""
@@ -218,9 +347,11 @@ def _between(text: str, begin: str, end: str) -> tuple[int, int, str]:
     return start, stop, indent
 
 
-def render(tables, slot_codes: np.ndarray) -> str:
-    """The specialized pass's module source, for a plan's tables and its world's slot codes."""
-    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS
+def render(plan, slot_codes: np.ndarray) -> str:
+    """The specialized pass's module source, for a plan (its tables, its controllers') and its
+    world's slot codes."""
+    tables = plan.tables
+    from hitab_dsl.engine.fused_sources import FORAGE_KERNELS, KERNELS
     from hitab_dsl.engine.generate_fused import block
 
     try:
@@ -236,6 +367,8 @@ def render(tables, slot_codes: np.ndarray) -> str:
     try:
         feature_text = block(own_source(FORAGE_KERNELS).decode("utf-8"), "feature",
                              "hitab_dsl/worlds/forage_kernels.py")
+        window_text = block(own_source(KERNELS).decode("utf-8"), "window",
+                            "hitab_dsl/engine/kernels.py")
     except (OSError, SystemExit) as error:  # the generator's way to name a marker
         raise NotSpecialized(str(error)) from None
     start, stop, indent = _between(text, "# specialize: begin tree", "# specialize: end tree")
@@ -253,6 +386,7 @@ def render(tables, slot_codes: np.ndarray) -> str:
     if "@njit(cache=CURRENT)" not in text or not text.startswith('"""'):
         raise NotSpecialized("fused.py is not what generate_fused.py writes")
     text = text.replace("@njit(cache=CURRENT)", "@njit(cache=True)")
+    text = _tick_pass(text, plan, window_text)
     header = ('"""The fused agent pass for one plan (written by hitab_dsl/engine/specialize.py '
               'from fused.py; a cache file: deleting it costs a compile)."""\n')
     return header + text[text.index('"""', 3) + 3:]
@@ -285,23 +419,24 @@ def _is_file(path: Path) -> bool:
         return False
 
 
-def is_cached(tables, slot_codes: np.ndarray, folder: Path | None = None) -> bool:
+def is_cached(plan, slot_codes: np.ndarray, folder: Path | None = None) -> bool:
     """Whether this plan's pass is already written here. numba's compiled code beside it is
     not checked: after a crash before the first tick, a numba upgrade or another
     ``NUMBA_CACHE_DIR``, the first tick compiles again."""
     try:
-        return _is_file(cached_path(render(tables, slot_codes), folder))
+        return _is_file(cached_path(render(plan, slot_codes), folder))
     except NotSpecialized:
         return False
 
 
-def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None, *,
+def specialized_pass(plan, slot_codes: np.ndarray, folder: Path | None = None, *,
                      only_cached: bool = False) -> Callable | None:
-    """The ``forage_agents`` of this plan's pass, written to the cache if it is not there (or
-    not byte for byte), then imported; numba compiles it at its first call, or loads it.
+    """The ``forage_tick`` of this plan's pass (the controllers' and the agents' decisions,
+    one call a tick), written to the cache if it is not there (or not byte for byte), then
+    imported; numba compiles it at its first call, or loads it.
     ``only_cached``: None unless the pass is written already (see :func:`is_cached`)."""
     try:
-        source = render(tables, slot_codes)
+        source = render(plan, slot_codes)
     except NotSpecialized:
         if only_cached:  # nothing written, nothing to say
             return None
@@ -327,17 +462,17 @@ def specialized_pass(tables, slot_codes: np.ndarray, folder: Path | None = None,
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
-        agents = module.forage_agents
+        tick_pass = module.forage_tick
     except Exception as error:  # a plan too large for Python's compiler, numba with nowhere
         sys.modules.pop(name, None)  # to cache, ...: the general pass runs instead
         raise NotSpecialized(f"cannot import {path}: {type(error).__name__}: {error}") from error
-    _LOADED[path.name] = agents
-    return agents
+    _LOADED[path.name] = tick_pass
+    return tick_pass
 
 
-def pass_path(tables, slot_codes: np.ndarray, folder: Path | None = None) -> Path:
+def pass_path(plan, slot_codes: np.ndarray, folder: Path | None = None) -> Path:
     """Where this plan's pass is written (NotSpecialized when it cannot be)."""
-    return cached_path(render(tables, slot_codes), folder)
+    return cached_path(render(plan, slot_codes), folder)
 
 
 class FirstCall:
@@ -348,28 +483,28 @@ class FirstCall:
     then load what it cached. ``seconds`` is how long the first call took, ``compiled``
     whether this process compiled (numba missed its cache) rather than loaded."""
 
-    def __init__(self, agents: Callable, path: Path) -> None:
-        self.agents, self.lock_path = agents, path.with_suffix(".lock")
+    def __init__(self, function: Callable, path: Path) -> None:
+        self.function, self.lock_path = function, path.with_suffix(".lock")
         self.seconds, self.compiled = 0.0, False
 
     def __call__(self, *args):
         import time
 
         start = time.perf_counter()
-        misses = _cache_misses(self.agents)
+        misses = _cache_misses(self.function)
         handle = exclusive_lock(self.lock_path)
         try:
-            result = self.agents(*args)
+            result = self.function(*args)
         finally:
             if handle is not None:
                 handle.close()  # closing lets go of the lock
         self.seconds = time.perf_counter() - start
-        self.compiled = _cache_misses(self.agents) > misses
+        self.compiled = _cache_misses(self.function) > misses
         return result
 
 
-def _cache_misses(agents: Callable) -> int:
-    stats = getattr(agents, "stats", None)  # numba's dispatcher (None with the JIT off)
+def _cache_misses(function: Callable) -> int:
+    stats = getattr(function, "stats", None)  # numba's dispatcher (None with the JIT off)
     return sum(getattr(stats, "cache_misses", {}).values()) if stats is not None else 0
 
 

@@ -188,9 +188,7 @@ class ForageRuns:
         self._active = np.zeros(R, dtype=bool)
         self._stepping = np.zeros(R, dtype=bool)
         self._dirty = np.ones(R * B, dtype=bool)  # a body's velocity may not be zero
-        self._pending = np.zeros(R * B, dtype=bool)  # moved by hand: read after the next step
         self._write = np.zeros(R * B, dtype=bool)
-        self._read = np.zeros(R * B, dtype=bool)
         # What the physics loop does, a row per stepping run (forage_kernels.touch_lists).
         self._step_plan = np.zeros((R + 1, 4), dtype=np.int64)
         self._writes = np.zeros(max(R * B, 1), dtype=np.int64)
@@ -313,7 +311,6 @@ class ForageRuns:
         body.velocity = (0.0, 0.0)
         self.spaces[run].reindex_shapes_for_body(body)
         self._idle[run] = 0  # let pymunk settle whatever the move touched
-        self._pending[run * B + box] = True
         self.invalidate()
 
     # ---- placement ---------------------------------------------------------------------------
@@ -514,8 +511,8 @@ class ForageRuns:
                                   self.position, c.speed, c.arena, R, N, B, self.box_size,
                                   self.box_position, self.box_radius, self.arrived,
                                   self.deposit, c.dt, self._velocity, self._pulling,
-                                  CONTACT_MARGIN, self._dirty, self._pending, self._write,
-                                  self._read, self._active, self._idle, self._idle_steps,
+                                  CONTACT_MARGIN, self._dirty, self._write,
+                                  self._active, self._idle, self._idle_steps,
                                   self._stepping, WRITE_BODY_BY_BODY,
                                   self._space_order, self._space_velocity, self._step_plan,
                                   self._writes, self._write_velocity,

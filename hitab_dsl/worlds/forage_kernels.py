@@ -287,19 +287,18 @@ def move_agents(heading, turn, forward, attached, position, speed, arena, trig_h
 @njit(cache=True)
 def box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
                    box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
-                   contact_margin, dirty, pending, write, read, active, nudge, offset):
+                   contact_margin, dirty, write, active, nudge, offset):
     """Per box, the velocity its pullers give it this step: a box moves while at least
     ``size`` holders pull (go forward) and it has not just arrived, toward the deposit along
     the line from its lead (the holder nearest the deposit, ties to the lower index).
 
     And what the physics step must touch, box by box. pymunk moves a body by its velocity and
     by the overlap correction of its last contacts, and contacts leave velocity behind, so a
-    box can move only if it moves by itself or touches a box or a wall (``read``); its body's
-    velocity must be written if it moves, or if the body may hold a velocity from before
-    (``dirty``: it moved or touched last step), which is then set to zero (``write``). A box
-    put somewhere by hand (a collected box's replacement) keeps the overlap correction of its
-    last contact: ``pending``, read once. A run with nothing to write or read is ``active``
-    False: its step would change nothing.
+    box can move only if it moves by itself or touches a box or a wall; its body's velocity
+    must be written if it moves, or if the body may hold a velocity from before (``dirty``: it
+    moved or touched last step), which is then set to zero (``write``). A run with nothing to
+    write is ``active`` False: its step would change nothing (every stepping run's positions
+    are read back whole, so nothing here decides a read).
 
     With ``nudge`` (the authors' rule, agent/SimAgent.java L339-359) a box goes instead where
     its holders' goals draw it: each holder in turn (agent order) moves it ``NUDGE`` of the way
@@ -368,8 +367,6 @@ def box_velocities(runs, agents, boxes, attached, forward, position, box_size, b
                     if squared > far * far:  # no square root needed
                         continue
                     touches = np.sqrt(squared) < limit
-            read[b0 + b] = moves or touches or pending[b0 + b]
-            pending[b0 + b] = False
             write[b0 + b] = moves or touches or dirty[b0 + b]
             dirty[b0 + b] = moves or touches
             any_box = any_box or write[b0 + b]
@@ -577,13 +574,13 @@ def touch_lists(runs, boxes, stepping, active, write, velocity, write_single, or
 @njit(cache=True)
 def prepare_step(heading, turn, forward, attached, position, speed, arena, runs, agents, boxes,
                  box_size, box_position, box_radius, arrived, deposit, dt, velocity, pulling,
-                 contact_margin, dirty, pending, write, read, active, idle, idle_steps,
+                 contact_margin, dirty, write, active, idle, idle_steps,
                  stepping, write_single, order, space_velocity, plan, writes,
                  write_velocity, trig_heading, cos_h, sin_h, turn_at_wall, nudge,
                  offset, enough):
     """The step's first half for every run: agents turn and walk (move_agents), boxes get
     their velocities and the bodies to touch (box_velocities); ``stepping[run]``: whether
-    its pymunk step can change anything (something to write or read, or pymunk not yet clear of
+    its pymunk step can change anything (something to write, or pymunk not yet clear of
     old contacts: ``idle`` counts the idle steps taken); and the lists the physics loop reads
     (touch_lists). Returns how many runs step."""
     if nudge and boxes > 0:  # which boxes have all their holders (the authors' Forward)
@@ -600,7 +597,7 @@ def prepare_step(heading, turn, forward, attached, position, speed, arena, runs,
         return 0
     box_velocities(runs, agents, boxes, attached, forward, position, box_size, box_position,
                    box_radius, arrived, deposit, speed, dt, arena, velocity, pulling,
-                   contact_margin, dirty, pending, write, read, active, nudge, offset)
+                   contact_margin, dirty, write, active, nudge, offset)
     count = 0
     for run in range(runs):
         if active[run]:
