@@ -22,6 +22,9 @@
 #   4. for `test` and `setup`: Debian's chromium, which the browser test drives, and openssl,
 #      which makes the TLS test's certificates (apt-get as root; otherwise a hint, and that
 #      test fails saying so)
+#   5. for `test` and `setup`: Debian's nodejs and npm, and the VS Code extension's npm
+#      packages (`npm ci` in editors/vscode, from its package-lock.json; redone when the lock
+#      changes), which its tests tokenize with and package with
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -142,6 +145,23 @@ CHROMIUM="${HITAB_CHROMIUM:-/usr/bin/chromium}"
 ensure_chromium() { ensure_debian "$CHROMIUM" chromium "the browser test (tests/test_browser.py)"; }
 # openssl makes the certificates of the TLS cluster test.
 ensure_openssl() { ensure_debian openssl openssl "the TLS cluster test (tests/test_tls.py)"; }
+
+# The VS Code extension's packages (its grammar's tokenizer, the language client, vsce), from
+# its lock file; the stamp keeps the lock's sha256 so an unchanged lock costs nothing.
+ensure_editor_packages() {
+    local editor="$ROOT/editors/vscode" want
+    ensure_debian node nodejs "the VS Code extension's tests (tests/test_vscode.py)"
+    ensure_debian npm npm "the VS Code extension's tests (tests/test_vscode.py)"
+    command -v npm >/dev/null 2>&1 || return 0
+    want="$(sha256sum "$editor/package-lock.json" | cut -d' ' -f1)"
+    if [ -d "$editor/node_modules" ] && [ "$(cat "$editor/node_modules/.hitab-stamp" 2>/dev/null)" = "$want" ]; then
+        return
+    fi
+    say "npm ci in editors/vscode (the VS Code extension's packages)"
+    (cd "$editor" && npm ci --no-audit --no-fund --loglevel=error >/dev/null) ||
+        { say "npm ci failed in editors/vscode; the VS Code extension's tests will fail saying so"; return 0; }
+    printf '%s\n' "$want" >"$editor/node_modules/.hitab-stamp"
+}
 
 setup() {
     ensure_dot
@@ -315,12 +335,14 @@ case "$command" in
         setup
         ensure_chromium
         ensure_openssl
+        ensure_editor_packages
         exec "$VENV/bin/python" -m pytest "$@"
         ;;
     setup)
         setup
         ensure_chromium
         ensure_openssl
+        ensure_editor_packages
         say "ready: $VENV"
         ;;
     bench)
