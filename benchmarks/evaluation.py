@@ -64,9 +64,13 @@ def children_cpu() -> float:
 
 def run_one(name: str, runs: int, out: Path, env: dict, workers: int) -> dict:
     """``hitab experiment`` for ``name`` at ``runs`` runs per treatment; wall and CPU time."""
+    # --specialize yes: the full size writes out every treatment's pass (each has at least
+    # SPECIALIZE_FROM agent-steps at 100 runs); at the fraction run here the automatic rule
+    # would not for exp1 and exp2 (50 runs x 50 agents x 100,000 steps is 2.5e8), and the
+    # fraction would time another engine than the evaluation runs.
     command = [sys.executable, "-m", "hitab_dsl.cli.entry", "experiment",
                str(EXPERIMENTS / f"{name}.toml"), "--runs", str(runs), "--out", str(out),
-               "--workers", str(workers)]
+               "--workers", str(workers), "--specialize", "yes"]
     cpu, start = children_cpu(), time.perf_counter()
     done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
     wall, cpu = time.perf_counter() - start, children_cpu() - cpu

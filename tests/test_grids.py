@@ -418,3 +418,23 @@ def test_the_demo_s_animation_shows_boxes_delivered() -> None:
     help_text = subprocess.run(["bash", str(ROOT / "tools" / "bootstrap.sh"), "--help"],
                                capture_output=True, text=True, timeout=30).stderr
     assert "retrain" in help_text and "experiment 1" in help_text  # --help says what demo does
+
+
+def test_specialize_yes_plans_the_compile_and_no_refuses_nothing(tmp_path, capsys,
+                                                                 monkeypatch) -> None:
+    """``--specialize yes`` writes out every forage treatment's pass even where its runs are
+    few (the plan counts the compile it will cost on an empty cache); auto does not for runs
+    this small; a choice outside auto/yes/no is a usage error."""
+    monkeypatch.setenv("HITAB_CACHE_DIR", str(tmp_path / "passes"))
+    path = grid_file(tmp_path)
+    out = tmp_path / "out"
+    assert main(["experiment", str(path), "--out", str(out), "--dry-run"]) == 0
+    assert "compiling" not in capsys.readouterr().err
+    assert main(["experiment", str(path), "--out", str(out), "--dry-run",
+                 "--specialize", "yes"]) == 0
+    assert "compiling" in capsys.readouterr().err
+    assert main(["experiment", str(path), "--out", str(out), "--dry-run",
+                 "--specialize", "no"]) == 0
+    assert "compiling" not in capsys.readouterr().err
+    assert main(["experiment", str(path), "--specialize", "always"]) == 2
+    assert "'always' is not one of" in capsys.readouterr().err

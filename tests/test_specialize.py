@@ -398,9 +398,11 @@ def test_paper_sized_treatments_write_their_pass_out_and_small_ones_do_not() -> 
     experiments = LIBRARY / "forage" / "experiments"
     exp3 = load_experiment(experiments / "exp3.toml")
     assert exp3.runs * exp3.steps * 625 >= specialize.SPECIALIZE_FROM
-    assert {task["specialize"] for task in tasks(exp3, set())} == {True}
+    assert {task["specialize"] for task in tasks(exp3, set())} == {"yes"}
     small = exp3.with_sizes(runs=2, steps=1000)
-    assert {task["specialize"] for task in tasks(small, set())} == {False}
+    assert {task["specialize"] for task in tasks(small, set())} == {"cached"}
+    assert {task["specialize"] for task in tasks(small, set(), specialize="yes")} == {"yes"}
+    assert {task["specialize"] for task in tasks(exp3, set(), specialize="no")} == {"no"}
 
 
 def test_a_folder_that_cannot_be_looked_into_is_no_cache(tmp_path, monkeypatch) -> None:

@@ -1,5 +1,6 @@
 """`hitab experiment FILE [--runs N] [--steps N] [--out DIR] [--scheduler ADDR] [--workers N]
-[--only TREATMENT|FACTOR=VALUE|CELL]... [--resume [--redo TREATMENT]... | --fresh] [--dry-run]`
+[--only TREATMENT|FACTOR=VALUE|CELL]... [--resume [--redo TREATMENT]... | --fresh]
+[--specialize auto|yes|no] [--dry-run]`
 and `hitab report DIR... [--out DIR] [--format md|csv]`.
 
 ``experiment`` runs an experiment file's treatments (docs/experiments.md): on an embedded Dask
@@ -58,6 +59,11 @@ from hitab_dsl.cli.common import print_diagnostics
 @click.option("--preset", default=None, metavar="NAME",
               help="The reading of the world for every treatment that names none: paper "
               "(the defaults) or authors (the authors' code; docs/fidelity.md).")
+@click.option("--specialize", type=click.Choice(["auto", "yes", "no"]), default="auto",
+              show_default=True,
+              help="Run each forage treatment's pass written out for its plan: auto where its "
+              "runs repay the compile (or it is compiled here already), yes always, no never. "
+              "The same numbers either way.")
 @click.option("--dry-run", is_flag=True,
               help="Show the plan (cells, runs, estimated time) and stop.")
 @click.option("--report", "then_report", is_flag=True,
@@ -66,7 +72,7 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
                scheduler: str | None, workers: int | None, resume: bool, fresh: bool,
                redo: tuple[str, ...], only: tuple[str, ...], dry_run: bool,
                security: str | None, insecure: bool, then_report: bool,
-               preset: str | None) -> int:
+               preset: str | None, specialize: str) -> int:
     """Run an experiment file's treatments (100 runs x 100,000 steps for the paper's)."""
     from hitab_dsl.diagnostics import HitabError
     from hitab_dsl.experiments.plan import describe_cells, make_plan
@@ -112,7 +118,7 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         done = Store(folder, result_schema(spec)).done(skip_damaged=True) if resume else set()
         if not dry_run:
             click.echo("timing each treatment briefly for the plan ...", err=True)
-        plan = make_plan(spec, done, selection)
+        plan = make_plan(spec, done, selection, specialize=specialize)
     except ExperimentError as error:
         click.echo(f"error: {error}", err=True)
         return 1
@@ -126,7 +132,8 @@ def experiment(file: str, runs: int | None, steps: int | None, out: str | None,
         summary = run_experiment(spec, folder, scheduler=scheduler, workers=workers,
                                  resume=resume, fresh=fresh, redo=redo, only=only, plan=plan,
                                  progress=bar, note=lambda text: click.echo(text, err=True),
-                                 security=security, insecure=insecure)
+                                 security=security, insecure=insecure,
+                                 specialize=specialize)
     except ExperimentError as error:
         bar.close()
         click.echo(f"error: {error}", err=True)

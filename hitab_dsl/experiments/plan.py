@@ -72,9 +72,10 @@ class Plan:
 
 
 def make_plan(experiment: Experiment, done: set[tuple[str, str, int]] = frozenset(),
-              selection: Selection | None = None, *, time_it: bool = True) -> Plan:
+              selection: Selection | None = None, *, time_it: bool = True,
+              specialize: str = "auto") -> Plan:
     """The plan of what ``run_experiment`` will run, with ``done`` stored already."""
-    work = tasks(experiment, set(done), selection)
+    work = tasks(experiment, set(done), selection, specialize)
     cells = {t["cell"] for t in work}
     plan = Plan(experiment.name, len(cells), len({t["treatment"] for t in work}),
                 sum(len(t["runs"]) for t in work), len(done),
@@ -93,7 +94,7 @@ def make_plan(experiment: Experiment, done: set[tuple[str, str, int]] = frozense
             (_GUESS * treatment.agents, True)
         plan.timed[treatment.name] = seconds
         timed_agents[treatment.name] = treatment.agents
-        if any(t["specialize"] for t in mine) and not specialized:
+        if any(t["specialize"] == "yes" for t in mine) and not specialized:
             compiled.add(treatment.program_digest)
     plan.timing_seconds = time.perf_counter() - start
     for cell in experiment.cells:
@@ -126,7 +127,8 @@ def _time(experiment: Experiment, task: dict[str, Any], plan: Plan) -> tuple[flo
     guessed from its agents: its runs will fail the same way, and be recorded as failed."""
     from hitab_dsl.experiments.run import _simulation
 
-    timing = {**task, "runs": task["runs"][:experiment.batch], "specialize": False}
+    timing = {**task, "runs": task["runs"][:experiment.batch],
+              "specialize": "no" if task["specialize"] == "no" else "cached"}
     try:
         sim = _simulation(timing)
         sim.run(WARM_TICKS)

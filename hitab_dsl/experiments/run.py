@@ -73,11 +73,20 @@ def versions() -> dict[str, str]:
 # ---- tasks ------------------------------------------------------------------------------------
 
 
+#: --specialize: auto writes out the pass of a treatment whose runs repay the compile (and runs
+#: one already written here for the others), yes every forage treatment's, no none (the
+#: general pass, even where one is written already).
+SPECIALIZE_CHOICES = ("auto", "yes", "no")
+
+
 def tasks(experiment: Experiment, done: set[tuple[str, str, int]],
-          only: "Selection | None" = None) -> list[dict[str, Any]]:
+          only: "Selection | None" = None, specialize: str = "auto") -> list[dict[str, Any]]:
     """The runs still to do, as task payloads of at most ``batch`` runs of one treatment in
     one cell. ``done``: (cell id, treatment, run) of the runs stored; ``only``: the cells and
-    treatments chosen (``--only``)."""
+    treatments chosen (``--only``); ``specialize``: one of SPECIALIZE_CHOICES, and each task's
+    ``specialize`` is then "yes" (write the pass out), "cached" (use it if written) or "no"."""
+    if specialize not in SPECIALIZE_CHOICES:
+        raise ValueError(f"specialize must be one of {SPECIALIZE_CHOICES}, not {specialize!r}")
     library = library_texts(experiment.library, experiment.library_path)
     common = {"experiment": experiment.name, "steps": experiment.steps,
               "ticks": experiment.sample_ticks(), "seed": experiment.seed,
@@ -109,20 +118,30 @@ def tasks(experiment: Experiment, done: set[tuple[str, str, int]],
                             "agents": treatment.agents,
                             "config_hash": treatment.digest(),
                             "cell": cell.id, "cell_columns": columns,
-                            "specialize": _worth_specializing(experiment, treatment),
+                            "specialize": _specialize(experiment, treatment, specialize),
                             "key": f"{experiment.name}/{where}{treatment.name}/"
                                    f"{runs[0]}-{runs[-1]}"})
     return out
 
 
-def _worth_specializing(experiment: Experiment, treatment) -> bool:
-    """Whether a treatment's runs repay writing out and compiling its pass (every task of the
-    treatment shares the compiled code, on every worker of the machine)."""
+def _specialize(experiment: Experiment, treatment, choice: str) -> str:
+    """A treatment's tasks' pass: "yes" where its runs repay writing out and compiling it
+    (every task of the treatment shares the compiled code, on every worker of the machine) or
+    where asked, "no" where asked, else "cached". Only the forage world has a pass to write."""
     from hitab_dsl.engine.specialize import worth_specializing
     from hitab_dsl.worlds.config import ForageConfig
 
-    return isinstance(treatment.config, ForageConfig) and worth_specializing(
-        len(experiment.cells) * experiment.runs * experiment.steps * treatment.agents)
+    if choice == "no":
+        return "no"
+    forage = isinstance(treatment.config, ForageConfig)
+    if forage and (choice == "yes" or worth_specializing(
+            len(experiment.cells) * experiment.runs * experiment.steps * treatment.agents)):
+        return "yes"
+    return "cached"
+
+
+#: A task's ``specialize`` as Simulation's.
+_PASSES = {"yes": True, "cached": "cached", "no": False}
 
 
 def task_name(task: dict[str, Any]) -> str:
@@ -240,7 +259,7 @@ def _simulation(task: dict[str, Any]):
     seed = np.random.SeedSequence(task["seed"], spawn_key=tuple(task["spawn"]))
     return Simulation(library, config, layout=task["layout"], hfa=task["hfa"],
                       arguments=task["arguments"] or None, seed=seed, runs=task["runs"],
-                      specialize=True if task.get("specialize") else "cached",
+                      specialize=_PASSES[task.get("specialize", "cached")],
                       substitute=substitute)
 
 
@@ -391,7 +410,8 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
                    note: Callable[[str], None] | None = None,
                    progress_every: float = 1.0,
                    event_every: float = PROGRESS_EVERY,
-                   security: str | Path | None = None, insecure: bool = False) -> Summary:
+                   security: str | Path | None = None, insecure: bool = False,
+                   specialize: str = "auto") -> Summary:
     """Run every run of ``experiment`` not stored yet in ``folder`` (see the module doc).
     ``progress(Progress)`` is called as runs advance (run-ticks from inside the tasks), at
     least every ``progress_every`` seconds (each task reports its ticks every
@@ -400,7 +420,9 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
     treatments' or cells' missing runs (:func:`select`; the others stay as stored).
     ``plan`` (:func:`~hitab_dsl.experiments.plan.make_plan`): its timing weighs the tasks
     and gives the first estimate of the time left. ``scheduler``, ``security``,
-    ``insecure``: :func:`hitab_dsl.experiments.cluster.connect`."""
+    ``insecure``: :func:`hitab_dsl.experiments.cluster.connect`. ``specialize``: which
+    treatments run a pass written out for their plan (:data:`SPECIALIZE_CHOICES`); the
+    numbers are the same either way."""
     from hitab_dsl.experiments.progress import Tracker
 
     note = note or (lambda text: None)
@@ -457,7 +479,7 @@ def run_experiment(experiment: Experiment, folder: str | Path, *, scheduler: str
                   for i in range(experiment.runs) if (cell.id, t.name, i) in done)
     if skipped:
         note(f"resuming: {skipped} run(s) already stored in {store.folder}")
-    work = tasks(experiment, done, selection)
+    work = tasks(experiment, done, selection, specialize)
     for task in work:
         task["event_every"] = event_every
     total = sum(len(t["runs"]) for t in work)
