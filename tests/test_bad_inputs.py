@@ -110,10 +110,52 @@ def test_accepted_without_diagnostics(tmp_path: Path, text: str) -> None:
     assert library.diagnostics == [], show(library.diagnostics)
 
 
+def test_a_syntax_error_does_not_hide_the_ones_after_it(tmp_path: Path) -> None:
+    """Parsing starts again at the next top-level declaration after each syntax error, so
+    every broken declaration is reported, at its place, in order; the declarations between
+    them are not (they parse), and the file's names stay unknown rather than missing: no
+    resolution error comes from the file, nor from a file that imports it."""
+    broken = ("behavior Forward;\nbehavior RotateLeft;\n\n"
+              "hfa A {\n    start state S: Forward\n    state T: RotateLeft;\n}\n\n"
+              "hfa Fine {\n    start state S: Forward;\n}\n\n"
+              "feature F: boolan;\n\n"
+              "hfa B {\n    start state S: Forward;\n    from S { F -> S }\n}\n\n"
+              "hfa C {\n    start state S: Forward;\n")
+    library = load(write(tmp_path, {"t.hfa": broken,
+                                    "user.hfa": 'import "t.hfa";\nhfa U { start state S: Fine; }\n'},
+                         None))
+    assert [(d.code, Path(d.path).name, d.span.line, d.span.column)
+            for d in library.diagnostics] == [
+        ("E100", "t.hfa", 6, 5), ("E111", "t.hfa", 13, 12), ("E100", "t.hfa", 17, 21),
+        ("E104", "t.hfa", 21, 27)], show(library.diagnostics)
+    assert library.diagnostics[1].hint == "did you mean `boolean`?"
+    assert "hfa `C` opened at line 20" in library.diagnostics[3].message
+
+
+def test_a_declaration_left_open_is_one_error_and_the_next_one_parses(tmp_path: Path) -> None:
+    """A missing `}`: the next declaration's keyword is the error, and parsing goes on from
+    it, so the mistakes after it are found and the open block is not blamed twice."""
+    broken = ("behavior Forward;\nhfa A {\n    start state S: Forward;\n\n"
+              "hfa B {\n    start state S: Forward;\n}\nfeature G: bolean;\n")
+    library = load(write(tmp_path, broken, None))
+    assert [(d.code, d.span.line, d.span.column) for d in library.diagnostics] == [
+        ("E100", 5, 1), ("E111", 8, 12)], show(library.diagnostics)
+    assert "hfa `A` opened at line 2 is not closed" in library.diagnostics[0].hint
+
+
+def test_later_syntax_errors_are_capped(tmp_path: Path) -> None:
+    from hitab_dsl.language.parser import MAX_LATER_SYNTAX_ERRORS
+
+    broken = "".join(f"feature F{i}: bolean;\n" for i in range(60))
+    library = load(write(tmp_path, broken, None))
+    assert len(library.diagnostics) == 1 + MAX_LATER_SYNTAX_ERRORS
+    assert [d.span.line for d in library.diagnostics] == list(range(1, 2 + MAX_LATER_SYNTAX_ERRORS))
+
+
 def test_bom_and_crlf_do_not_shift_positions(tmp_path: Path) -> None:
     library = load(write(tmp_path, "\ufeffbehavoir F;\r\nbehavior G\r\nbehavior K;\r\n", None))
     assert [(d.code, d.span.line, d.span.column) for d in library.diagnostics] == [
-        ("E111", 1, 1)]
+        ("E111", 1, 1), ("E100", 3, 1)]  # the second mistake too, found parsing on from line 2
     library = load(write(tmp_path, "\ufeffbehavior F;\r\nbehavior G\r\nbehavior K;\r\n", None))
     assert [(d.code, d.span.line, d.span.column) for d in library.diagnostics] == [
         ("E100", 3, 1)]

@@ -290,7 +290,9 @@ def parse_text(text: str, path: str = "<text>") -> ParseResult:
             lexer = _lexer_for(parser)
             file_ast = lexer.parse(parser, text) if lexer is not None else parser.parse(text)
         except UnexpectedInput as error:
-            return _failed(path, text, _syntax_diagnostic(error, text, path))
+            first = _syntax_diagnostic(error, text, path)
+            later = _later_syntax_errors(parser, lexer, text, path, error)
+            return ParseResult(path, text, None, (first, *later))
         finally:
             if collecting:
                 gc.enable()
@@ -301,6 +303,56 @@ def parse_text(text: str, path: str = "<text>") -> ParseResult:
     diagnostics = tuple(_diag(code, message, path, span, hint)
                         for code, message, span, hint in problems)
     return ParseResult(path, text, file_ast, diagnostics)
+
+
+#: Syntax errors reported for one file after its first (each found by parsing on from the next
+#: top-level declaration); more are not looked for.
+MAX_LATER_SYNTAX_ERRORS = 20
+#: Where parsing can start again after a syntax error: a top-level declaration's keyword at the
+#: start of a line (column 1, as every declaration of the shipped libraries is written).
+_DECLARATION_START = re.compile(r"(?m)^(?:format|import|world|agent|flag|target|behavior|"
+                                r"feature|hfa|controller|layout)\b")
+
+
+def _error_offset(error: UnexpectedInput, text: str) -> int:
+    if isinstance(error, UnexpectedCharacters):
+        return error.pos_in_stream
+    token = getattr(error, "token", None)
+    if isinstance(error, UnexpectedEOF) or token is None or token.type == "$END":
+        return len(text)
+    return token.start_pos
+
+
+def _later_syntax_errors(parser: Lark, lexer: "_Lexer | None", text: str, path: str,
+                         error: UnexpectedInput) -> list[Diagnostic]:
+    """The file's other syntax errors, after the first: parsing starts again at the next
+    top-level declaration after each error (the text before it blanked, so places stay put),
+    until the rest parses or MAX_LATER_SYNTAX_ERRORS are found. Only syntax errors: the file
+    did not parse, so its names stay unknown to the checks after parsing."""
+    blanked = _STRING_OR_COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group()), text)
+    starts = [m.start() for m in _DECLARATION_START.finditer(blanked)]
+    found: list[Diagnostic] = []
+    restart = 0
+    while len(found) < MAX_LATER_SYNTAX_ERRORS:
+        at = _error_offset(error, text)
+        line_start = text.rfind("\n", 0, at) + 1
+        # The next declaration after the error's line, or the error's own token when it is
+        # a declaration's keyword (the one before it was left open).
+        following = [s for s in starts if s > restart and (s > line_start or s == at)]
+        if not following:
+            break
+        restart = following[0]
+        rest = re.sub(r"[^\n]", " ", text[:restart]) + text[restart:]
+        try:
+            if lexer is not None:
+                lexer.parse(parser, rest)
+            else:
+                parser.parse(rest)
+            break
+        except UnexpectedInput as again:
+            error = again
+            found.append(_syntax_diagnostic(again, rest, path))
+    return found
 
 
 # ---- the lexer -------------------------------------------------------------------------------
