@@ -21,6 +21,11 @@ being its own text's; numba caches its machine code next to it, so a plan compil
 machine (10-30 s) and loads in under a second after. Any change to fused.py, and so to
 the kernels it copies, or to the plan gives another text and another file.
 
+The written module's ``forage_tick`` is the whole tick's decisions: the controllers' aggregates
+written out the same way (per level and feature: the subordinates' reads straight-line, the
+condition an expression, the aggregate's loop; kernels.controller_features reads all of that as
+data), kernels' controller decisions, then ``forage_agents``. One call a tick, one compile.
+
 Compiling costs more than short runs save, so the engine specializes only when asked
 (``BatchedEngine(..., specialize=True)``); :func:`worth_specializing` is the rule the CLI and
 the experiment runner use.
