@@ -15,9 +15,10 @@
 # Set-up, each step skipped when already done, so a re-run is fast:
 #   1. Graphviz's `dot` (apt-get as root; otherwise a hint, and rendering falls back to DOT text)
 #   2. .venv made with Python 3.11+
-#   3. `pip install -e '.[test,notebook]'` (JupyterLab and the widget stack included; the test
-#      extra holds the docs extra, MkDocs, since the suite builds the site), redone only when
-#      pyproject.toml changed since the last install (its sha256 is kept in
+#   3. `pip install -e '.[test,notebook]'` (JupyterLab, jupyterlab-lsp and the widget stack
+#      included; the test extra holds the docs extra, MkDocs, since the suite builds the site),
+#      redone only when pyproject.toml or the JupyterLab extension it installs
+#      (editors/jupyterlab) changed since the last install (their sha256 is kept in
 #      .venv/.hitab-install-stamp)
 #   4. for `test` and `setup`: Debian's chromium, which the browser test drives, and openssl,
 #      which makes the TLS test's certificates (apt-get as root; otherwise a hint, and that
@@ -104,8 +105,15 @@ ensure_venv() {
 }
 
 pyproject_hash() {
-    "$VENV/bin/python" -c 'import hashlib, sys; print(hashlib.sha256(open(sys.argv[1], "rb").read()).hexdigest())' \
-        "$ROOT/pyproject.toml"
+    # pyproject.toml and the files the install copies (the JupyterLab extension for .hfa):
+    # a change to either installs again.
+    "$VENV/bin/python" -c '
+import hashlib, pathlib, sys
+digest = hashlib.sha256()
+for path in [pathlib.Path(sys.argv[1]), *sorted(pathlib.Path(sys.argv[2]).rglob("*"))]:
+    if path.is_file():
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+print(digest.hexdigest())' "$ROOT/pyproject.toml" "$ROOT/editors/jupyterlab"
 }
 
 ensure_installed() {

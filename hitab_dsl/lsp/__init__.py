@@ -6,6 +6,7 @@ resolver and world check as ``hitab validate``, keeping the parses of unchanged 
 :mod:`hitab_dsl.lsp.index` reads the names each file declares and uses off its syntax tree;
 :mod:`hitab_dsl.lsp.features` answers the editor's questions from those (hover, definition,
 references, completion, outline, formatting, quick fixes); :mod:`hitab_dsl.lsp.server` speaks
-the protocol (pygls). Only the CLI imports this stage; pygls is needed by ``server`` alone,
-lsprotocol's types by ``features`` too.
+the protocol (pygls); :mod:`hitab_dsl.lsp.jupyter` tells jupyter-lsp how to start it. Only the
+CLI imports this stage (and jupyter-lsp the spec, through its entry point); pygls is needed by
+``server`` alone, lsprotocol's types by ``features`` too.
 """

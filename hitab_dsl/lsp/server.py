@@ -327,6 +327,12 @@ def make_server() -> HitabServer:
     def did_save(params: lsp.DidSaveTextDocumentParams) -> None:
         server.schedule(params.text_document.uri, 0)
 
+    @server.feature(lsp.WORKSPACE_DID_CHANGE_CONFIGURATION)
+    @guarded(lambda: None)
+    def did_change_configuration(params: lsp.DidChangeConfigurationParams) -> None:
+        """The server has no settings; clients that send theirs anyway (jupyterlab-lsp does,
+        at start) get no "unknown method" warning in their log."""
+
     @server.feature(lsp.TEXT_DOCUMENT_DID_CLOSE)
     @guarded(lambda: None)
     def did_close(params: lsp.DidCloseTextDocumentParams) -> None:
