@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +64,14 @@ pulling = "nudge"
     assert config.mechanics == Mechanics("fixed", 4.0, "corner", False, "release", 12.5,
                                          "deposit", "anywhere", "turn", "nudge")
     assert check_config("")[0].mechanics == Mechanics() == ForageConfig().mechanics
-    for path in sorted((LIBRARY / "worlds").glob("*.toml")):  # the experiments' worlds
-        assert load_config(path).mechanics == Mechanics(), path
+    # The experiments' worlds: the paper's reading, except those that name the authors' (whose
+    # mechanics are then the preset's, with their own `start`; load_config applies a preset).
+    authors = Mechanics("fixed", 5.0, "corner", False, "release", 10.0, "deposit", "anywhere",
+                        "turn", "nudge")
+    for path in sorted((LIBRARY / "worlds").glob("*.toml")):
+        named = tomllib.loads(path.read_text(encoding="utf-8")).get("preset", "paper")
+        assert load_config(path).mechanics == (authors if named == "authors" else Mechanics()), \
+            path
 
 
 @pytest.mark.parametrize("text, code, where, hint", [

@@ -39,6 +39,22 @@ def test_a_world_file_s_preset_fills_what_it_does_not_say() -> None:
         assert problems[0].hint == hint
 
 
+def test_every_reader_of_a_world_file_applies_its_preset(tmp_path) -> None:
+    """The forage-only readers (check_config, load_config) too: a file naming `authors` was
+    read with the paper's mechanics by them, while experiments and `hitab run` applied it."""
+    from hitab_dsl.worlds.config import check_config, load_config, load_world_config
+
+    text = 'preset = "authors"\n' + EXP1.replace("grab = 5.0\n", "")
+    path = tmp_path / "w.toml"
+    path.write_text(text, encoding="utf-8")
+    expected, _ = check_world_config(text, "w.toml")
+    assert check_config(text, "w.toml")[0] == expected
+    assert load_config(path) == load_world_config(path) == expected
+    assert load_config(path).grab == 14.0 and load_config(path).mechanics.pulling == "nudge"
+    config, problems = check_config('preset = "authers"\n' + EXP1, "w.toml")
+    assert config is None and problems[0].code == "C109"
+
+
 def _experiment(tmp_path: Path, extra: str, grid: str = "") -> Path:
     path = tmp_path / "e.toml"
     path.write_text(f'''

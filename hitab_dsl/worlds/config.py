@@ -331,11 +331,30 @@ def _too_deep(text: str) -> tuple[int, int] | None:
 
 
 def check_config(text: str, path: str = "<config>") -> tuple[ForageConfig | None, list[Diagnostic]]:
-    """Parse and check a config text: (the config or None, the diagnostics)."""
+    """Parse and check a forage config text: (the config or None, the diagnostics). A
+    ``preset`` the file names is applied, as :func:`check_world_config` applies it."""
     data, diagnostics = _parse(text, path)
     if data is None:
         return None, diagnostics
+    data, problems = _preset_applied(data, text, path)
+    if data is None:
+        return None, problems
     return _check_forage(data, _Checker(text, path))
+
+
+def _preset_applied(data: dict[str, Any], text: str,
+                    path: str) -> tuple[dict[str, Any] | None, list[Diagnostic]]:
+    """``data`` with the keys of the preset it names filled in (its own keys win), or None and
+    the C109 diagnostics of a preset that does not exist."""
+    if "preset" not in data:
+        return data, []
+    data, problems = _with_preset(data)
+    if not problems:
+        return data, []
+    checker = _Checker(text, path)
+    for message, hint in problems:
+        checker.error("C109", ("preset",), message, hint)
+    return None, checker.items
 
 
 def _check_forage(data: dict[str, Any],
@@ -820,13 +839,9 @@ def check_world_config(text: str, path: str = "<config>",
             return None, [Diagnostic("C102", f"`{key}`: {why}", path,
                                      hint="a grid's world key names a key of the config")
                           for key, why in problems]
-    if "preset" in data:
-        data, problems = _with_preset(data)
-        if problems:
-            checker = _Checker(text, path)
-            for message, hint in problems:
-                checker.error("C109", ("preset",), message, hint)
-            return None, checker.items
+    data, problems = _preset_applied(data, text, path)
+    if data is None:
+        return None, problems
     checker = _Checker(text, path)
     world = data.get("world", "forage")
     check = WORLD_CONFIGS.get(world) if isinstance(world, str) else None
