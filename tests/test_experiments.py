@@ -392,3 +392,14 @@ def test_a_committed_run_comes_out_again_to_the_box(name, treatment) -> None:
     assert committed["config_hash"] == row["config_hash"]  # the same treatment as committed
     assert [int(v) for v in committed["values"]] == row["values"]
     assert row["final"] == committed["final"] > 0
+
+
+@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp3-grid", "exp3-authors"])
+def test_the_committed_reports_regenerate_from_the_committed_runs(name, tmp_path) -> None:
+    """`hitab report` on a committed results folder writes its committed report again, table
+    for table: the figures in the docs come from the runs stored beside them."""
+    committed = EXPERIMENTS / "results" / name
+    assert main(["report", str(committed), "--out", str(tmp_path)]) == 0
+    for report in ("report.md", "report.json"):
+        assert (tmp_path / report).read_text(encoding="utf-8") == \
+            (committed / report).read_text(encoding="utf-8"), report
