@@ -69,10 +69,10 @@ INSERTS = (";", "}", "{", "->", "Foo", "state")
 MUTATIONS_PER_FILE = 3  # of each kind, in the suite
 
 
-def _mutations() -> list[tuple[Path, Path, str, int, int, str]]:
+def _mutations(every: bool = os.environ.get("HITAB_MUTATIONS") == "all",
+               ) -> list[tuple[Path, Path, str, int, int, str]]:
     """(folder, file, kind, start, end, new text) per case: ``text[start:end]`` becomes
-    ``new``. Deterministic (a seeded draw over each file's tokens)."""
-    every = os.environ.get("HITAB_MUTATIONS") == "all"
+    ``new``. Deterministic (a seeded draw over each file's tokens, or every token)."""
     cases = []
     for folder in LIBRARIES:
         for path in sorted(folder.glob("*.hfa")):
@@ -99,10 +99,32 @@ def _mutations() -> list[tuple[Path, Path, str, int, int, str]]:
 
 
 MUTATIONS = _mutations()
+#: The cases the sweep over every token (17,542 of them) failed on 2026-12-25, always run:
+#: a declaration's name a reserved word (E105: the file did not parse, its importers are not
+#: checked), a controller over a kind renamed (what its subordinates offer is unknown, not
+#: missing), a feature renamed (the aliases of its columns are unknown where they are read),
+#: an HFA renamed (its layouts' levels: one error, in N places).
+SWEPT = {"forage/controllers.hfa@691-substitute", "forage/controllers.hfa@2054-substitute",
+         "forage/controllers.hfa@5709-substitute", "forage/controllers.hfa@5720-substitute",
+         "forage/controllers.hfa@6766-substitute", "forage/forager.hfa@259-substitute",
+         "forage/world.hfa@820-delete", "forage/world.hfa@878-delete",
+         "forage/world.hfa@938-delete", "forage/world.hfa@1257-substitute",
+         "forage/world.hfa@1468-substitute", "patrol/controller.hfa@298-substitute",
+         "patrol/robot.hfa@382-substitute", "patrol/world.hfa@1756-substitute",
+         "patrol/world.hfa@1877-substitute"}
+
+
+def _case_id(case) -> str:
+    _, path, kind, start, _, _ = case
+    return f"{path.parent.name}/{path.name}@{start}-{kind}"
+
+
+if os.environ.get("HITAB_MUTATIONS") != "all":
+    MUTATIONS += [case for case in _mutations(every=True) if _case_id(case) in SWEPT]
 
 
 @pytest.mark.parametrize("folder, path, kind, start, end, new", MUTATIONS,
-                         ids=[f"{p.parent.name}/{p.name}@{s}-{k}" for _, p, k, s, _, _ in MUTATIONS])
+                         ids=[_case_id(case) for case in MUTATIONS])
 def test_one_token_changed_gives_its_error_and_at_most_three(folder, path, kind, start, end,
                                                              new) -> None:
     """At most 3 errors; each in the changed file, or (a declaration renamed: its uses

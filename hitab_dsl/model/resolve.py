@@ -26,6 +26,9 @@ from hitab_dsl.model.loader import LoadedFiles
 
 MAX_RELATED_USES = 20
 """A name error found in several places lists at most this many of the others."""
+#: Name errors outside the E2 range, grouped with them (one mistake, one error): a layout
+#: level's HFA that its controller does not have.
+NAME_ERRORS_ELSEWHERE = frozenset({"E308"})
 
 MAX_LAYOUT_UNITS = 10_000_000
 """Layouts may hold at most this many agents and controllers together (E309)."""
@@ -131,6 +134,11 @@ class _Resolver:
         self._unknown_uses: dict[tuple[str, str], list[Diagnostic]] = {}
         self._unobserved: list[tuple[str, Diagnostic]] = []
         self._used_columns: set[tuple[str, int]] = set()
+        # Follow-on errors of one unknown name, left out: controllers over a kind that is
+        # unknown (what their subordinates offer is unknown, not missing), and an HFA's columns
+        # whose feature is unknown (their alias is unknown where the HFA reads it).
+        self._blind_controllers: set[str] = set()
+        self._broken_columns: set[tuple[str, str]] = set()
 
     # ---- driver ------------------------------------------------------------------------------
 
@@ -161,12 +169,14 @@ class _Resolver:
         observe" wherever it is read. Name errors (E2) with the same message are one mistake:
         the first (in file and line order) stays, its message counts the places and its
         related places list the others; the "does not observe" errors of a feature no file
-        declares are left out (its E202 says it)."""
+        declares are left out (its E202 says it). A layout's level naming an HFA its
+        controller lacks (E308) is a name error too."""
         unknown_features = {name for (label, name) in self._unknown_uses if label == "feature"}
         drop = {id(d) for name, d in self._unobserved if name in unknown_features}
         groups: dict[tuple[str, str], list[Diagnostic]] = {}
         for d in diagnostics:
-            if d.code.startswith("E2") and id(d) not in drop:
+            if (d.code.startswith("E2") or d.code in NAME_ERRORS_ELSEWHERE) and \
+                    id(d) not in drop:
                 groups.setdefault((d.code, d.message), []).append(d)
         out = []
         for d in diagnostics:
@@ -188,7 +198,11 @@ class _Resolver:
         (at any depth), its names are unknown, not missing, so "unknown `Forager`", "not
         visible here" and the like follow only from the syntax error. They come back, checked,
         once that file parses; its syntax error says so."""
-        unparsed = {path for path, result in self.loaded.parsed.items() if result.ast is None}
+        # A file with a syntax error the parser recovered from (a reserved word as a name,
+        # E105, is one) did not parse either: a declaration in it may be missing.
+        unparsed = {path for path, result in self.loaded.parsed.items()
+                    if result.ast is None or any(d.code.startswith("E1") and d.is_error
+                                                 for d in result.diagnostics)}
         if not unparsed:
             return diagnostics
         loader = set(map(id, self.loaded.diagnostics))
@@ -490,6 +504,9 @@ class _Resolver:
     def _subordinate_call(self, call: ast.Call, features: dict[str, m.FeatureDef], kinds: str,
                           scope: _Scope) -> m.FeatureDef | None:
         feature = features.get(call.name.text)
+        if feature is None and scope.controller is not None and \
+                scope.controller.name in self._blind_controllers:
+            return None  # over a kind that is unknown: said where the kind is named
         if feature is None:
             self.sink.error("E240", f"subordinates ({kinds}) expose no feature "
                             f"`{call.name.text}`", scope.path, call.name.span,
@@ -531,6 +548,8 @@ class _Resolver:
                     found = self._lookup("kind", sub, scope, what="agent kind or controller")
                     if found is not None:
                         subordinates.append(found.name)
+                    else:
+                        self._blind_controllers.add(entry.name)
                 lib.controllers[entry.name] = m.ControllerDef(
                     entry.name, tuple(subordinates), path=entry.path, span=entry.span)
                 controller_decls.append((decl, entry.path))
@@ -707,6 +726,7 @@ class _Resolver:
         for use in decl.uses:
             feature = self._feature_ref(use.call.name, scope)
             if feature is None:
+                self._broken_columns.add((hfa.qualified, (use.alias or use.call.name).text))
                 continue
             arguments = self._bind(feature.params, use.call, scope, f"feature `{feature.name}`")
             column = m.Column(len(hfa.columns), feature.qualified, arguments,
@@ -808,6 +828,8 @@ class _Resolver:
                               ) -> tuple[dict[str, str], list[m.ParamDef], bool] | None:
         """A behavior every subordinate kind has: ({kind: qualified name}, params, once)."""
         assert scope.controller is not None
+        if scope.controller.name in self._blind_controllers:
+            report = False  # over a kind that is unknown: said where the kind is named
         found: tuple[str, list[m.ParamDef], bool] | None = None
         directs: dict[str, str] = {}
         for kind in scope.controller.subordinates:
@@ -1010,6 +1032,8 @@ class _Resolver:
         if column is not None:
             self._used_columns.add((hfa.qualified, column.index))
             return column
+        if (hfa.qualified, call.name.text) in self._broken_columns:
+            return None  # its column's feature is unknown: said in the `features` line
         keys = [c.key for c in hfa.columns] + [c.alias for c in hfa.columns if c.alias]
         exists = self._feature_ref(call.name, scope, report=False)
         same_name = [c for c in hfa.columns if c.feature.split(".")[-1] == call.name.text]
@@ -1286,6 +1310,7 @@ class _Resolver:
             below = levels[index + 1] if index + 1 < len(levels) else None
             controller = lib.controllers.get(level.kind.text)
             if controller is not None and below is not None and \
+                    controller.name not in self._blind_controllers and \
                     below.kind.text not in controller.subordinates and \
                     (below.kind.text in lib.controllers or below.kind.text in lib.agents):
                 self.sink.error("E304", f"controller `{controller.name}` is over "
