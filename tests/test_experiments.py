@@ -79,14 +79,19 @@ def _each_run_once(folder: Path, experiment) -> list[dict]:
 
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.toml")), ids=lambda p: p.stem)
 def test_the_shipped_experiment_files_load(path: Path) -> None:
-    """The paper's experiments at the paper's size; the grids (reduced studies) with every
-    cell's treatments resolved."""
+    """The paper's experiments at the paper's size; the grids with every cell's treatments
+    resolved; the other reduced studies (screens) at least at a screen's size, 20 runs x
+    20,000 steps."""
     experiment = load_experiment(path)
     assert len(experiment.treatments) >= 2 and experiment.comparisons
     if experiment.swept:
         assert len(experiment.cells) == experiment.grid.size >= 4
         assert all(len(cell.treatments) == len(experiment.treatments)
                    for cell in experiment.cells)
+        return
+    if experiment.name not in ("exp1", "exp2", "exp3"):
+        assert experiment.runs >= 20 and experiment.steps >= 20_000
+        assert experiment.sample_ticks()[-1] == experiment.steps
         return
     assert experiment.runs == 100 and experiment.steps == 100_000
     assert experiment.sample_ticks()[-1] == 100_000
