@@ -29,16 +29,32 @@ _signal.signal(_signal.SIGINT, _leave)
 _signal.signal(_signal.SIGTERM, _leave)
 
 
+#: Commands that end without Python's finalization once they have returned: an experiment's
+#: libraries (Dask, pyarrow) leave native threads behind, and finalizing the interpreter
+#: under them was seen once to abort ("terminate called without an active exception",
+#: SIGABRT) after every run was stored and the cluster closed.
+LEAVE_AT_ONCE = frozenset({"experiment"})
+
+
 def main() -> int:
     from hitab_dsl.cli.main import main as run
 
     code = run()
-    if code in (130, 143):
+    if code in (130, 143) or _command(sys.argv[1:]) in LEAVE_AT_ONCE:
         # Interrupted: the command has cleaned up (temporary files removed, workers killed)
         # and said so. Python's own exit would still wait on what the command's libraries
-        # left behind (a Dask cluster's atexit close, its threads), seconds more.
+        # left behind (a Dask cluster's atexit close, its threads), seconds more. Done: its
+        # files are written and closed, its cluster is closed; nothing is left to finalize.
         _leave_after(code)
     return code
+
+
+def _command(arguments: list[str]) -> str | None:
+    """The command a `hitab` command line names: its first word that is not an option."""
+    for word in arguments:
+        if not word.startswith("-"):
+            return word
+    return None
 
 
 def _leave_after(code: int) -> None:

@@ -252,5 +252,7 @@ def _say(text: str) -> None:
         pass
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m hitab_dsl.cli.main`: as the `hitab` script runs
+    from hitab_dsl.cli.entry import main as script
+
+    sys.exit(script())
